@@ -1,0 +1,171 @@
+"""Completion of hidden object geometry by free-space carving, down to the support.
+
+The completion rule (explicit, tested):
+
+    An object occupies a voxel v iff
+      (1) v lies in the vertical prism over the object's footprint: the convex hull of its
+          visible points projected onto its support plane, dilated by one voxel;
+      (2) v lies between the support's top surface and the object's highest visible point;
+      (3) the camera did not see through v: v's pixel has no valid depth farther than v
+          (free-space carving along camera rays; pixels outside the image or without depth
+          carve nothing); and
+      (4) among all objects, v is nearest to this object's visible points (Voronoi split of
+          contested hidden space).
+
+The largest 6-connected part of the voxels, with its internal holes filled, is meshed by
+marching cubes (watertight); vertices are clamped to the support so objects rest on it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import trimesh
+from scipy import ndimage
+from scipy.spatial import cKDTree
+
+from real2sim.camera import invert_rigid, transform_points
+
+
+@dataclass(frozen=True)
+class CompletionConfig:
+    """Attributes:
+        voxel: voxel edge [m].
+        carve_margin: a voxel is seen-through when the observed depth lies this much beyond it [m].
+        smooth_sigma: Gaussian smoothing of the occupancy before marching cubes [voxels].
+        max_voxels: per-object guard; coarser voxels are used above it.
+    """
+
+    voxel: float = 0.005
+    carve_margin: float = 0.006
+    smooth_sigma: float = 0.6
+    max_voxels: int = 1_500_000
+
+
+@dataclass(frozen=True)
+class ObjectEvidence:
+    """What completion needs to know about one object.
+
+    Attributes:
+        points: (M, 3) float64 visible points, metres, world frame.
+        support_z: top surface height of the support under it [m], world frame.
+    """
+
+    points: np.ndarray
+    support_z: float
+
+
+def _voxel_grid(points: np.ndarray, support_z: float, voxel: float, max_voxels: int):
+    lo_xy = points[:, :2].min(axis=0) - 2 * voxel
+    hi_xy = points[:, :2].max(axis=0) + 2 * voxel
+    top = max(points[:, 2].max(), support_z + voxel)
+    while True:
+        nx, ny = np.ceil((hi_xy - lo_xy) / voxel).astype(int) + 1
+        nz = int(np.ceil((top - support_z) / voxel)) + 1
+        if nx * ny * nz <= max_voxels:
+            break
+        voxel *= 1.25
+    # voxel centres: z starts half a voxel above the support so the surface lands on it
+    xs = lo_xy[0] + voxel * np.arange(nx)
+    ys = lo_xy[1] + voxel * np.arange(ny)
+    zs = support_z + voxel * (np.arange(nz) + 0.5)
+    return xs, ys, zs, voxel
+
+
+def candidate_voxels(ev: ObjectEvidence, depth: np.ndarray, K: np.ndarray, T_wc: np.ndarray,
+                     cfg: CompletionConfig):
+    """Rules (1)-(3) for one object.
+
+    Returns:
+        occ: (nx, ny, nz) bool; origin (3,) of voxel (0, 0, 0)'s centre [m]; voxel [m].
+    """
+    xs, ys, zs, vox = _voxel_grid(ev.points, ev.support_z, cfg.voxel, cfg.max_voxels)
+    nx, ny, nz = len(xs), len(ys), len(zs)
+    # (1) footprint prism: rasterise the dilated convex hull of the visible xy
+    ij = (ev.points[:, :2] - [xs[0], ys[0]]) / vox
+    hull = cv2.convexHull(np.round(ij * 16).astype(np.int32))
+    foot = np.zeros((ny, nx), np.uint8)  # OpenCV images are (rows=y, cols=x)
+    cv2.fillConvexPoly(foot, hull, 1, lineType=cv2.LINE_8, shift=4)
+    foot = cv2.dilate(foot, np.ones((3, 3), np.uint8)).T.astype(bool)  # (nx, ny)
+    # (2) between support and top
+    top = ev.points[:, 2].max()
+    zmask = zs <= top + vox / 2
+    occ = foot[:, :, None] & zmask[None, None, :]
+    # (3) carve voxels the camera saw through
+    gi, gj, gk = np.nonzero(occ)
+    centres = np.stack([xs[gi], ys[gj], zs[gk]], axis=-1)
+    pc = transform_points(invert_rigid(T_wc), centres)
+    h, w = depth.shape
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = np.round(K[0, 0] * pc[:, 0] / pc[:, 2] + K[0, 2]).astype(np.int64)
+        v = np.round(K[1, 1] * pc[:, 1] / pc[:, 2] + K[1, 2]).astype(np.int64)
+    inside = (pc[:, 2] > 0) & (u >= 0) & (u < w) & (v >= 0) & (v < h)
+    d_obs = np.zeros(len(pc))
+    d_obs[inside] = depth[v[inside], u[inside]]
+    seen_through = inside & (d_obs > 0) & (d_obs > pc[:, 2] + cfg.carve_margin)
+    occ[gi[seen_through], gj[seen_through], gk[seen_through]] = False
+    return occ, np.array([xs[0], ys[0], zs[0]]), vox
+
+
+def complete_objects(evidence: list[ObjectEvidence], depth: np.ndarray, K: np.ndarray,
+                     T_wc: np.ndarray, cfg: CompletionConfig = CompletionConfig()
+                     ) -> list[trimesh.Trimesh | None]:
+    """Complete every object (rules 1-4) and mesh it.
+
+    Args:
+        evidence: one entry per object.
+        depth: (H, W) float32 metres, 0 = invalid (the carving evidence).
+        K: (3, 3); T_wc: (4, 4) camera-to-world.
+
+    Returns:
+        One watertight world-frame mesh per object, or None where nothing remained.
+    """
+    all_pts = np.concatenate([e.points for e in evidence]) if evidence else np.zeros((0, 3))
+    labels = np.concatenate([np.full(len(e.points), i) for i, e in enumerate(evidence)]) \
+        if evidence else np.zeros(0, int)
+    tree = cKDTree(all_pts) if len(all_pts) else None
+    meshes = []
+    for i, ev in enumerate(evidence):
+        occ, origin, vox = candidate_voxels(ev, depth, K, T_wc, cfg)
+        gi, gj, gk = np.nonzero(occ)
+        if len(gi) and len(evidence) > 1:
+            centres = origin + vox * np.stack([gi, gj, gk], axis=-1)
+            _, nn = tree.query(centres, k=1)
+            lose = labels[nn] != i  # (4) Voronoi split of contested space
+            occ[gi[lose], gj[lose], gk[lose]] = False
+        meshes.append(mesh_occupancy(occ, origin, vox, cfg.smooth_sigma, ev.support_z))
+    return meshes
+
+
+def mesh_occupancy(occ: np.ndarray, origin: np.ndarray, voxel: float, sigma: float,
+                   floor_z: float | None = None) -> trimesh.Trimesh | None:
+    """Watertight mesh of the largest 6-connected component of a voxel set.
+
+    Args:
+        occ: (nx, ny, nz) bool; origin: (3,) centre of voxel (0, 0, 0) [m]; voxel: edge [m].
+        sigma: Gaussian smoothing [voxels] before marching cubes at level 0.5.
+        floor_z: if given, vertices below it are lifted onto it [m].
+    """
+    from skimage.measure import marching_cubes
+
+    lab, n = ndimage.label(occ)
+    if n == 0:
+        return None
+    sizes = np.bincount(lab.ravel())
+    sizes[0] = 0
+    solid = ndimage.binary_fill_holes(lab == sizes.argmax())
+    if solid.sum() < 8:
+        return None
+    field = np.pad(solid.astype(np.float32), 2)
+    if sigma > 0:
+        field = ndimage.gaussian_filter(field, sigma)
+    verts, faces, _, _ = marching_cubes(field, level=0.5)
+    verts = origin + (verts - 2) * voxel
+    if floor_z is not None:
+        verts[:, 2] = np.maximum(verts[:, 2], floor_z)
+    mesh = trimesh.Trimesh(verts, faces[:, ::-1], process=True)  # outward normals
+    if mesh.volume < 0:
+        mesh.invert()
+    return mesh

@@ -1,0 +1,1 @@
+"""Pure geometry functions on numpy arrays (planes, point clouds, voxels)."""

@@ -1,0 +1,1 @@
+"""Simulation conversion: repair -> convex decomposition -> mass/inertia -> MJCF (compiled)."""

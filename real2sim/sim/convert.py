@@ -1,0 +1,172 @@
+"""Reconstruction -> SimScene: repaired, convex-decomposed, massed, MJCF compiled by MuJoCo.
+
+``build_sim_scene`` writes the bundle (MJCF + assets) into a private temporary directory and
+compiles exactly those files, so what :meth:`SimScene.write` moves into place is what MuJoCo
+loaded. A compile failure raises :class:`~real2sim.errors.ConversionError`.
+"""
+
+from __future__ import annotations
+
+import logging
+import shutil
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from real2sim.backends.base import Reconstruction
+from real2sim.errors import ConversionError
+from real2sim.sim import mjcf
+from real2sim.sim.decompose import CoacdConfig, decompose_all
+from real2sim.sim.mass import MassProperties, mass_properties
+from real2sim.sim.repair import repair_mesh
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Attributes:
+        density: default object density [kg/m^3].
+        densities: per-object overrides {name: kg/m^3}.
+        face_budget: max faces per repaired mesh (visual and decomposition input).
+        coacd: convex decomposition options.
+        contact: friction and timestep.
+        workers: processes for decomposition (None = all cores).
+    """
+
+    density: float = 500.0
+    densities: dict = field(default_factory=dict)
+    face_budget: int = 2000
+    coacd: CoacdConfig = field(default_factory=CoacdConfig)
+    contact: mjcf.ContactConfig = field(default_factory=mjcf.ContactConfig)
+    workers: int | None = None
+
+
+@dataclass
+class SimObject:
+    """Attributes:
+        name: body name. mesh: repaired mesh, world frame. parts: convex parts, world frame.
+        mass: MassProperties (world-frame COM). rgba: colour. pixels: input pixels explained.
+    """
+
+    name: str
+    mesh: trimesh.Trimesh
+    parts: list[trimesh.Trimesh]
+    mass: MassProperties | None
+    rgba: np.ndarray
+    pixels: int = 0
+    uncertainty: dict | None = None
+    kind: str = "object"
+
+
+@dataclass
+class SimScene:
+    """A compiled scene bundle in a temporary directory.
+
+    Attributes:
+        objects, environment: converted bodies.
+        model: the compiled ``mujoco.MjModel`` of ``xml_path``.
+        xml_path: the MJCF inside ``bundle_dir``; assets under ``bundle_dir/assets``.
+        timings: seconds per stage {"repair", "decompose", "write"}.
+    """
+
+    objects: list[SimObject]
+    environment: list[SimObject]
+    model: object
+    bundle_dir: Path
+    xml_path: Path
+    timings: dict
+
+    def body_names(self) -> list[str]:
+        return [o.name for o in self.environment + self.objects]
+
+    def cleanup(self) -> None:
+        shutil.rmtree(self.bundle_dir, ignore_errors=True)
+
+
+def _convert_bodies(recon: Reconstruction, cfg: SimConfig, timings: dict):
+    t0 = time.perf_counter()
+    env, objs = [], []
+    for p in recon.environment:
+        env.append(SimObject(p.name, repair_mesh(p.mesh, cfg.face_budget, p.name), [], None,
+                             np.asarray(p.rgba, float), kind=p.kind))
+    for o in recon.objects:
+        mesh = repair_mesh(o.mesh, cfg.face_budget, o.name)
+        if mesh.metadata.get("repair") == "convex_hull":
+            log.warning("%s: mesh could not be made manifold; using its convex hull", o.name)
+        dens = float(cfg.densities.get(o.name, cfg.density))
+        objs.append(SimObject(o.name, mesh, [], mass_properties(mesh, dens, o.name),
+                              np.asarray(o.rgba, float), o.pixels, o.uncertainty))
+    timings["repair"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    bodies = env + objs
+    parts = decompose_all([b.mesh for b in bodies], cfg.coacd, cfg.workers)
+    for b, p in zip(bodies, parts):
+        b.parts = p
+    timings["decompose"] = time.perf_counter() - t0
+    return env, objs
+
+
+def build_sim_scene(recon: Reconstruction, config: SimConfig | None = None,
+                    xml_name: str = "scene.xml") -> SimScene:
+    """Convert a reconstruction into a compiled MuJoCo scene bundle (temporary directory)."""
+    import mujoco
+
+    cfg = config or SimConfig()
+    timings: dict = {}
+    env, objs = _convert_bodies(recon, cfg, timings)
+    t0 = time.perf_counter()
+    bundle = Path(tempfile.mkdtemp(prefix="real2sim-bundle-"))
+    try:
+        assets = bundle / "assets"
+        assets.mkdir()
+        root = write_bodies(mjcf.new_mjcf("real2sim_scene", "assets", cfg.contact), env, objs,
+                            assets)
+        xml_path = bundle / xml_name
+        xml_path.write_text(mjcf.to_string(root))
+        try:
+            model = mujoco.MjModel.from_xml_path(str(xml_path))
+        except Exception as e:  # mujoco raises ValueError with the compiler's message
+            raise ConversionError(f"MuJoCo could not compile the generated MJCF: {e}") from None
+    except BaseException:
+        shutil.rmtree(bundle, ignore_errors=True)
+        raise
+    timings["write"] = time.perf_counter() - t0
+    return SimScene(objs, env, model, bundle, xml_path, timings)
+
+
+def write_bodies(root, env: list[SimObject], objs: list[SimObject], assets: Path):
+    """Add environment and object bodies (and their mesh files under ``assets``) to an MJCF."""
+    for b in env:
+        names = []
+        for k, part in enumerate(b.parts):
+            n = f"{b.name}_c{k:02d}"
+            part.export(assets / f"{n}.obj")
+            mjcf.add_mesh_asset(root, n, f"{n}.obj")
+            names.append(n)
+        vis = f"{b.name}_visual"
+        b.mesh.export(assets / f"{vis}.obj")
+        mjcf.add_mesh_asset(root, vis, f"{vis}.obj")
+        mjcf.add_body(root, b.name, np.zeros(3), names, vis, b.rgba, free=False)
+    for b in objs:
+        com = b.mass.com
+        names = []
+        for k, part in enumerate(b.parts):
+            n = f"{b.name}_c{k:02d}"
+            _shifted(part, -com).export(assets / f"{n}.obj")
+            mjcf.add_mesh_asset(root, n, f"{n}.obj")
+            names.append(n)
+        vis = f"{b.name}_visual"
+        _shifted(b.mesh, -com).export(assets / f"{vis}.obj")
+        mjcf.add_mesh_asset(root, vis, f"{vis}.obj")
+        mjcf.add_body(root, b.name, com, names, vis, b.rgba, free=True, mass=b.mass.mass,
+                      inertia=b.mass.inertia)
+    return root
+
+
+def _shifted(mesh: trimesh.Trimesh, offset: np.ndarray) -> trimesh.Trimesh:
+    return trimesh.Trimesh(np.asarray(mesh.vertices) + offset, np.asarray(mesh.faces), process=False)

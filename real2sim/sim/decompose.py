@@ -1,0 +1,139 @@
+"""Convex decomposition with CoACD, cached by mesh hash, in parallel across meshes."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class CoacdConfig:
+    """CoACD options (passed straight through) plus when to skip it.
+
+    Defaults are chosen for speed on watertight input. Measured on the geometric backend's
+    completions of a real capture (ucn_demo frame 0): threshold 0.08 / 16 hulls / resolution 1000
+    / 50 MCTS iterations took 1.2-3.1 s per object with hull volume 1.06-1.15x the mesh; these
+    defaults (0.15 / 8 / 500 / 30) take ~0.4-1.2 s at 1.13-1.3x. Lower ``threshold`` and raise
+    ``max_convex_hull`` for tighter cavities (bowls, mugs).
+
+    Attributes:
+        threshold: concavity threshold (lower = more hulls, tighter fit).
+        max_convex_hull: cap on hulls per mesh (-1 = none).
+        preprocess_mode: "auto" | "on" | "off" (off: input is already manifold).
+        preprocess_resolution: voxel resolution of the preprocessing remesh.
+        resolution: sampling resolution of the concavity metric.
+        mcts_iterations, mcts_max_depth, mcts_nodes: search effort.
+        seed: CoACD's RNG seed.
+        convex_ratio: meshes with volume / hull volume above this get one hull and no CoACD.
+    """
+
+    threshold: float = 0.15
+    max_convex_hull: int = 8
+    preprocess_mode: str = "off"
+    preprocess_resolution: int = 50
+    resolution: int = 500
+    mcts_iterations: int = 30
+    mcts_max_depth: int = 2
+    mcts_nodes: int = 20
+    seed: int = 0
+    convex_ratio: float = 0.92
+
+    def coacd_kwargs(self) -> dict:
+        d = asdict(self)
+        d.pop("convex_ratio")
+        return d
+
+
+def mesh_hash(mesh: trimesh.Trimesh, cfg: CoacdConfig) -> str:
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(mesh.vertices, np.float64).round(7).tobytes())
+    h.update(np.ascontiguousarray(mesh.faces, np.int64).tobytes())
+    h.update(json.dumps(asdict(cfg), sort_keys=True).encode())
+    return h.hexdigest()[:32]
+
+
+def cache_dir() -> Path:
+    return Path(os.environ.get("REAL2SIM_CACHE", Path.home() / ".cache" / "real2sim")) / "coacd"
+
+
+def _decompose_one(args) -> list[tuple[np.ndarray, np.ndarray]]:
+    verts, faces, cfg = args
+    mesh = trimesh.Trimesh(verts, faces, process=False)
+    hull = mesh.convex_hull
+    if hull.volume > 0 and mesh.volume / hull.volume >= cfg.convex_ratio:
+        return [(np.asarray(hull.vertices), np.asarray(hull.faces))]
+    import coacd
+
+    coacd.set_log_level("error")
+    parts = coacd.run_coacd(coacd.Mesh(verts, faces), **cfg.coacd_kwargs())
+    out = []
+    for v, f in parts:
+        p = trimesh.Trimesh(np.asarray(v), np.asarray(f), process=True).convex_hull
+        if p.volume > 1e-10:
+            out.append((np.asarray(p.vertices), np.asarray(p.faces)))
+    if not out:
+        out = [(np.asarray(hull.vertices), np.asarray(hull.faces))]
+    return out
+
+
+def decompose_all(meshes: list[trimesh.Trimesh], cfg: CoacdConfig = CoacdConfig(),
+                  workers: int | None = None, use_cache: bool = True) -> list[list[trimesh.Trimesh]]:
+    """Convex parts of each (watertight) mesh, same frame as the input.
+
+    Results are cached on disk under ``$REAL2SIM_CACHE/coacd`` (default ~/.cache/real2sim) by a
+    hash of the mesh and the options; uncached meshes run in parallel processes.
+
+    Returns:
+        One list of convex trimesh parts per input mesh.
+    """
+    results: list = [None] * len(meshes)
+    todo = []
+    cdir = cache_dir()
+    for i, m in enumerate(meshes):
+        key = mesh_hash(m, cfg)
+        f = cdir / f"{key}.npz"
+        if use_cache and f.exists():
+            try:
+                z = np.load(f)
+                n = int(z["n"])
+                results[i] = [trimesh.Trimesh(z[f"v{k}"], z[f"f{k}"], process=False) for k in range(n)]
+                continue
+            except Exception:  # a corrupt cache entry is recomputed
+                log.warning("ignoring unreadable cache entry %s", f)
+        todo.append((i, key))
+    if todo:
+        args = [(np.asarray(meshes[i].vertices), np.asarray(meshes[i].faces), cfg) for i, _ in todo]
+        workers = workers or min(len(todo), os.cpu_count() or 1)
+        if workers > 1 and len(todo) > 1:
+            with ProcessPoolExecutor(max_workers=workers) as ex:
+                outs = list(ex.map(_decompose_one, args))
+        else:
+            outs = [_decompose_one(a) for a in args]
+        for (i, key), parts in zip(todo, outs):
+            results[i] = [trimesh.Trimesh(v, f, process=False) for v, f in parts]
+            if use_cache:
+                _write_cache(cdir / f"{key}.npz", parts)
+    return results
+
+
+def _write_cache(path: Path, parts) -> None:
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        arrays = {"n": np.array(len(parts))}
+        for k, (v, f) in enumerate(parts):
+            arrays[f"v{k}"], arrays[f"f{k}"] = v, f
+        tmp = path.with_suffix(f".tmp{os.getpid()}.npz")
+        np.savez(tmp, **arrays)
+        os.replace(tmp, path)
+    except OSError as e:  # a read-only cache only costs speed
+        log.warning("cannot write CoACD cache %s: %s", path, e)

@@ -1,0 +1,75 @@
+"""Watertight repair and simplification of triangle meshes (manifold3d, fast-simplification)."""
+
+from __future__ import annotations
+
+import numpy as np
+import trimesh
+
+from real2sim.errors import ConversionError
+
+
+def to_manifold(mesh: trimesh.Trimesh):
+    """trimesh -> manifold3d.Manifold (raises ConversionError if it is not a closed 2-manifold)."""
+    import manifold3d as m3d
+
+    man = m3d.Manifold(m3d.Mesh(vert_properties=np.asarray(mesh.vertices, np.float32),
+                                tri_verts=np.asarray(mesh.faces, np.uint32)))
+    if man.status() != m3d.Error.NoError or man.is_empty():
+        raise ConversionError(f"mesh is not a closed manifold ({man.status()})")
+    return man
+
+
+def from_manifold(man) -> trimesh.Trimesh:
+    m = man.to_mesh()
+    return trimesh.Trimesh(np.asarray(m.vert_properties[:, :3], np.float64),
+                           np.asarray(m.tri_verts, np.int64), process=True)
+
+
+def repair_mesh(mesh: trimesh.Trimesh, face_budget: int = 2000, name: str = "mesh") -> trimesh.Trimesh:
+    """Return a watertight, consistently oriented mesh with at most ``face_budget`` faces.
+
+    Steps: merge duplicate vertices, drop degenerate faces, fill small holes, decimate
+    (quadric) to the budget, then pass through manifold3d, whose output is a closed manifold.
+    A mesh that cannot be made manifold is replaced by its convex hull (logged by the caller
+    through ``mesh.metadata["repair"]``); a mesh with no volume raises ConversionError.
+
+    Args:
+        mesh: any triangle mesh, metres.
+        face_budget: maximum faces of the result.
+        name: used in error messages.
+    """
+    if mesh is None or len(mesh.faces) == 0:
+        raise ConversionError(f"{name}: empty mesh.")
+    if not np.isfinite(mesh.vertices).all():
+        raise ConversionError(f"{name}: mesh has NaN/inf vertices.")
+    m = mesh.copy()
+    m.merge_vertices()
+    m.update_faces(m.nondegenerate_faces())
+    m.remove_unreferenced_vertices()
+    if not m.is_watertight:
+        trimesh.repair.fill_holes(m)
+    if len(m.faces) > face_budget:
+        try:
+            m = m.simplify_quadric_decimation(face_count=face_budget)
+        except Exception:  # decimation is best effort; manifold3d below still closes the mesh
+            pass
+    how = "manifold"
+    try:
+        out = from_manifold(to_manifold(m))
+        if len(out.faces) > face_budget * 1.2:
+            out = from_manifold(to_manifold(m).simplify(1e-4))
+    except ConversionError:
+        hull = mesh.convex_hull
+        if hull.volume <= 1e-9:
+            raise ConversionError(f"{name}: mesh is degenerate (no volume) and cannot be "
+                                  "repaired.") from None
+        out, how = hull, "convex_hull"
+    if out.volume <= 1e-9:
+        hull = mesh.convex_hull
+        if hull.volume <= 1e-9:
+            raise ConversionError(f"{name}: mesh has no volume after repair.")
+        out, how = hull, "convex_hull"
+    if out.volume < 0:
+        out.invert()
+    out.metadata["repair"] = how
+    return out

@@ -1,0 +1,101 @@
+"""Physics checks: drop the scene under gravity and measure how far each object moves."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from real2sim.errors import InputError
+
+RETAIN_TRANSLATION = 0.010          # [m]   (the paper's 10 mm)
+RETAIN_ROTATION = np.deg2rad(10.0)  # [rad] (the paper's 10 degrees)
+
+
+@dataclass(frozen=True)
+class ObjectMotion:
+    """Attributes:
+        name: body name.  translation: centre-of-mass displacement [m].
+        rotation: rotation angle [rad].  retained: within 10 mm and 10 degrees.
+    """
+
+    name: str
+    translation: float
+    rotation: float
+    retained: bool
+
+
+@dataclass(frozen=True)
+class SettleResult:
+    """Attributes: objects (per free body), duration [s], max_translation [m], finite (no NaN)."""
+
+    objects: list[ObjectMotion]
+    duration: float
+    finite: bool
+
+    @property
+    def retention(self) -> float:
+        """Fraction of objects retained (1.0 for a scene with no objects)."""
+        return float(np.mean([o.retained for o in self.objects])) if self.objects else 1.0
+
+    @property
+    def max_translation(self) -> float:
+        return max((o.translation for o in self.objects), default=0.0)
+
+
+def _load(model_or_xml):
+    import mujoco
+
+    if isinstance(model_or_xml, (str, Path)):
+        p = Path(model_or_xml)
+        if not p.is_file():
+            raise InputError(f"Scene file not found: {p}.")
+        try:
+            return mujoco.MjModel.from_xml_path(str(p))
+        except Exception as e:
+            raise InputError(f"MuJoCo cannot load {p}: {e}") from None
+    return model_or_xml
+
+
+def free_bodies(model) -> list[int]:
+    """Ids of bodies with a free joint."""
+    import mujoco
+
+    ids = []
+    for j in range(model.njnt):
+        if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE:
+            ids.append(int(model.jnt_bodyid[j]))
+    return ids
+
+
+def settle(model_or_xml, duration: float = 2.0) -> SettleResult:
+    """Simulate ``duration`` seconds of gravity from the initial state; per-object motion.
+
+    Translation is of the body's centre of mass (``xipos``); rotation is the angle of the
+    relative rotation between the initial and final body orientation.
+    """
+    import mujoco
+
+    model = _load(model_or_xml)
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    ids = free_bodies(model)
+    p0 = data.xipos[ids].copy()
+    R0 = data.xmat[ids].reshape(-1, 3, 3).copy()
+    steps = int(round(duration / model.opt.timestep))
+    finite = True
+    for _ in range(steps):
+        mujoco.mj_step(model, data)
+    if not np.isfinite(data.qpos).all():
+        finite = False
+    p1 = data.xipos[ids]
+    R1 = data.xmat[ids].reshape(-1, 3, 3)
+    out = []
+    for k, b in enumerate(ids):
+        name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) or f"body_{b}"
+        dt = float(np.linalg.norm(p1[k] - p0[k])) if finite else float("inf")
+        Rrel = R0[k].T @ R1[k]
+        ang = float(np.arccos(np.clip((np.trace(Rrel) - 1) / 2, -1, 1))) if finite else float("inf")
+        out.append(ObjectMotion(name, dt, ang, dt <= RETAIN_TRANSLATION and ang <= RETAIN_ROTATION))
+    return SettleResult(out, duration, finite)
