@@ -97,5 +97,5 @@ def settle(model_or_xml, duration: float = 2.0) -> SettleResult:
         dt = float(np.linalg.norm(p1[k] - p0[k])) if finite else float("inf")
         Rrel = R0[k].T @ R1[k]
         ang = float(np.arccos(np.clip((np.trace(Rrel) - 1) / 2, -1, 1))) if finite else float("inf")
-        out.append(ObjectMotion(name, dt, ang, dt <= RETAIN_TRANSLATION and ang <= RETAIN_ROTATION))
+        out.append(ObjectMotion(name, dt, ang, bool(dt <= RETAIN_TRANSLATION and ang <= RETAIN_ROTATION)))
     return SettleResult(out, duration, finite)

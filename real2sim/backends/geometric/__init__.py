@@ -29,7 +29,9 @@ from real2sim.backends.geometric.environment import (
     EnvironmentConfig,
     EnvPlane,
     detect_planes,
+    grow_under,
     slab_mesh,
+    surface_residual,
 )
 from real2sim.backends.geometric.segmentation import (
     SegmentationConfig,
@@ -74,21 +76,23 @@ class EnvironmentModel:
     usable: np.ndarray
     env_pixels: np.ndarray
 
-    def support_below(self, points: np.ndarray, clearance: float) -> float:
-        """Top height [m] of the highest support under (N, 3) points; falls back to the lowest
-        support, or to the points' lowest z when there is no support at all."""
+    def support_below(self, points: np.ndarray, clearance: float) -> tuple[float, int | None]:
+        """The support under (N, 3) points: (top height [m], plane index or None).
+
+        The highest support plane below the points whose patch contains their centroid; else
+        the highest support plane below them at all (the object overhangs its patch, which is
+        then grown under it); else the points' lowest z (no support was seen).
+        """
         zmin = float(np.percentile(points[:, 2], 1))
         cxy = points[:, :2].mean(axis=0)[None]
-        best = None
-        for p in self.planes:
-            if p.kind != "support":
-                continue
-            if p.height <= zmin + 2 * clearance + 0.01 and p.contains_xy(cxy, margin=0.03)[0]:
-                best = p.height if best is None else max(best, p.height)
-        if best is None:
-            sups = [p.height for p in self.planes if p.kind == "support" and p.height <= zmin + 0.02]
-            best = max(sups) if sups else zmin
-        return float(best)
+        below = [(p.height, i) for i, p in enumerate(self.planes)
+                 if p.kind == "support" and p.height <= zmin + 2 * clearance + 0.01]
+        inside = [(h, i) for h, i in below if self.planes[i].contains_xy(cxy, margin=0.03)[0]]
+        if inside:
+            return max(inside)
+        if below:
+            return max(below)
+        return zmin, None
 
 
 def environment_model(obs: Observation, cfg: GeometricConfig = GeometricConfig()) -> EnvironmentModel:
@@ -99,26 +103,64 @@ def environment_model(obs: Observation, cfg: GeometricConfig = GeometricConfig()
     ys, xs = np.nonzero(usable)
     pts = pw[ys, xs]
     cam = obs.T_wc[:3, 3]
-    planes = detect_planes(pts, cam, cfg.environment)
+    planes = detect_planes(pts, cam, cfg.environment, seen_through=_free_space_test(obs))
     env = np.zeros(obs.depth.shape, bool)
     c = cfg.surface_clearance
+    supports = [p for p in planes if p.kind == "support"]
+    lowest = min(supports, key=lambda p: p.height) if supports else None
     for p in planes:
         env[ys[p.point_idx], xs[p.point_idx]] = True
         sd = p.plane.signed_distance(pts)  # > 0 on the camera side
         if p.kind == "support":
-            near = sd < c
+            near_plane = np.abs(sd) < 0.05
+            sd = np.where(near_plane, np.inf, sd)
+            sd[near_plane] = surface_residual(p, pts[p.point_idx], pts[near_plane])
             inside = p.contains_xy(pts[:, :2], margin=0.02)
-        else:  # walls and ceilings: points on or behind the surface, within its rectangle
-            near = sd < c
+        else:
             inside = _in_rectangle(p, pts, margin=0.02)
+        # on the surface or inside its slab; below the lowest support (table legs, floor
+        # under a table, a cabinet base) everything in its footprint is environment too
+        thick = cfg.environment.wall_thickness if p.kind == "wall" else cfg.environment.support_thickness
+        near = (sd < c) & ((sd > -thick - c) | (p is lowest))
         env[ys[near & inside], xs[near & inside]] = True
+    return EnvironmentModel(planes, [], pw, usable, env)
+
+
+def build_slabs(obs: Observation, env: EnvironmentModel, cfg: GeometricConfig,
+                resting: dict[int, list[np.ndarray]] | None = None) -> list[EnvironmentPart]:
+    """Slabs of the environment planes; supports grown under the objects ``resting`` on them
+    ({plane index: [(M, 3) object points]})."""
+    resting = resting or {}
+    ys, xs = np.nonzero(env.usable)
     parts = []
-    for p in planes:
+    for i, p in enumerate(env.planes):
+        if resting.get(i):
+            p = grow_under(p, np.concatenate(resting[i]))
         mesh = slab_mesh(p, obs.workspace, cfg.environment)
         if mesh is not None and len(mesh.faces):
             parts.append(EnvironmentPart(name=f"env_{len(parts):02d}", mesh=mesh, kind=p.kind,
                                          rgba=_median_rgba(obs.rgb, _plane_mask(obs, ys, xs, p))))
-    return EnvironmentModel(planes, parts, pw, usable, env)
+    return parts
+
+
+def _free_space_test(obs: Observation, margin: float = 0.02):
+    """``(M, 3) world points -> (M,) bool``: the camera observed a surface beyond the point."""
+    from real2sim.camera import invert_rigid, transform_points
+
+    T_cw = invert_rigid(obs.T_wc)
+
+    def seen_through(points):
+        pc = transform_points(T_cw, points)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = np.round(obs.K[0, 0] * pc[:, 0] / pc[:, 2] + obs.K[0, 2])
+            v = np.round(obs.K[1, 1] * pc[:, 1] / pc[:, 2] + obs.K[1, 2])
+        ok = (pc[:, 2] > 0) & (u >= 0) & (u < obs.width) & (v >= 0) & (v < obs.height)
+        out = np.zeros(len(points), bool)
+        d = obs.depth[v[ok].astype(int), u[ok].astype(int)]
+        out[ok] = (d > 0) & (d > pc[ok, 2] + margin)
+        return out
+
+    return seen_through
 
 
 def _in_rectangle(p: EnvPlane, pts: np.ndarray, margin: float) -> np.ndarray:
@@ -145,7 +187,8 @@ def _median_rgba(rgb: np.ndarray, mask: np.ndarray) -> np.ndarray:
 def objects_from_masks(obs: Observation, env: EnvironmentModel, masks: list[np.ndarray],
                        cfg: GeometricConfig = GeometricConfig()) -> list[ReconstructedObject]:
     """Complete one object per 2D mask with the geometric rule (shared by the scene-first
-    backend and the object-first baseline, which passes ground-truth masks).
+    backend and the object-first baseline, which passes ground-truth masks). Also (re)builds
+    ``env.parts``: the environment slabs, supports grown under the objects resting on them.
 
     Args:
         masks: (H, W) bool each; pixels outside ``env.usable`` or on the environment are ignored.
@@ -153,21 +196,27 @@ def objects_from_masks(obs: Observation, env: EnvironmentModel, masks: list[np.n
     Returns:
         Objects named ``object_00``... in the order of ``masks``; empty masks are skipped.
     """
-    evidence, kept = [], []
+    evidence, kept, support_idx = [], [], []
     for m in masks:
         m = m & env.usable & ~env.env_pixels
         if m.sum() < 10:
             continue
         pts = env.points_world[m]
-        evidence.append(ObjectEvidence(pts, env.support_below(pts, cfg.surface_clearance)))
+        z, idx = env.support_below(pts, cfg.surface_clearance)
+        evidence.append(ObjectEvidence(pts, z))
         kept.append(m)
+        support_idx.append(idx)
     meshes = complete_objects(evidence, obs.depth, obs.K, obs.T_wc, cfg.completion)
     out = []
-    for m, mesh in zip(kept, meshes):
+    resting: dict[int, list[np.ndarray]] = {}
+    for m, mesh, idx in zip(kept, meshes, support_idx):
         if mesh is None or len(mesh.faces) == 0:
             continue
         out.append(ReconstructedObject(name=f"object_{len(out):02d}", mesh=mesh,
                                        rgba=_median_rgba(obs.rgb, m), pixel_mask=m))
+        if idx is not None:
+            resting.setdefault(idx, []).append(np.asarray(mesh.vertices))
+    env.parts[:] = build_slabs(obs, env, cfg, resting)
     return out
 
 
@@ -185,7 +234,7 @@ class GeometricBackend:
         env = environment_model(obs, cfg)
         candidate = env.usable & ~env.env_pixels
         labels = segment_instances(candidate, obs.depth, obs.rgb, env.points_world,
-                                   cfg.segmentation)
+                                   cfg.segmentation, camera=obs.T_wc[:3, 3])
         masks = [labels == k for k in range(1, labels.max() + 1)]
         objects = objects_from_masks(obs, env, masks, cfg)
         if not env.parts and not objects:

@@ -4,7 +4,7 @@ The completion rule (explicit, tested):
 
     An object occupies a voxel v iff
       (1) v lies in the vertical prism over the object's footprint: the convex hull of its
-          visible points projected onto its support plane, dilated by one voxel;
+          visible points projected onto its support plane;
       (2) v lies between the support's top surface and the object's highest visible point;
       (3) the camera did not see through v: v's pixel has no valid depth farther than v
           (free-space carving along camera rays; pixels outside the image or without depth
@@ -88,10 +88,10 @@ def candidate_voxels(ev: ObjectEvidence, depth: np.ndarray, K: np.ndarray, T_wc:
     hull = cv2.convexHull(np.round(ij * 16).astype(np.int32))
     foot = np.zeros((ny, nx), np.uint8)  # OpenCV images are (rows=y, cols=x)
     cv2.fillConvexPoly(foot, hull, 1, lineType=cv2.LINE_8, shift=4)
-    foot = cv2.dilate(foot, np.ones((3, 3), np.uint8)).T.astype(bool)  # (nx, ny)
+    foot = foot.T.astype(bool)  # (nx, ny)
     # (2) between support and top
     top = ev.points[:, 2].max()
-    zmask = zs <= top + vox / 2
+    zmask = zs <= top - vox / 4  # the surface lands within a quarter voxel of the top
     occ = foot[:, :, None] & zmask[None, None, :]
     # (3) carve voxels the camera saw through
     gi, gj, gk = np.nonzero(occ)

@@ -26,8 +26,19 @@ class EnvironmentConfig:
         plane_threshold: RANSAC inlier distance [m].
         min_plane_fraction: a plane must explain this share of the points in B ...
         min_plane_points: ... and at least this many points.
-        min_extent: its largest connected patch must span this much in both in-plane axes [m]
-            (object faces are smaller; tables, boards and walls are larger).
+        min_extent: its patch must span this much along its short side [m] ...
+        min_length: ... and this much along its long side (object faces are smaller; tables,
+            boards and walls larger) ...
+        min_length_wall: ... or this much for walls (walls are seen in bands between boards).
+        min_fill: ... and cover at least this share of its bounding rectangle (a real surface is
+            seen nearly everywhere around the clutter; object tops at a common height are not).
+        min_fill_wall: the same for walls, which clutter in front of them hides far more.
+        horizontal_cos: |n_z| above this counts as horizontal (the world frame is gravity-aligned).
+        vertical_sin: |n_z| below this counts as vertical (walls).
+        min_separation: a new plane parallel to an accepted one (within 10 degrees) must lie at
+            least this far from it [m] (shelf boards and walls are farther apart; closer
+            "planes" are the sensor-noise band of the first one plus object bases).
+        max_seen_through: a slab rectangle may overlap observed free space by at most this share.
         max_planes: stop after this many planes.
         support_thickness: slab thickness under horizontal surfaces [m].
         wall_thickness: slab thickness behind vertical surfaces [m].
@@ -38,8 +49,16 @@ class EnvironmentConfig:
     plane_threshold: float = 0.008
     min_plane_fraction: float = 0.03
     min_plane_points: int = 1500
-    min_extent: float = 0.25
-    max_planes: int = 6
+    min_extent: float = 0.12
+    min_length: float = 0.3
+    min_length_wall: float = 0.4
+    min_fill: float = 0.4
+    min_fill_wall: float = 0.12
+    horizontal_cos: float = 0.998
+    min_separation: float = 0.1
+    max_seen_through: float = 0.15
+    vertical_sin: float = 0.1
+    max_planes: int = 8
     support_thickness: float = 0.04
     wall_thickness: float = 0.02
     cell: float = 0.02
@@ -77,29 +96,98 @@ class EnvPlane:
         return (s >= -margin) & (s <= la + margin) & (t >= -margin) & (t <= lb + margin)
 
 
-def _largest_patch(p2: np.ndarray, cell: float) -> np.ndarray:
-    """(N, 2) in-plane coordinates -> (N,) bool of the largest 8-connected raster patch."""
+def _height_peaks(points: np.ndarray, min_count: int, bin_size: float = 0.005) -> list[float]:
+    """Heights [m] of the local maxima of the z histogram holding >= min_count points within
+    +-1 cm, most populated first."""
+    z = points[:, 2]
+    if len(z) == 0:
+        return []
+    edges = np.arange(z.min() - bin_size, z.max() + 2 * bin_size, bin_size)
+    hist, _ = np.histogram(z, edges)
+    win = np.convolve(hist, np.ones(5, int), mode="same")  # counts within +-1 cm
+    peaks = [i for i in range(len(win)) if win[i] >= min_count
+             and win[i] == win[max(0, i - 3):i + 4].max()]
+    peaks.sort(key=lambda i: -win[i])
+    centres = (edges[:-1] + edges[1:]) / 2
+    out: list[float] = []
+    for i in peaks:
+        if all(abs(centres[i] - h) > 0.02 for h in out):
+            out.append(float(centres[i]))
+    return out
+
+
+def _surface_patch(p2: np.ndarray, cfg: EnvironmentConfig, seen_fraction, fill_needed: float,
+                   min_length: float):
+    """The environment surface among a plane's inlier points, or (None, None).
+
+    Patches are found on an occupancy raster after a morphological opening that removes strips
+    thinner than ~10 cm (edges of boards and panels, which are not surfaces to stand on). The
+    patch must span ``min_extent`` x ``min_length`` and be free of observed free space; the pieces of the
+    same surface seen between occluders (a tenth of its size or more) join it when the joined
+    rectangle is free of observed free space too. The result must cover ``fill_needed`` of its
+    rectangle.
+
+    Returns:
+        (N,) bool points of the surface, and its cv2 rotated rectangle (in-plane coordinates).
+    """
     lo = p2.min(axis=0)
-    ij = np.floor((p2 - lo) / cell).astype(np.int64)
+    ij = np.floor((p2 - lo) / cfg.cell).astype(np.int64)
     shape = ij.max(axis=0) + 1
-    grid = np.zeros(shape, bool)
-    grid[ij[:, 0], ij[:, 1]] = True
-    grid = ndimage.binary_closing(grid, iterations=1) | grid
+    occupied = np.zeros(shape, bool)
+    occupied[ij[:, 0], ij[:, 1]] = True
+    grid = ndimage.binary_closing(occupied, iterations=1) | occupied
+    grid = ndimage.binary_opening(grid, iterations=2)
     lab, n = ndimage.label(grid, structure=np.ones((3, 3)))
     if n == 0:
-        return np.zeros(len(p2), bool)
-    counts = np.bincount(lab[ij[:, 0], ij[:, 1]], minlength=n + 1)
-    counts[0] = 0
-    return lab[ij[:, 0], ij[:, 1]] == counts.argmax()
+        return None, None
+    cells = np.bincount(lab[occupied & grid], minlength=n + 1)
+    cells[0] = 0
+    point_lab = lab[ij[:, 0], ij[:, 1]]
+
+    def rect_of(labels):
+        m = np.isin(point_lab, labels)
+        return m, cv2.minAreaRect(p2[m].astype(np.float32))
+
+    main = int(cells.argmax())
+    pieces = np.nonzero(cells >= max(0.1 * cells[main], 10))[0]
+    choice = None
+    for used in ([*pieces], [main]) if len(pieces) > 1 else ([main],):
+        patch, rect = rect_of(used)
+        if seen_fraction(rect) <= cfg.max_seen_through:
+            choice = (patch, rect, used)
+            break
+    if choice is None:
+        return None, None
+    patch, rect, used = choice
+    fill = cells[used].sum() * cfg.cell ** 2 / max(rect[1][0] * rect[1][1], 1e-9)
+    if min(rect[1]) < cfg.min_extent or max(rect[1]) < min_length or fill < fill_needed:
+        return None, None
+    return patch, rect
+
+
+def _seen_through_fraction(corners: np.ndarray, seen_through, n: int = 24) -> float:
+    """Share of a rectangle (grid of n x n samples) that the camera saw past (free space)."""
+    if seen_through is None:
+        return 0.0
+    s, t = np.meshgrid((np.arange(n) + 0.5) / n, (np.arange(n) + 0.5) / n)
+    a, b = corners[1] - corners[0], corners[3] - corners[0]
+    pts = corners[0] + s.reshape(-1, 1) * a + t.reshape(-1, 1) * b
+    st = seen_through(pts)
+    return float(st.mean())
 
 
 def detect_planes(points: np.ndarray, camera_pos: np.ndarray,
-                  cfg: EnvironmentConfig = EnvironmentConfig()) -> list[EnvPlane]:
+                  cfg: EnvironmentConfig = EnvironmentConfig(),
+                  seen_through=None) -> list[EnvPlane]:
     """Find environment planes in a world-frame point cloud.
 
     Args:
         points: (N, 3) float64, metres, world frame (+z up), the observed points inside B.
         camera_pos: (3,) camera centre, world frame.
+        seen_through: optional ``(M, 3) world points -> (M,) bool``, True where the camera saw
+            past the point (free space). A surface cannot be where the camera saw through, so
+            patches are joined into one rectangle only if the camera did not see through it
+            (the table behind clutter joins; the front edges of shelf boards do not).
 
     Returns:
         Environment planes, horizontal ones first, each a large connected patch.
@@ -108,28 +196,54 @@ def detect_planes(points: np.ndarray, camera_pos: np.ndarray,
     min_pts = max(cfg.min_plane_points, int(cfg.min_plane_fraction * n_total))
     remaining = np.arange(n_total)
     out: list[EnvPlane] = []
-    filters = [("h", lambda n: abs(n[2]) > 0.97), ("v", lambda n: abs(n[2]) < 0.15)]
+    filters = [("h", lambda n: abs(n[2]) > cfg.horizontal_cos),
+               ("v", lambda n: abs(n[2]) < cfg.vertical_sin)]
     for tag, filt in filters:
         failures = 0
-        while len(out) < cfg.max_planes and len(remaining) >= min_pts and failures < 2:
-            pl = fit_plane_ransac(points[remaining], cfg.plane_threshold, 250,
-                                  seed=cfg.seed + len(out) + 17 * failures, normal_filter=filt)
-            if pl is None or pl.inliers.sum() < min_pts:
-                break
+        fill_needed = cfg.min_fill if tag == "h" else cfg.min_fill_wall
+        heights = list(_height_peaks(points[remaining], min_pts)) if tag == "h" else []
+        while len(out) < cfg.max_planes and len(remaining) >= min_pts and failures < 4:
+            if tag == "h":
+                # horizontal surfaces in a gravity-aligned frame: one hypothesis per peak of the
+                # height histogram (a random triple rarely lands on a small shelf board)
+                if not heights:
+                    break
+                z0 = heights.pop(0)
+                band = remaining[np.abs(points[remaining, 2] - z0) < 0.015]
+                pl = fit_plane_ransac(points[band], cfg.plane_threshold, 100,
+                                      seed=cfg.seed + len(out), normal_filter=filt)
+                if pl is None:
+                    continue
+                # re-evaluate its inliers on all remaining points
+                inl = np.abs(points[remaining] @ pl.normal - pl.offset) < cfg.plane_threshold
+                pl = Plane(pl.normal, pl.offset, inl)
+                if inl.sum() < min_pts:
+                    continue
+            else:
+                pl = fit_plane_ransac(points[remaining], cfg.plane_threshold, 250,
+                                      seed=cfg.seed + len(out) + 17 * failures, normal_filter=filt)
+                if pl is None or pl.inliers.sum() < min_pts:
+                    break
             pl = orient_towards(pl, camera_pos)
             idx = remaining[pl.inliers]
             R = plane_basis(pl.normal)
             p2 = points[idx] @ R[:, :2]
-            patch = _largest_patch(p2, cfg.cell)
-            rect = cv2.minAreaRect(p2[patch].astype(np.float32))
-            (w, h) = rect[1]
-            if patch.sum() < min_pts or min(w, h) < cfg.min_extent:
+            def to_world(r):
+                return cv2.boxPoints(r).astype(np.float64) @ R[:, :2].T + pl.normal * pl.offset
+
+            patch, rect = _surface_patch(p2, cfg, lambda r: _seen_through_fraction(
+                to_world(r), seen_through), fill_needed,
+                cfg.min_length if tag == "h" else cfg.min_length_wall)
+            parallel_near = any(
+                abs(q.plane.normal @ pl.normal) > 0.985
+                and abs(q.plane.offset - pl.offset * (q.plane.normal @ pl.normal)) < cfg.min_separation
+                for q in out)
+            if patch is None or patch.sum() < min_pts or parallel_near:
                 failures += 1
-                # exclude the patch from further hypotheses of this orientation
-                remaining = np.setdiff1d(remaining, idx[patch], assume_unique=True)
+                # exclude these points from further hypotheses of this orientation
+                remaining = np.setdiff1d(remaining, idx, assume_unique=True)
                 continue
-            corners2 = cv2.boxPoints(rect).astype(np.float64)  # (4, 2)
-            corners = corners2 @ R[:, :2].T + pl.normal * pl.offset
+            corners = to_world(rect)
             if tag == "h":
                 kind = "support" if pl.normal[2] > 0 else "ceiling"
             else:
@@ -137,6 +251,60 @@ def detect_planes(points: np.ndarray, camera_pos: np.ndarray,
             out.append(EnvPlane(pl, kind, corners, idx[patch]))
             remaining = np.setdiff1d(remaining, idx[patch], assume_unique=True)
     return out
+
+
+def surface_residual(env: EnvPlane, inlier_points: np.ndarray, points: np.ndarray,
+                     band: float = 0.03, iterations: int = 3) -> np.ndarray:
+    """Signed distance of ``points`` to a quadratic surface fitted near the plane.
+
+    Real depth sensors bend large planes by a centimetre or more at 1-2 m (lens and baseline
+    calibration); a quadratic height field over the plane absorbs that, so the whole table is
+    recognised as table, not only the part near where the plane fits best.
+
+    Args:
+        inlier_points: (M, 3) the plane's patch points [m], world frame.
+        points: (N, 3) points to evaluate [m], world frame.
+        band: initial inlier band around the plane [m].
+
+    Returns:
+        (N,) float64, metres, positive on the camera side.
+    """
+    R = plane_basis(env.plane.normal)
+
+    def local(p):
+        q = p @ R
+        return q[:, 0], q[:, 1], q[:, 2] - env.plane.offset
+
+    def design(u, v):
+        return np.stack([np.ones_like(u), u, v, u * u, u * v, v * v], axis=1)
+
+    u, v, w = local(inlier_points)
+    keep = np.abs(w) < band
+    coef = np.zeros(6)
+    for _ in range(iterations):
+        if keep.sum() < 50:
+            break
+        coef, *_ = np.linalg.lstsq(design(u[keep], v[keep]), w[keep], rcond=None)
+        r = w - design(u, v) @ coef
+        sigma = 1.4826 * np.median(np.abs(r[keep])) + 1e-4
+        keep = np.abs(r) < max(3 * sigma, 0.004)
+    pu, pv, pw = local(points)
+    return pw - design(pu, pv) @ coef
+
+
+def grow_under(env: EnvPlane, points: np.ndarray) -> EnvPlane:
+    """The patch extended to also cover the xy footprint of (N, 3) points resting on it.
+
+    A table top continues under the objects standing on it even where they hide it.
+    """
+    if len(points) == 0:
+        return env
+    R = plane_basis(env.plane.normal)
+    c2 = env.corners @ R[:, :2]
+    p2 = np.concatenate([c2, points @ R[:, :2]]).astype(np.float32)
+    corners2 = cv2.boxPoints(cv2.minAreaRect(p2)).astype(np.float64)
+    corners = corners2 @ R[:, :2].T + env.plane.normal * env.plane.offset
+    return EnvPlane(env.plane, env.kind, corners, env.point_idx)
 
 
 def slab_mesh(env: EnvPlane, workspace: Workspace, cfg: EnvironmentConfig,

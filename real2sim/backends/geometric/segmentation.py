@@ -31,6 +31,12 @@ class SegmentationConfig:
         min_size: components whose 3D extent is below this [m] are dropped.
         merge_distance: fragments closer than this in 3D [m] ...
         merge_color: ... with mean Lab colours closer than this are merged.
+        crease: concavity (normal change per unit length along the surface, dimensionless
+            sin-like measure) above which a pixel lies in a concave crease; creases are where
+            touching objects meet, so they separate instances and are re-attached afterwards
+            to the nearest instance.
+        crease_step: pixel baseline for normals and concavity.
+        reattach_distance: crease pixels within this 3D distance of an instance join it [m].
     """
 
     depth_jump_rel: float = 0.015
@@ -42,6 +48,9 @@ class SegmentationConfig:
     min_size: float = 0.015
     merge_distance: float = 0.006
     merge_color: float = 18.0
+    crease: float = 0.35
+    crease_step: int = 3
+    reattach_distance: float = 0.01
 
 
 def flying_pixels(depth: np.ndarray, cfg: SegmentationConfig = SegmentationConfig()) -> np.ndarray:
@@ -52,9 +61,59 @@ def flying_pixels(depth: np.ndarray, cfg: SegmentationConfig = SegmentationConfi
     return valid & (np.abs(d - med) > cfg.flying_abs + cfg.flying_rel * d)
 
 
+def surface_normals(points: np.ndarray, valid: np.ndarray, camera: np.ndarray,
+                    step: int = 3) -> np.ndarray:
+    """Normals of a point map by central differences over ``step`` pixels.
+
+    Args:
+        points: (H, W, 3) float64 metres; valid: (H, W) bool; camera: (3,) camera centre, same
+            frame. Returns (H, W, 3) unit normals facing the camera (0 where undefined).
+    """
+    p = points
+    dx = np.zeros_like(p)
+    dy = np.zeros_like(p)
+    dx[:, step:-step] = p[:, 2 * step:] - p[:, :-2 * step]
+    dy[step:-step] = p[2 * step:] - p[:-2 * step]
+    n = np.cross(dx, dy)
+    ok = np.zeros(valid.shape, bool)
+    ok[step:-step, step:-step] = (valid[2 * step:, step:-step] & valid[:-2 * step, step:-step]
+                                  & valid[step:-step, 2 * step:] & valid[step:-step, :-2 * step]
+                                  & valid[step:-step, step:-step])
+    norm = np.linalg.norm(n, axis=-1)
+    ok &= norm > 1e-12
+    n[ok] /= norm[ok][:, None]
+    n[~ok] = 0
+    flip = np.einsum("hwc,hwc->hw", n, camera - p) < 0
+    n[flip] *= -1
+    return n
+
+
+def crease_pixels(points: np.ndarray, normals: np.ndarray, valid: np.ndarray,
+                  cfg: "SegmentationConfig") -> np.ndarray:
+    """(H, W) bool: pixels in a concave crease (see SegmentationConfig.crease)."""
+    s = cfg.crease_step
+    conc = np.zeros(valid.shape)
+    for axis in (0, 1):
+        a = [slice(None), slice(None)]
+        b = [slice(None), slice(None)]
+        c = [slice(None), slice(None)]
+        a[axis], b[axis], c[axis] = slice(2 * s, None), slice(None, -2 * s), slice(s, -s)
+        dn = normals[tuple(a)] - normals[tuple(b)]
+        dp = points[tuple(a)] - points[tuple(b)]
+        length = np.linalg.norm(dp, axis=-1)
+        ok = (np.linalg.norm(normals[tuple(a)], axis=-1) > 0) & (np.linalg.norm(normals[tuple(b)], axis=-1) > 0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            # (n_b - n_a) . d / |d|: negative where the surface folds towards the camera's side
+            k = np.where(ok & (length > 0), np.einsum("hwc,hwc->hw", dn, dp) / length, 0.0)
+        view = conc[tuple(c)]
+        np.minimum(view, k, out=view)
+    return valid & (conc < -cfg.crease)
+
+
 def segment_instances(candidate: np.ndarray, depth: np.ndarray, rgb: np.ndarray,
                       points_world: np.ndarray,
-                      cfg: SegmentationConfig = SegmentationConfig()) -> np.ndarray:
+                      cfg: SegmentationConfig = SegmentationConfig(),
+                      camera: np.ndarray | None = None) -> np.ndarray:
     """Label object pixels.
 
     Args:
@@ -62,12 +121,17 @@ def segment_instances(candidate: np.ndarray, depth: np.ndarray, rgb: np.ndarray,
         depth: (H, W) float32 metres.
         rgb: (H, W, 3) uint8.
         points_world: (H, W, 3) float64, metres, world frame.
+        camera: (3,) camera centre, world frame; enables the crease cue.
 
     Returns:
         (H, W) int32 labels: 0 = none, 1..M instances ordered by decreasing pixel count.
     """
     h, w = depth.shape
     lab = cv2.cvtColor(rgb, cv2.COLOR_RGB2LAB).astype(np.float32)
+    all_candidate = candidate
+    if camera is not None and cfg.crease > 0:
+        normals = surface_normals(points_world, depth > 0, camera, cfg.crease_step)
+        candidate = candidate & ~crease_pixels(points_world, normals, depth > 0, cfg)
     idx = np.full((h, w), -1, np.int64)
     ys, xs = np.nonzero(candidate)
     idx[ys, xs] = np.arange(len(ys))
@@ -110,7 +174,24 @@ def segment_instances(candidate: np.ndarray, depth: np.ndarray, rgb: np.ndarray,
             continue
         labels[ys[m], xs[m]] = next_id
         next_id += 1
-    return labels
+    return _reattach(labels, all_candidate, points_world, cfg.reattach_distance)
+
+
+def _reattach(labels: np.ndarray, candidate: np.ndarray, points: np.ndarray,
+              max_dist: float) -> np.ndarray:
+    """Give unlabelled candidate pixels the label of the nearest labelled point within max_dist."""
+    todo = candidate & (labels == 0)
+    done = labels > 0
+    if not todo.any() or not done.any():
+        return labels
+    tree = cKDTree(points[done])
+    lab_done = labels[done]
+    ty, tx = np.nonzero(todo)
+    dist, nn = tree.query(points[ty, tx], k=1, distance_upper_bound=max_dist)
+    ok = np.isfinite(dist)
+    out = labels.copy()
+    out[ty[ok], tx[ok]] = lab_done[nn[ok]]
+    return out
 
 
 def _merge_fragments(comp: np.ndarray, pts: np.ndarray, lab: np.ndarray,

@@ -1,0 +1,117 @@
+"""The geometric backend on an analytic capture: environment, instances, completion rule."""
+
+import numpy as np
+import pytest
+import trimesh
+
+from real2sim.backends import get_backend
+from real2sim.backends.geometric.completion import (
+    CompletionConfig,
+    ObjectEvidence,
+    candidate_voxels,
+    complete_objects,
+)
+from real2sim.io import load_rgbd_folder
+from synthetic_capture import DEFAULT_BOXES, render_boxes, write_capture
+
+
+@pytest.fixture(scope="module")
+def recon(tmp_path_factory):
+    obs = load_rgbd_folder(write_capture(tmp_path_factory.mktemp("g") / "rgbd"))
+    return obs, get_backend("geometric").reconstruct(obs, seed=0)[0]
+
+
+def _match(mesh):
+    """GT box whose centre is nearest the mesh's bounding-box centre."""
+    c = mesh.bounds.mean(axis=0)
+    return min(DEFAULT_BOXES, key=lambda b: np.linalg.norm(np.array(b[0]) - c))
+
+
+def test_environment_is_the_table(recon):
+    _, rec = recon
+    assert [p.kind for p in rec.environment] == ["support"]
+    table = rec.environment[0].mesh
+    assert table.is_watertight
+    assert abs(table.bounds[1, 2]) < 2e-3  # top surface at z = 0
+    assert table.bounds[1, 2] - table.bounds[0, 2] > 0.02  # a solid slab, not a sheet
+
+
+def test_each_box_is_one_object_with_its_pixels(recon):
+    obs, rec = recon
+    assert len(rec.objects) == len(DEFAULT_BOXES)
+    inst = render_boxes()[4]
+    matched = set()
+    for o in rec.objects:
+        ids, counts = np.unique(inst[o.pixel_mask], return_counts=True)
+        dominant = ids[counts.argmax()]
+        assert dominant > 0 and counts.max() / counts.sum() > 0.9
+        matched.add(int(dominant))
+    assert matched == {1, 2, 3}
+
+
+def test_completion_recovers_box_extent_and_volume(recon):
+    _, rec = recon
+    for o in rec.objects:
+        c, s = _match(o.mesh)
+        lo, hi = np.array(c) - np.array(s) / 2, np.array(c) + np.array(s) / 2
+        assert o.mesh.is_watertight
+        np.testing.assert_allclose(o.mesh.bounds, [lo, hi], atol=0.008)
+        assert abs(o.mesh.volume / np.prod(s) - 1) < 0.25
+
+
+def test_objects_rest_on_the_support_and_do_not_overlap(recon):
+    _, rec = recon
+    from real2sim.sim.repair import to_manifold
+
+    top = rec.environment[0].mesh.bounds[1, 2]
+    for o in rec.objects:
+        assert abs(o.mesh.bounds[0, 2] - top) < 1e-4  # bottom on the table top
+    ms = [to_manifold(o.mesh) for o in rec.objects]
+    for i in range(len(ms)):
+        for j in range(i + 1, len(ms)):
+            assert (ms[i] ^ ms[j]).volume() < 1e-7
+
+
+def test_carving_removes_seen_free_space_and_keeps_hidden_space():
+    """Rule (3): a voxel in front of the observed surface is carved; one behind it is kept."""
+    rgb, depth, K, T_wc, inst = render_boxes(boxes=(DEFAULT_BOXES[0],))
+    from real2sim.camera import backproject_depth, transform_points
+
+    pw = transform_points(T_wc, backproject_depth(depth, K).reshape(-1, 3)).reshape(depth.shape + (3,))
+    pts = pw[inst == 1]
+    cfg = CompletionConfig(voxel=0.005)
+    occ, origin, vox = candidate_voxels(ObjectEvidence(pts, 0.0), depth, K, T_wc, cfg)
+    centres = origin + vox * np.stack(np.nonzero(occ), axis=-1)
+    c, s = DEFAULT_BOXES[0]
+    inside = np.all(np.abs(centres - c) <= np.array(s) / 2 + vox, axis=1)
+    assert inside.mean() > 0.97  # nothing survives outside the box (+1 voxel)
+    # the back half of the box (hidden from a camera at -x) is filled
+    back = centres[:, 0] > c[0] + s[0] / 4
+    assert back.sum() > 0.9 * (s[0] / 4 / vox) * (s[1] / vox) * (s[2] / vox)
+
+
+def test_voronoi_split_between_touching_objects():
+    """Rule (4): contested hidden space goes to the nearest object's visible points."""
+    a = trimesh.creation.box((0.05, 0.05, 0.05)).sample(2000, seed=1) + [0, 0, 0.025]
+    b = a + [0.06, 0, 0]
+    depth = np.zeros((10, 10), np.float32)  # no carving evidence at all
+    T_wc = np.eye(4)
+    T_wc[:3, 3] = [0, 0, 5]
+    meshes = complete_objects([ObjectEvidence(a, 0.0), ObjectEvidence(b, 0.0)], depth,
+                              np.diag([10.0, 10.0, 1.0]), T_wc, CompletionConfig(voxel=0.005))
+    assert meshes[0].bounds[1, 0] < meshes[1].bounds[0, 0] + 0.011
+
+
+def test_samples_are_identical_for_the_deterministic_backend(recon):
+    obs, rec = recon
+    recs = get_backend("geometric").reconstruct(obs, seed=0, samples=2)
+    assert len(recs) == 2
+    for o1, o2 in zip(recs[0].objects, recs[1].objects):
+        np.testing.assert_array_equal(o1.mesh.vertices, o2.mesh.vertices)
+
+
+def test_same_seed_same_output(recon):
+    obs, rec = recon
+    again = get_backend("geometric").reconstruct(obs, seed=0)[0]
+    for o1, o2 in zip(rec.objects, again.objects):
+        np.testing.assert_array_equal(o1.mesh.vertices, o2.mesh.vertices)

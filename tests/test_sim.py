@@ -1,0 +1,118 @@
+"""Conversion to simulation: repair, decomposition, masses, MJCF, settling."""
+
+import numpy as np
+import pytest
+import trimesh
+
+from real2sim.backends import get_backend
+from real2sim.backends.base import EnvironmentPart, ReconstructedObject, Reconstruction
+from real2sim.errors import ConversionError
+from real2sim.io import load_rgbd_folder
+from real2sim.sim.convert import SimConfig, build_sim_scene
+from real2sim.sim.decompose import CoacdConfig, decompose_all
+from real2sim.sim.mass import mass_properties
+from real2sim.sim.repair import repair_mesh
+from real2sim.sim.settle import settle
+from synthetic_capture import write_capture
+
+
+def _table_and_box(z_offset=0.0):
+    table = trimesh.creation.box((0.6, 0.6, 0.04), transform=trimesh.transformations.translation_matrix([0, 0, -0.02]))
+    box = trimesh.creation.box((0.05, 0.05, 0.08), transform=trimesh.transformations.translation_matrix([0, 0, 0.04 + z_offset]))
+    return Reconstruction([EnvironmentPart("env_00", table, "support")],
+                          [ReconstructedObject("object_00", box)], "test", 0)
+
+
+def test_repair_closes_a_mesh_with_a_hole():
+    m = trimesh.creation.box((0.1, 0.1, 0.1))
+    m = trimesh.Trimesh(m.vertices, m.faces[2:], process=False)  # drop a face pair
+    assert not m.is_watertight
+    r = repair_mesh(m)
+    assert r.is_watertight and r.volume > 0
+    assert abs(r.volume - 1e-3) < 2e-4
+
+
+def test_repair_rejects_nan_and_empty():
+    m = trimesh.creation.box((0.1, 0.1, 0.1))
+    m.vertices[0] = np.nan
+    with pytest.raises(ConversionError, match="NaN"):
+        repair_mesh(m)
+    with pytest.raises(ConversionError, match="empty"):
+        repair_mesh(trimesh.Trimesh())
+
+
+def test_repair_respects_face_budget():
+    s = trimesh.creation.icosphere(subdivisions=5, radius=0.05)
+    r = repair_mesh(s, face_budget=500)
+    assert len(r.faces) <= 600 and r.is_watertight
+
+
+def test_mass_properties_of_a_box():
+    box = trimesh.creation.box((0.1, 0.2, 0.3))
+    mp = mass_properties(box, 1000.0)
+    assert mp.mass == pytest.approx(6.0)
+    np.testing.assert_allclose(np.diag(mp.inertia),
+                               6.0 / 12 * np.array([0.2**2 + 0.3**2, 0.1**2 + 0.3**2, 0.1**2 + 0.2**2]))
+
+
+def test_convex_mesh_gets_one_hull_concave_gets_several():
+    box = trimesh.creation.box((0.1, 0.1, 0.1))
+    outer = trimesh.creation.box((0.1, 0.1, 0.1))
+    inner = trimesh.creation.box((0.08, 0.08, 0.1), transform=trimesh.transformations.translation_matrix([0, 0, 0.02]))
+    from real2sim.sim.repair import from_manifold, to_manifold
+
+    cup = from_manifold(to_manifold(outer) - to_manifold(inner))
+    parts = decompose_all([box, cup], CoacdConfig(), workers=1)
+    assert len(parts[0]) == 1
+    assert len(parts[1]) >= 3
+    # the decomposition does not fill the cavity
+    assert sum(p.volume for p in parts[1]) < 1.6 * cup.volume
+
+
+def test_decomposition_cache_returns_identical_parts():
+    cup = trimesh.creation.annulus(0.03, 0.05, 0.06)
+    a = decompose_all([cup], workers=1)[0]
+    b = decompose_all([cup], workers=1)[0]
+    assert len(a) == len(b)
+    for p, q in zip(a, b):
+        np.testing.assert_allclose(p.vertices, q.vertices)
+
+
+def test_mjcf_layout_and_a_resting_box_stays_put():
+    import mujoco
+
+    sim = build_sim_scene(_table_and_box())
+    try:
+        m = sim.model
+        assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "object_00") > 0
+        assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "object_00_joint") >= 0
+        assert m.njnt == 1  # the environment has no joint
+        g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "object_00_visual")
+        assert m.geom_contype[g] == 0 and m.geom_conaffinity[g] == 0
+        b = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "object_00")
+        assert m.body_mass[b] == pytest.approx(500.0 * 0.05 * 0.05 * 0.08, rel=1e-3)
+        res = settle(m, 2.0)
+        assert res.retention == 1.0 and res.max_translation < 0.003
+    finally:
+        sim.cleanup()
+
+
+def test_floating_object_is_not_retained():
+    sim = build_sim_scene(_table_and_box(z_offset=0.05))
+    try:
+        res = settle(sim.model, 2.0)
+        assert res.retention == 0.0 and res.objects[0].translation > 0.04
+    finally:
+        sim.cleanup()
+
+
+def test_reconstructed_capture_compiles_and_settles(tmp_path):
+    obs = load_rgbd_folder(write_capture(tmp_path / "rgbd"))
+    rec = get_backend("geometric").reconstruct(obs)[0]
+    sim = build_sim_scene(rec, SimConfig(workers=1))
+    try:
+        res = settle(sim.model, 2.0)
+        assert len(res.objects) == 3
+        assert res.retention == 1.0, [(o.name, o.translation, o.rotation) for o in res.objects]
+    finally:
+        sim.cleanup()
