@@ -278,6 +278,8 @@ def surface_residual(env: EnvPlane, inlier_points: np.ndarray, points: np.ndarra
     def design(u, v):
         return np.stack([np.ones_like(u), u, v, u * u, u * v, v * v], axis=1)
 
+    if len(inlier_points) > 20000:  # the fit needs no more; evenly spaced, deterministic
+        inlier_points = inlier_points[:: len(inlier_points) // 20000 + 1]
     u, v, w = local(inlier_points)
     keep = np.abs(w) < band
     coef = np.zeros(6)
