@@ -50,12 +50,15 @@ class GeometricConfig:
         environment, segmentation, completion: the three stages' settings.
         surface_clearance: points within this height above a support (or in front of a wall)
             belong to that surface, not to an object [m].
+        min_height: a segment whose points (95th percentile) rise less than this above its
+            support is a remnant of the surface (sensor noise, a bevelled edge), not an object [m].
     """
 
     environment: EnvironmentConfig = field(default_factory=EnvironmentConfig)
     segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
     completion: CompletionConfig = field(default_factory=CompletionConfig)
     surface_clearance: float = 0.008
+    min_height: float = 0.012
 
 
 @dataclass
@@ -115,7 +118,8 @@ def environment_model(obs: Observation, cfg: GeometricConfig = GeometricConfig()
             near_plane = np.abs(sd) < 0.05
             sd = np.where(near_plane, np.inf, sd)
             sd[near_plane] = surface_residual(p, pts[p.point_idx], pts[near_plane])
-            inside = p.contains_xy(pts[:, :2], margin=0.02)
+            # the table continues beyond its seen patch (behind the clutter, to its edge)
+            inside = p.contains_xy(pts[:, :2], margin=0.1 if p is lowest else 0.02)
         else:
             inside = _in_rectangle(p, pts, margin=0.02)
         # on the surface or inside its slab; below the lowest support (table legs, floor
@@ -203,6 +207,8 @@ def objects_from_masks(obs: Observation, env: EnvironmentModel, masks: list[np.n
             continue
         pts = env.points_world[m]
         z, idx = env.support_below(pts, cfg.surface_clearance)
+        if idx is not None and np.percentile(pts[:, 2], 95) - z < cfg.min_height:
+            continue
         evidence.append(ObjectEvidence(pts, z))
         kept.append(m)
         support_idx.append(idx)
