@@ -6,7 +6,8 @@ import hashlib
 import json
 import logging
 import os
-from concurrent.futures import ThreadPoolExecutor
+import multiprocessing as mp
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -91,7 +92,7 @@ def decompose_all(meshes: list[trimesh.Trimesh], cfg: CoacdConfig = CoacdConfig(
     """Convex parts of each (watertight) mesh, same frame as the input.
 
     Results are cached on disk under ``$REAL2SIM_CACHE/coacd`` (default ~/.cache/real2sim) by a
-    hash of the mesh and the options; uncached meshes run in parallel threads.
+    hash of the mesh and the options; uncached meshes run in parallel processes.
 
     Returns:
         One list of convex trimesh parts per input mesh.
@@ -115,9 +116,12 @@ def decompose_all(meshes: list[trimesh.Trimesh], cfg: CoacdConfig = CoacdConfig(
         args = [(np.asarray(meshes[i].vertices), np.asarray(meshes[i].faces), cfg) for i, _ in todo]
         workers = workers or min(len(todo), os.cpu_count() or 1)
         if workers > 1 and len(todo) > 1:
-            # threads, not processes: CoACD runs outside the GIL enough to overlap, and forking
-            # a process that holds OpenMP/EGL threads (torch, the renderer) can deadlock
-            with ThreadPoolExecutor(max_workers=workers) as ex:
+            # processes from a fork server: CoACD is not thread-safe (threads corrupted memory),
+            # and forking a process that holds OpenMP/EGL threads (torch, the renderer) can
+            # deadlock; the server preloads this module so each worker starts fast
+            ctx = mp.get_context("forkserver")
+            ctx.set_forkserver_preload([__name__])
+            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as ex:
                 outs = list(ex.map(_decompose_one, args))
         else:
             outs = [_decompose_one(a) for a in args]

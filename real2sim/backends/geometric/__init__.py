@@ -59,6 +59,8 @@ class GeometricConfig:
     completion: CompletionConfig = field(default_factory=CompletionConfig)
     surface_clearance: float = 0.008
     min_height: float = 0.012
+    min_thickness: float = 0.01
+    max_object_size: float = 0.45
 
 
 @dataclass
@@ -188,6 +190,42 @@ def _median_rgba(rgb: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return np.append(np.median(rgb[mask], axis=0) / 255.0, 1.0)
 
 
+def _clear_of_environment(objects: list[ReconstructedObject],
+                          parts: list[EnvironmentPart]) -> None:
+    """Remove from each object the volume environment parts occupy, so no object starts
+    interpenetrating a board or wall (MuJoCo would eject it). In place; objects that lose more
+    than 80% of their volume are dropped, the rest renumbered."""
+    from real2sim.errors import ConversionError
+    from real2sim.sim.repair import from_manifold, to_manifold
+
+    if not parts or not objects:
+        return
+    try:
+        env = to_manifold(parts[0].mesh)
+        for p in parts[1:]:
+            env = env + to_manifold(p.mesh)
+    except ConversionError:
+        return
+    keep = []
+    for o in objects:
+        try:
+            om = to_manifold(o.mesh)
+        except ConversionError:
+            keep.append(o)
+            continue
+        overlap = (om ^ env).volume()
+        if overlap < 1e-9:
+            keep.append(o)
+            continue
+        if overlap > 0.8 * om.volume():
+            continue
+        o.mesh = from_manifold(om - env)
+        keep.append(o)
+    for k, o in enumerate(keep):
+        o.name = f"object_{k:02d}"
+    objects[:] = keep
+
+
 def objects_from_masks(obs: Observation, env: EnvironmentModel, masks: list[np.ndarray],
                        cfg: GeometricConfig = GeometricConfig()) -> list[ReconstructedObject]:
     """Complete one object per 2D mask with the geometric rule (shared by the scene-first
@@ -213,16 +251,27 @@ def objects_from_masks(obs: Observation, env: EnvironmentModel, masks: list[np.n
         kept.append(m)
         support_idx.append(idx)
     meshes = complete_objects(evidence, obs.depth, obs.K, obs.T_wc, cfg.completion)
-    out = []
+    out, fixed = [], []
     resting: dict[int, list[np.ndarray]] = {}
     for m, mesh, idx in zip(kept, meshes, support_idx):
         if mesh is None or len(mesh.faces) == 0:
             continue
-        out.append(ReconstructedObject(name=f"object_{len(out):02d}", mesh=mesh,
-                                       rgba=_median_rgba(obs.rgb, m), pixel_mask=m))
+        ext = mesh.extents
+        if ext.min() < cfg.min_thickness:
+            continue
+        rgba = _median_rgba(obs.rgb, m)
+        if ext.max() > cfg.max_object_size:
+            fixed.append((mesh, rgba))
+            continue
+        out.append(ReconstructedObject(name=f"object_{len(out):02d}", mesh=mesh, rgba=rgba,
+                                       pixel_mask=m))
         if idx is not None:
             resting.setdefault(idx, []).append(np.asarray(mesh.vertices))
     env.parts[:] = build_slabs(obs, env, cfg, resting)
+    for mesh, rgba in fixed:
+        env.parts.append(EnvironmentPart(name=f"env_{len(env.parts):02d}", mesh=mesh,
+                                         kind="mesh", rgba=rgba))
+    _clear_of_environment(out, env.parts)
     return out
 
 

@@ -47,7 +47,7 @@ class EnvironmentConfig:
     """
 
     plane_threshold: float = 0.008
-    min_plane_fraction: float = 0.03
+    min_plane_fraction: float = 0.015
     min_plane_points: int = 1500
     min_extent: float = 0.12
     min_length: float = 0.3
@@ -214,6 +214,11 @@ def detect_planes(points: np.ndarray, camera_pos: np.ndarray,
                                       seed=cfg.seed + len(out), normal_filter=filt)
                 if pl is None:
                     continue
+                # the world frame is gravity-aligned, so supports are exactly horizontal: a fit
+                # tilted by board edges or object bases would make objects slide off
+                zb = points[band][pl.inliers, 2]
+                sign = 1.0 if pl.normal[2] > 0 else -1.0
+                pl = Plane(np.array([0.0, 0.0, sign]), sign * float(np.median(zb)), pl.inliers)
                 # re-evaluate its inliers on all remaining points
                 inl = np.abs(points[remaining] @ pl.normal - pl.offset) < cfg.plane_threshold
                 pl = Plane(pl.normal, pl.offset, inl)
