@@ -99,3 +99,22 @@ def test_out_must_be_xml(capture, tmp_path):
 def test_settle_missing_file(tmp_path):
     p = run("settle", tmp_path / "none.xml", check=False)
     assert p.returncode == 2 and "not found" in p.stderr
+
+
+def test_user_masks_drive_the_instances(capture, tmp_path):
+    import cv2
+    import numpy as np
+
+    from synthetic_capture import render_boxes
+
+    inst = render_boxes()[4].astype(np.uint16)
+    inst[inst == 3] = 0  # the user masked only two of the three boxes
+    cv2.imwrite(str(tmp_path / "masks.png"), inst * 7)  # arbitrary ids
+    out = tmp_path / "m" / "scene.xml"
+    p = run("scene", capture, "--out", out, "--masks", tmp_path / "masks.png")
+    assert "2 objects" in p.stdout
+    cv2.imwrite(str(tmp_path / "small.png"), inst[:50, :50])
+    p = run("scene", capture, "--out", tmp_path / "m2" / "scene.xml", "--masks",
+            tmp_path / "small.png", check=False)
+    assert p.returncode == 2 and "image's size" in p.stderr
+    assert not (tmp_path / "m2").exists()

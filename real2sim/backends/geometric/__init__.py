@@ -275,21 +275,57 @@ def objects_from_masks(obs: Observation, env: EnvironmentModel, masks: list[np.n
     return out
 
 
+def read_instance_masks(path, shape: tuple[int, int]) -> np.ndarray:
+    """Instance-label image -> (H, W) int32 labels (0 = none). Raises InputError if unusable."""
+    import cv2
+
+    from real2sim.errors import InputError
+
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED | cv2.IMREAD_ANYDEPTH)
+    if img is None:
+        raise InputError(f"Cannot read instance masks {path}: expected a single-channel PNG "
+                         "with 0 for background and 1..N for instances.")
+    if img.ndim != 2:
+        raise InputError(f"Instance masks {path} have {img.shape[2]} channels; expected one "
+                         "channel of instance ids (0 = background).")
+    if img.shape != tuple(shape):
+        raise InputError(f"Instance masks {path} are {img.shape[1]}x{img.shape[0]} but the "
+                         f"capture is {shape[1]}x{shape[0]}; give masks of the image's size.")
+    labels = img.astype(np.int32)
+    if labels.max() == 0:
+        raise InputError(f"Instance masks {path} hold no instance (all 0).")
+    # renumber to 1..M in order of first appearance of the ids
+    ids = np.unique(labels[labels > 0])
+    lut = np.zeros(labels.max() + 1, np.int32)
+    lut[ids] = np.arange(1, len(ids) + 1)
+    return lut[labels]
+
+
 @register_backend("geometric")
 class GeometricBackend:
     """Scene-first geometric reconstruction (see module docstring)."""
 
     name = "geometric"
 
-    def __init__(self, config: GeometricConfig | None = None, **overrides):
+    def __init__(self, config: GeometricConfig | None = None, masks_path=None, **overrides):
+        """Args:
+            config: settings; ``overrides`` replace top-level fields.
+            masks_path: optional instance-label PNG (0 = none, k = instance k; 8 or 16 bit, the
+                input image's size): skip mask-free segmentation and complete these instances
+                (the object-first variant with user masks, ``real2sim scene --masks``).
+        """
         self.config = replace(config or GeometricConfig(), **overrides)
+        self.masks_path = masks_path
 
     def reconstruct(self, obs: Observation, seed: int = 0, samples: int = 1) -> list[Reconstruction]:
         cfg = replace(self.config, environment=replace(self.config.environment, seed=seed))
         env = environment_model(obs, cfg)
         candidate = env.usable & ~env.env_pixels
-        labels = segment_instances(candidate, obs.depth, obs.rgb, env.points_world,
-                                   cfg.segmentation, camera=obs.T_wc[:3, 3])
+        if self.masks_path is not None:
+            labels = read_instance_masks(self.masks_path, obs.depth.shape)
+        else:
+            labels = segment_instances(candidate, obs.depth, obs.rgb, env.points_world,
+                                       cfg.segmentation, camera=obs.T_wc[:3, 3])
         masks = [labels == k for k in range(1, labels.max() + 1)]
         objects = objects_from_masks(obs, env, masks, cfg)
         if not env.parts and not objects:
