@@ -12,3 +12,4 @@ sys.path.insert(0, str(Path(__file__).parent))
 def _isolated_cache(tmp_path_factory, monkeypatch):
     """CoACD cache per test session, so tests never read a user's cache."""
     monkeypatch.setenv("REAL2SIM_CACHE", str(tmp_path_factory.getbasetemp() / "cache"))
+

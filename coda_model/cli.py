@@ -1,0 +1,185 @@
+"""Command line of coda_model: ``train`` (wired into ``real2sim train``) and ``sample``.
+
+    python -m coda_model train --stage vae-occ --config cpu --data data/synth --out runs/cpu
+    python -m coda_model sample --run runs/cpu --input data/synth/scene_0000/view_00 --samples 8
+
+``add_arguments(parser)`` / ``run(args) -> int`` are the ``train`` subcommand;
+``add_sample_arguments`` / ``run_sample`` the ``sample`` subcommand.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import time
+from pathlib import Path
+
+from coda_model.configs import STAGES, available_configs
+from coda_model.errors import CodaError, DataError
+
+log = logging.getLogger(__name__)
+
+
+def _device(name: str) -> str:
+    import torch
+    if name == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    return name
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Flags of ``train``."""
+    parser.add_argument("--stage", required=True, choices=STAGES,
+                        help="what to train: the three autoencoders first, then the flows")
+    parser.add_argument("--config", default="cpu", choices=available_configs())
+    parser.add_argument("--data", required=True, type=Path,
+                        help="dataset directory (view folders written by `real2sim synth`)")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="run folder (default runs/coda-CONFIG); the stage goes to OUT/STAGE")
+    parser.add_argument("--steps", type=int, default=None, help="total steps (default: config)")
+    parser.add_argument("--batch-size", type=int, default=None)
+    parser.add_argument("--device", default="auto", help="auto | cpu | cuda | cuda:N")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--no-resume", action="store_true",
+                        help="start from scratch even if OUT/STAGE holds a checkpoint")
+    parser.add_argument("--lora", action="store_true",
+                        help="train LoRA adapters (rank/alpha of the config) on a frozen base")
+    parser.add_argument("--base", type=Path, default=None,
+                        help="checkpoint folder of the same stage to put LoRA on")
+    parser.add_argument("--vae-run", type=Path, default=None,
+                        help="run folder holding the trained autoencoders (default: --out), "
+                             "e.g. to train an ablation's flows on the full model's VAEs")
+    parser.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    parser.add_argument("--cache-workers", type=int, default=1,
+                        help="processes that build the target cache (first run on a dataset)")
+
+
+def run(args: argparse.Namespace) -> int:
+    """``train``: cache targets once, train one stage, write OUT/STAGE. Returns 0."""
+    import os
+
+    import torch
+    from tqdm import tqdm
+
+    from coda_model.configs import get_config
+    from coda_model.data import SceneCache
+    from coda_model.train import Trainer
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    cfg = get_config(args.config)
+    out = args.out or Path("runs") / f"coda-{cfg.name}"
+    device = _device(args.device)
+    if device.startswith("cuda") and "LOCAL_RANK" in os.environ:
+        device = f"cuda:{int(os.environ['LOCAL_RANK'])}"
+    rank0 = int(os.environ.get("RANK", "0")) == 0
+    cache = SceneCache(args.data, cfg, progress=tqdm if rank0 else None)
+    if rank0:
+        cache.build(args.cache_workers)
+    if int(os.environ.get("WORLD_SIZE", "1")) > 1:
+        import torch.distributed as dist
+        from coda_model.train import setup_distributed
+        setup_distributed(device)
+        dist.barrier()  # others wait for rank 0's cache
+    examples = cache.load_all()
+    bar = tqdm(total=None, disable=not rank0, desc=f"train {args.stage}", unit="step")
+    t0: list = []
+
+    def progress(step, total, metrics):
+        now = time.perf_counter()
+        if bar.total is None:
+            bar.reset(total=total)
+            bar.update(step - 1)
+            t0[:] = [now, step]
+        bar.update(1)
+        done, dt = step - t0[1], now - t0[0]
+        rate = done * trainer.tc.batch_size * trainer.dist.world / dt if dt > 0 else 0.0
+        post = {"loss": f"{metrics['loss']:.4f}", "samples/s": f"{rate:.1f}"}
+        if metrics.get("val") is not None:
+            post["val"] = f"{metrics['val']:.4f}"
+        bar.set_postfix(post)
+
+    trainer = Trainer(args.stage, cfg, examples, out, steps=args.steps,
+                      batch_size=args.batch_size, device=device, seed=args.seed,
+                      resume=not args.no_resume, lora=args.lora, base=args.base,
+                      vae_dir=args.vae_run, progress=progress)
+    result = trainer.fit()
+    bar.close()
+    if rank0:
+        log.info("trained %s to step %d: loss %.4f, %.1f samples/s, checkpoint %s", args.stage,
+                 result.step, result.loss, result.samples_per_s, out / args.stage)
+        print(json.dumps({"stage": args.stage, "step": result.step, "loss": result.loss,
+                          "val_loss": result.val_loss, "samples_per_s": result.samples_per_s,
+                          "checkpoint": str(out / args.stage)}))
+    return 0
+
+
+def add_sample_arguments(parser: argparse.ArgumentParser) -> None:
+    """Flags of ``sample``."""
+    parser.add_argument("--run", required=True, type=Path, help="run folder with the flows")
+    parser.add_argument("--vae-run", type=Path, default=None,
+                        help="run folder of the autoencoders (default: --run)")
+    parser.add_argument("--input", required=True, type=Path, help="RGB-D view folder")
+    parser.add_argument("--out", type=Path, default=Path("out/coda"))
+    parser.add_argument("--samples", type=int, default=1)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--steps", type=int, default=None)
+    parser.add_argument("--solver", choices=("euler", "heun"), default=None)
+    parser.add_argument("--device", default="auto")
+    parser.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+
+
+def _load_observation(path: Path):
+    try:
+        from real2sim.io import load_observation
+    except ImportError:
+        load_observation = None
+    if load_observation is not None:
+        return load_observation(path)
+    try:
+        from real2sim.synth.ground_truth import load_ground_truth
+    except ImportError as e:
+        raise DataError(f"Cannot read {path}: neither real2sim.io nor real2sim.synth is "
+                        f"available in this installation.") from e
+    return load_ground_truth(path).observation
+
+
+def run_sample(args: argparse.Namespace) -> int:
+    """``sample``: K completions of one view, written as OBJ files per sample."""
+    import torch
+
+    from coda_model.pipeline import CodaPipeline
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    pipe = CodaPipeline.from_run(args.run, device=_device(args.device), steps=args.steps,
+                                 solver=args.solver, vae_dir=args.vae_run)
+    obs = _load_observation(args.input)
+    t = time.perf_counter()
+    samples = pipe.run(obs, samples=args.samples, seed=args.seed)
+    dt = time.perf_counter() - t
+    for s in samples:
+        d = args.out / f"sample_{s.seed:03d}"
+        d.mkdir(parents=True, exist_ok=True)
+        s.mesh.export(d / "scene.obj")
+        for i, m in enumerate(s.environment):
+            m.export(d / f"env_{i:02d}.obj")
+        for i, m in enumerate(s.objects):
+            m.export(d / f"object_{i:02d}.obj")
+    print(json.dumps({"samples": len(samples), "seconds": dt, "timings": samples[0].timings,
+                      "objects": [len(s.objects) for s in samples], "out": str(args.out)}))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m coda_model")
+    sub = parser.add_subparsers(dest="command", required=True)
+    add_arguments(sub.add_parser("train", help="train one stage"))
+    add_sample_arguments(sub.add_parser("sample", help="complete and decompose one view"))
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        return run(args) if args.command == "train" else run_sample(args)
+    except CodaError as e:
+        parser.exit(2, f"error: {e}\n")

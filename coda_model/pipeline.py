@@ -1,0 +1,259 @@
+"""The CODA pipeline: complete the scene once, decompose it afterwards.
+
+``CodaPipeline.run(obs, samples, seed)`` reads like the paper: sample the coarse occupancy
+(stage 1), the shape latent at its sites (stage 2), the identity latent conditioned on the shape
+(stage 3), decode the shape to a mesh and split it by nearest identity code. K samples run as
+one batch from seeds seed, seed + 1, ...; sample k depends only on its own seed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+import trimesh
+
+from coda_model.checkpoint import read_meta
+from coda_model.configs import CodaConfig, config_from_dict
+from coda_model.decode import assemble_field, extract_mesh, split_by_identity, vertex_codes
+from coda_model.encoders.condition import ObservationBatch
+from coda_model.errors import CheckpointError
+from coda_model.flows.path import FlowPath, grounded_init, seeded_noise
+from coda_model.flows.solver import ODESolver
+from coda_model.models import load_model
+from coda_model.observe import (ObservationArrays, partial_geometry, prepare_observation,
+                                resize_labels)
+from coda_model.representation import coarse_any, make_codebook, observed_occupancy
+from coda_model.tasks import pad_sites
+
+STAGE_SEED = {"occ": 0, "shape": 1, "id": 2}
+
+
+def stage_seed(seed: int, stage: str) -> int:
+    """Seed of a stage's noise for one sample (independent streams per stage)."""
+    return int(seed) * 3 + STAGE_SEED[stage]
+
+
+@dataclass
+class CodaSample:
+    """One completed, decomposed scene.
+
+    Attributes:
+        seed: the sample's seed.
+        omega: (R_c, R_c, R_c) bool coarse occupancy.
+        coords: (N, 3) int64 active sites; z: (N, C_z) shape latent; a: (N, C_a) identity latent
+            (normalised latent space).
+        mesh: the scene mesh, metres, world frame.
+        face_codes: (F,) identity code per triangle (0 = environment).
+        environment: environment meshes; objects: object meshes (world frame).
+        timings: seconds per step of this batch (shared by the samples of a batch).
+    """
+
+    seed: int
+    omega: np.ndarray
+    coords: np.ndarray
+    z: np.ndarray
+    a: np.ndarray
+    mesh: trimesh.Trimesh
+    face_codes: np.ndarray
+    environment: list[trimesh.Trimesh]
+    objects: list[trimesh.Trimesh]
+    timings: dict = field(default_factory=dict)
+
+
+class CodaPipeline:
+    """Six frozen networks and the sampler.
+
+    Args:
+        cfg: the model config.
+        models: {"vae-occ", "vae-shape", "vae-id", "occ", "shape", "id"} -> module (eval mode).
+        steps: ODE steps per stage (default: each flow config's ``steps``).
+        solver: "euler" or "heun" (default: each flow config's ``solver``).
+    """
+
+    STAGES = ("vae-occ", "vae-shape", "vae-id", "occ", "shape", "id")
+
+    def __init__(self, cfg: CodaConfig, models: dict, device: str = "cpu",
+                 steps: int | None = None, solver: str | None = None):
+        missing = [s for s in self.STAGES if s not in models]
+        if missing:
+            raise CheckpointError(f"CodaPipeline needs all six models; missing {missing}.")
+        self.cfg, self.models, self.device = cfg, models, device
+        self.steps, self.solver = steps, solver
+        self.path = FlowPath()
+        self.codebook = make_codebook(cfg.codebook.size, cfg.codebook.dim)
+
+    @classmethod
+    def from_run(cls, run_dir: Path, device: str = "cpu", weights: str = "ema",
+                 vae_dir: Path | None = None, **kw) -> "CodaPipeline":
+        """Load ``run_dir/<stage>/`` for all six stages (the layout ``train`` writes); the
+        autoencoders from ``vae_dir`` if given (an ablation run sharing the full model's)."""
+        cfg = config_from_dict(read_meta(Path(run_dir) / "occ", "occ")["config"])
+        models = {s: load_model(Path(vae_dir if (vae_dir and s.startswith("vae")) else run_dir)
+                                / s, s, cfg, weights=weights, device=device)
+                  for s in cls.STAGES}
+        return cls(cfg, models, device, **kw)
+
+    # -- the method ---------------------------------------------------------------------------
+    @torch.no_grad()
+    def run(self, obs, samples: int = 1, seed: int = 0,
+            instance_mask: np.ndarray | None = None) -> list[CodaSample]:
+        """Complete and decompose the scene of ``obs`` (a real2sim Observation).
+
+        Args:
+            samples: K completions, seeds seed .. seed + K - 1, sampled as one batch.
+            instance_mask: optional (H, W) bool mask of one object (object-first variant).
+        """
+        seeds = [seed + k for k in range(samples)]
+        timings: dict[str, float] = {}
+        clock = time.perf_counter()
+
+        def tick(name):
+            nonlocal clock
+            now = time.perf_counter()
+            timings[name] = now - clock
+            clock = now
+
+        arrays = prepare_observation(obs, self.cfg)
+        if instance_mask is not None:  # object-first: ground stage 1 in the object's pixels only
+            arrays = self.masked_arrays(arrays, instance_mask)
+        batch = self.observation_batch(arrays, instance_mask).to(self.device)  # one copy
+        tick("prepare")
+        omega = self.sample_occupancy(batch, arrays, seeds)  # stage 1: (K, R, R, R) bool
+        tick("occupancy")
+        sites = self.active_sites(omega)  # fixed coordinates of Z and A
+        z = self.sample_shape(batch, sites, obs, seeds, arrays)  # stage 2: (K, N, C_z)
+        tick("shape")
+        a = self.sample_identity(batch, sites, z, seeds)  # stage 3: (K, N, C_a)
+        tick("identity")
+        out = []
+        for k, s in enumerate(seeds):
+            n = int(sites["mask"][k].sum())
+            coords = sites["coords"][k, :n].cpu().numpy()
+            mesh = self.decode_shape(coords, z[k, :n], obs.workspace)
+            split = self.decompose(mesh, coords, a[k, :n], obs.workspace)
+            out.append(CodaSample(s, omega[k].cpu().numpy(), coords, z[k, :n].cpu().numpy(),
+                                  a[k, :n].cpu().numpy(), mesh, split.face_codes,
+                                  split.environment, split.objects, timings))
+        tick("decode")
+        return out
+
+    # -- stages -------------------------------------------------------------------------------
+    def observation_batch(self, arrays: ObservationArrays, instance_mask=None) -> ObservationBatch:
+        rgb = torch.from_numpy(arrays.rgb).permute(2, 0, 1)[None].float() / 255
+        pts = torch.from_numpy(arrays.points).permute(2, 0, 1)[None].float()
+        val = torch.from_numpy(arrays.valid)[None, None].float()
+        mask = None
+        if instance_mask is not None:
+            m = resize_labels(np.asarray(instance_mask, np.int32), self.cfg.condition.image_size)
+            mask = torch.from_numpy(m > 0)[None, None].float()
+        return ObservationBatch(rgb, pts, val, mask)
+
+    def masked_arrays(self, arrays: ObservationArrays, instance_mask) -> ObservationArrays:
+        """Observed occupancy restricted to the mask's pixels (as the object-first training)."""
+        m = resize_labels(np.asarray(instance_mask, np.int32), self.cfg.condition.image_size) > 0
+        occ = observed_occupancy(arrays.points[m & arrays.valid], self.cfg.grid.coarse)
+        return dataclasses.replace(arrays, omega_obs=occ)
+
+    def _integrate(self, velocity, x_init, stage: str) -> torch.Tensor:
+        fc = self.cfg.flow(stage)
+        cuda = str(self.device).startswith("cuda")
+
+        def v(x, t):  # bf16 autocast on CUDA; the ODE state stays float32
+            with torch.autocast("cuda", dtype=torch.bfloat16, enabled=cuda):
+                return velocity(x, t).float()
+
+        solver = ODESolver(v, self.path)
+        return solver.sample(x_init, self.steps or fc.steps, self.solver or fc.solver,
+                             fc.time_shift)
+
+    def sample_occupancy(self, batch: ObservationBatch, arrays: ObservationArrays,
+                         seeds: list[int]) -> torch.Tensor:
+        """Stage 1: x_init from the observed coarse occupancy, integrate, decode to Omega.
+
+        ``batch`` holds the observation once (shared by the samples) or once per seed."""
+        flow, vae = self.models["occ"], self.models["vae-occ"]
+        r, c = self.cfg.latent_resolution, self.cfg.occ_vae.latent_channels
+        eps = seeded_noise((c, r, r, r), [stage_seed(s, "occ") for s in seeds], self.device)
+        x0 = eps
+        if self.cfg.occ_flow.observed_init:
+            ob = torch.from_numpy(arrays.omega_obs)[None, None].float().to(self.device)
+            x_obs = vae.encode(ob)  # (1, C, r, r, r)
+            m = torch.from_numpy(coarse_any(arrays.omega_obs, self.cfg.grid.coarse // r))
+            x0 = grounded_init(x_obs, m[None, None].to(self.device), eps)
+        ctx = flow.prepare(None, cond=self._encode(flow, batch, len(seeds)))
+        x1 = self._integrate(lambda x, t: flow(x, t, ctx), x0, "occ")
+        return vae.decode(x1)  # (K, R, R, R) bool
+
+    def active_sites(self, omega: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Padded coords (K, N, 3) int64 and mask (K, N) of Omega's active cells."""
+        items = [{"coords": torch.nonzero(o).long().cpu()} for o in omega]
+        s = pad_sites(items)
+        return {k: v.to(self.device) for k, v in s.items()}
+
+    def sample_shape(self, batch, sites, obs, seeds,
+                     arrays: ObservationArrays | None = None) -> torch.Tensor:
+        """Stage 2: Z at the fixed sites, x_init from the depth map's partial TSDF."""
+        flow, vae = self.models["shape"], self.models["vae-shape"]
+        cz = self.cfg.shape_vae.latent_channels
+        x0 = self._sparse_noise(sites, cz, seeds, "shape")
+        if self.cfg.shape_flow.observed_init:
+            x_obs = torch.zeros_like(x0)
+            m_obs = torch.zeros(x0.shape[:2], dtype=torch.bool, device=self.device)
+            for k in range(len(seeds)):
+                n = int(sites["mask"][k].sum())
+                if n == 0:
+                    continue
+                tsdf, observed = partial_geometry(
+                    obs, sites["coords"][k, :n].cpu().numpy(), self.cfg,
+                    None if arrays is None else arrays.omega_obs)
+                x_obs[k, :n] = vae.encode(torch.from_numpy(tsdf).to(self.device))
+                m_obs[k, :n] = torch.from_numpy(observed).to(self.device)
+            x0 = grounded_init(x_obs, m_obs, x0) * sites["mask"][..., None]
+        ctx = flow.prepare(None, sites["coords"], sites["mask"],
+                           cond=self._encode(flow, batch, len(seeds)))
+        return self._integrate(lambda x, t: flow(x, t, ctx), x0, "shape")
+
+    def sample_identity(self, batch, sites, z, seeds) -> torch.Tensor:
+        """Stage 3: A from pure noise, conditioned on Z (concatenated at every step)."""
+        flow = self.models["id"]
+        x0 = self._sparse_noise(sites, self.cfg.id_vae.latent_channels, seeds, "id")
+        ctx = flow.prepare(None, sites["coords"], sites["mask"],
+                           cond=self._encode(flow, batch, len(seeds)))
+        return self._integrate(lambda x, t: flow(x, t, ctx, z), x0, "id")
+
+    @staticmethod
+    def _encode(flow, batch: ObservationBatch, k: int):
+        """The flow's encoding of the observation(s), each repeated for its k samples.
+
+        ``batch`` holds one observation (the K samples share it) or already K copies."""
+        cond = flow.cond(batch)
+        return cond.repeat(k) if batch.rgb.shape[0] == 1 and k > 1 else cond
+
+    def _sparse_noise(self, sites, channels, seeds, stage) -> torch.Tensor:
+        """(K, N, C) noise; sample k's first n_k rows come from its own seed."""
+        k, n = sites["mask"].shape
+        out = torch.zeros(k, n, channels, device=self.device)
+        for i, s in enumerate(seeds):
+            nk = int(sites["mask"][i].sum())
+            if nk:
+                out[i, :nk] = seeded_noise((nk, channels), [stage_seed(s, stage)], self.device)[0]
+        return out
+
+    # -- decoding -----------------------------------------------------------------------------
+    def decode_shape(self, coords: np.ndarray, z: torch.Tensor, workspace) -> trimesh.Trimesh:
+        """Shape latents -> TSDF blocks -> fine field -> marching cubes (world frame)."""
+        blocks = self.models["vae-shape"].decode(z)[:, 0].cpu().numpy()  # (N, b, b, b)
+        field = assemble_field(coords, blocks, self.cfg.grid.coarse)
+        return extract_mesh(field, workspace)
+
+    def decompose(self, mesh, coords, a: torch.Tensor, workspace):
+        """Identity latents -> per-vertex codes -> nearest code per triangle -> split."""
+        codes = self.models["vae-id"].decode(a).cpu().numpy()  # (N, 6, b, b, b)
+        vc = vertex_codes(workspace.normalize(mesh.vertices), coords, codes,
+                          self.cfg.grid.coarse, self.cfg.grid.fine, self.codebook[0])
+        return split_by_identity(mesh, vc, self.codebook)
