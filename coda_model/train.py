@@ -127,7 +127,6 @@ class Trainer:
         if stage in ("occ", "shape", "id") and vaes is None:
             vaes = load_frozen_vaes(vae_dir or run_dir, cfg, stage, device)
         self.task = TASKS[stage](cfg, examples, vaes)
-        torch.set_flush_denormal(True)  # denormal Adam moments are ~100x slower on CPUs
         torch.manual_seed(seed)
         self.model = build_model(stage, cfg).to(device)
         self.lora = None
@@ -228,6 +227,17 @@ class Trainer:
         return sum(losses) / len(losses)
 
     def fit(self) -> TrainResult:
+        # Denormal Adam moments are ~100x slower on CPUs, so flush them while training. The
+        # flag is process-wide (the CPU's FTZ/DAZ bits): restore it after, because scipy's
+        # KD-tree build recurses without end on denormal coordinate gaps (seen as a segfault
+        # in the evaluation harness run in the same process).
+        torch.set_flush_denormal(True)
+        try:
+            return self._fit()
+        finally:
+            torch.set_flush_denormal(False)
+
+    def _fit(self) -> TrainResult:
         tc = self.tc
         history, val = [], None
         t0, s0 = time.perf_counter(), self.step

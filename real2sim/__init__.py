@@ -13,6 +13,8 @@ import os as _os
 # Headless rendering: MuJoCo picks its GL backend when first imported, so choose EGL before any
 # submodule imports mujoco (a user's own MUJOCO_GL wins).
 _os.environ.setdefault("MUJOCO_GL", "egl")
+# torch on a shared CPU: spinning OpenMP threads were measured up to 8x slower (coda_model/README)
+_os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 from real2sim.errors import Real2SimError, InputError
 

@@ -9,4 +9,5 @@ from real2sim.backends.base import (  # noqa: F401
     get_backend,
     register_backend,
 )
-from real2sim.backends import geometric  # noqa: F401,E402
+from real2sim.backends import coda, geometric  # noqa: F401,E402
+from real2sim.backends import object_first, oracle, visible_only  # noqa: F401,E402
