@@ -9,8 +9,9 @@ The completion rule (explicit, tested):
       (3) the camera did not see through v: v's pixel has no valid depth farther than v
           (free-space carving along camera rays; pixels outside the image or without depth
           carve nothing); and
-      (4) among all objects, v is nearest to this object's visible points (Voronoi split of
-          contested hidden space).
+      (4) among all objects, v is nearest to this object's visible points, by more than a gap
+          (Voronoi split of contested hidden space, with a margin so that neighbours' convex
+          decompositions do not start interpenetrating).
 
 The largest 6-connected part of the voxels, with its internal holes filled, is meshed by
 marching cubes (watertight); vertices are clamped to the support so objects rest on it.
@@ -36,12 +37,14 @@ class CompletionConfig:
         carve_margin: a voxel is seen-through when the observed depth lies this much beyond it [m].
         smooth_sigma: Gaussian smoothing of the occupancy before marching cubes [voxels].
         max_voxels: per-object guard; coarser voxels are used above it.
+        gap: contested hidden space within this margin of the Voronoi boundary stays empty [m].
     """
 
     voxel: float = 0.005
     carve_margin: float = 0.006
     smooth_sigma: float = 0.6
     max_voxels: int = 1_500_000
+    gap: float = 0.006
 
 
 @dataclass(frozen=True)
@@ -122,18 +125,19 @@ def complete_objects(evidence: list[ObjectEvidence], depth: np.ndarray, K: np.nd
     Returns:
         One watertight world-frame mesh per object, or None where nothing remained.
     """
-    all_pts = np.concatenate([e.points for e in evidence]) if evidence else np.zeros((0, 3))
-    labels = np.concatenate([np.full(len(e.points), i) for i, e in enumerate(evidence)]) \
-        if evidence else np.zeros(0, int)
-    tree = cKDTree(all_pts) if len(all_pts) else None
+    own_trees = [cKDTree(e.points) for e in evidence]
     meshes = []
     for i, ev in enumerate(evidence):
         occ, origin, vox = candidate_voxels(ev, depth, K, T_wc, cfg)
         gi, gj, gk = np.nonzero(occ)
         if len(gi) and len(evidence) > 1:
             centres = origin + vox * np.stack([gi, gj, gk], axis=-1)
-            _, nn = tree.query(centres, k=1)
-            lose = labels[nn] != i  # (4) Voronoi split of contested space
+            d_own, _ = own_trees[i].query(centres, k=1)
+            others = np.concatenate([e.points for j, e in enumerate(evidence) if j != i])
+            d_other, _ = cKDTree(others).query(centres, k=1, distance_upper_bound=d_own.max() + 1)
+            # (4) Voronoi split of contested space, leaving a gap between neighbours so that
+            # their convex decompositions (which bulge) do not start interpenetrating
+            lose = d_own + cfg.gap > d_other
             occ[gi[lose], gj[lose], gk[lose]] = False
         meshes.append(mesh_occupancy(occ, origin, vox, cfg.smooth_sigma, ev.support_z))
     return meshes
