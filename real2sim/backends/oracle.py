@@ -1,0 +1,73 @@
+"""The ``oracle`` backend: ground-truth meshes through the same pipeline (harness sanity check).
+
+It returns the reference objects' meshes (world frame) and the reference environment as a
+:class:`~real2sim.backends.base.Reconstruction`, so conversion, association, F-scores and
+retention run exactly as for a real backend. Expected on synthetic data: F near 1 and retention
+near 1; anything less is a bug in the harness or the conversion.
+
+Ground truth comes from ``obs.extras["ground_truth"]``: a
+:class:`real2sim.eval.dataset.ReferenceScene` (the evaluation harness fills it in) or a synthetic
+``real2sim.synth.ground_truth.GroundTruth``. Where the reference has no environment (BOP
+datasets), the geometric backend's depth-derived support slabs are used, as the paper shares
+depth-derived supports between methods.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from real2sim.backends.base import (EnvironmentPart, ReconstructedObject, Reconstruction,
+                                    register_backend)
+from real2sim.errors import InputError
+from real2sim.observation import Observation
+
+
+def reference_from_extras(obs: Observation, backend: str):
+    """The :class:`~real2sim.eval.dataset.ReferenceScene` in ``obs.extras`` or InputError."""
+    gt = obs.extras.get("ground_truth") if isinstance(obs.extras, dict) else None
+    if gt is None:
+        raise InputError(
+            f"Backend {backend!r} needs ground truth in obs.extras['ground_truth'] and "
+            f"{obs.source or 'this observation'} has none. Run it through the evaluation "
+            "harness (`real2sim eval --data DIR --backend " + backend + "`) on synthetic views "
+            "or a BOP dataset, or use a backend that needs no ground truth (e.g. geometric).")
+    from real2sim.eval.dataset import ReferenceScene, reference_from_ground_truth
+
+    return gt if isinstance(gt, ReferenceScene) else reference_from_ground_truth(gt)
+
+
+def median_rgba(rgb: np.ndarray, mask: np.ndarray | None) -> np.ndarray:
+    """(4,) colour in [0, 1]: median of ``rgb`` (H, W, 3) uint8 over ``mask``, grey if empty."""
+    if mask is None or not np.any(mask):
+        return np.array([0.6, 0.6, 0.6, 1.0])
+    return np.append(np.median(rgb[mask], axis=0) / 255.0, 1.0)
+
+
+@register_backend("oracle")
+class OracleBackend:
+    """Ground-truth meshes as a Reconstruction (see module docstring).
+
+    Every reference object becomes ``object_NN`` (reference order, fully occluded ones included:
+    objects resting on them need them in the simulation). Deterministic; ``samples`` copies.
+    """
+
+    name = "oracle"
+    needs_ground_truth = True
+
+    def reconstruct(self, obs: Observation, seed: int = 0,
+                    samples: int = 1) -> list[Reconstruction]:
+        ref = reference_from_extras(obs, self.name)
+        objects = [ReconstructedObject(name=f"object_{i:02d}", mesh=o.mesh.copy(),
+                                       rgba=median_rgba(obs.rgb, o.visible_mask),
+                                       pixel_mask=np.asarray(o.visible_mask, bool))
+                   for i, o in enumerate(ref.objects)]
+        if ref.environment:
+            env = [EnvironmentPart(name=f"env_{j:02d}", mesh=m.copy(), kind="mesh")
+                   for j, m in enumerate(ref.environment)]
+        else:
+            from real2sim.backends.geometric import environment_model
+
+            env = environment_model(obs).parts
+        info = {"reference_objects": [o.name for o in ref.objects]}
+        return [Reconstruction(environment=env, objects=objects, backend=self.name,
+                               seed=seed + k, info=info) for k in range(samples)]

@@ -1,0 +1,13 @@
+"""Evaluation harness: the paper's metrics and tables for every backend.
+
+    dataset / bop / specs -> EvalView (observation + reference scene)
+    harness               -> backend.reconstruct, timed; per-view JSON, resumable
+    metrics               -> association (raster + Hungarian), F-scores, retention, diversity
+    aggregate / tables    -> Table I and Table III rows, markdown
+
+Entry point: ``real2sim eval`` (:mod:`real2sim.eval.cli`), or ``python -m real2sim.eval``.
+"""
+
+from real2sim.eval.association import Match, hungarian_match, iou_matrix  # noqa: F401
+from real2sim.eval.fscore import FScore, SamplingConfig, point_fscore, surface_fscore  # noqa: F401
+from real2sim.eval.groups import occlusion_group  # noqa: F401

@@ -1,0 +1,156 @@
+"""``real2sim eval``: the paper's metrics and tables for one or more backends on one dataset.
+
+Examples::
+
+    real2sim eval --data fixed-small --backend oracle visible-only geometric object-first
+    real2sim eval --data real2sim/eval/specs/fixed_small.json --backend geometric --out results/
+    real2sim eval --data /datasets/hb --backend geometric --bop-split test --limit 40
+    real2sim eval --data fixed-small --backend coda --samples 8      # adds Table III
+
+``--data`` is a benchmark spec (a shipped name or a .json path: its views are generated once
+into ``<out>/data/<name>``), a folder of synthetic views, or a BOP dataset. The markdown table is
+printed and written to ``<out>/table.md``; per-view, per-object and aggregate JSON go to
+``<out>/<backend>/`` (see :mod:`real2sim.eval.harness`). A stopped run resumes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # before anything imports mujoco (headless rendering)
+
+from pathlib import Path  # noqa: E402
+
+from real2sim.errors import InputError  # noqa: E402
+
+log = logging.getLogger(__name__)
+
+BASELINES = ("oracle", "visible-only", "geometric", "object-first")
+
+
+def register_eval_backends() -> None:
+    """Import the evaluation baselines so they are registered (until real2sim.backends does)."""
+    import real2sim.backends  # noqa: F401
+    import real2sim.backends.object_first  # noqa: F401
+    import real2sim.backends.oracle  # noqa: F401
+    import real2sim.backends.visible_only  # noqa: F401
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Flags of ``real2sim eval``."""
+    parser.add_argument("--data", required=True,
+                        help="benchmark spec (fixed-small, fixed-large or a .json path), a folder "
+                             "of synthetic views, or a BOP dataset folder")
+    parser.add_argument("--backend", nargs="+", required=True, metavar="NAME",
+                        help="one or more backends (space or comma separated); 'baselines' = "
+                             + ", ".join(BASELINES))
+    parser.add_argument("--samples", type=int, default=1, metavar="K",
+                        help="reconstructions per view; K >= 2 adds best/visible F@10 and "
+                             "D_vis/D_hid by occlusion group (the paper uses 8)")
+    parser.add_argument("--out", default="results", help="results folder (default: results/)")
+    parser.add_argument("--seed", type=int, default=0, help="base seed (backends and sampling)")
+    parser.add_argument("--limit", type=int, default=None, metavar="N",
+                        help="evaluate only the first N views (sorted by view id)")
+    parser.add_argument("--no-resume", action="store_true",
+                        help="recompute every view even if its result exists")
+    parser.add_argument("--no-retention", action="store_true",
+                        help="skip the 2 s gravity simulation (pose retention)")
+    parser.add_argument("--density", type=float, default=None,
+                        help="surface sampling density for F-scores [points/m^2] (default 1e6)")
+    parser.add_argument("--cache", default=None,
+                        help="where a spec's views are generated (default <out>/data/<spec>)")
+    parser.add_argument("--bop-split", default=None, help="BOP split folder, e.g. test")
+    parser.add_argument("--bop-models", default="models", help="BOP models folder name")
+    parser.add_argument("--bop-frame-step", type=int, default=1,
+                        help="keep every n-th annotated BOP frame")
+
+
+def _backends(values: list[str]) -> list[str]:
+    names = []
+    for v in values:
+        for n in v.split(","):
+            n = n.strip()
+            if n == "baselines":
+                names.extend(BASELINES)
+            elif n:
+                names.append(n)
+    from real2sim.backends.base import available_backends
+
+    avail = available_backends()
+    bad = [n for n in names if n not in avail]
+    if bad:
+        raise InputError(f"Unknown backend(s) {bad}. Available backends: {avail}.")
+    return list(dict.fromkeys(names))
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``real2sim eval``; returns the exit code (0)."""
+    from dataclasses import replace
+
+    from tqdm import tqdm
+
+    from real2sim.eval.dataset import list_views
+    from real2sim.eval.fscore import SamplingConfig
+    from real2sim.eval.harness import HarnessConfig, evaluate_backend, write_backend_summary, \
+        write_json_atomic, write_text_atomic
+    from real2sim.eval.metrics import EvalConfig
+    from real2sim.eval.specs import load_spec, materialize, resolve_spec
+    from real2sim.eval.tables import full_report
+
+    register_eval_backends()
+    names = _backends(args.backend)
+    if args.samples < 1:
+        raise InputError(f"--samples {args.samples}: expected K >= 1.")
+    out = Path(args.out)
+    spec_path = resolve_spec(args.data)
+    if spec_path is not None:
+        spec = load_spec(spec_path)
+        cache = Path(args.cache) if args.cache else out / "data" / spec.name
+        bar = tqdm(total=sum(s.n for s in spec.sets), desc=f"generate {spec.name}", unit="scene")
+        materialize(spec, cache, progress=lambda *a: bar.update(1))
+        bar.close()
+        data_root, label = cache, spec.name
+    else:
+        data_root, label = Path(args.data), Path(args.data).name
+    bop_kw = {"split": args.bop_split, "models": args.bop_models,
+              "frame_step": args.bop_frame_step}
+    from real2sim.eval.dataset import is_bop_dataset
+
+    views = list_views(data_root, **(bop_kw if is_bop_dataset(data_root) else {}))
+    if args.limit:
+        views = views[: args.limit]
+    ecfg = EvalConfig(retention=not args.no_retention, seed=args.seed)
+    if args.density:
+        ecfg = replace(ecfg, sampling=SamplingConfig(density=args.density))
+    hcfg = HarnessConfig(samples=args.samples, seed=args.seed, resume=not args.no_resume,
+                         eval=ecfg)
+    aggs = []
+    for name in names:
+        bar = tqdm(total=len(views), desc=name, unit="view")
+        res = evaluate_backend(name, views, out, hcfg,
+                               progress=lambda b, v: (bar.set_postfix_str(v[-28:]), bar.update(1)))
+        bar.close()
+        aggs.append(write_backend_summary(name, res, out, hcfg))
+    report = full_report(aggs, f"{label} ({len(views)} views)")
+    write_text_atomic(out / "table.md", report)
+    write_json_atomic(out / "summary.json", {"data": str(args.data), "views": len(views),
+                                             "samples": args.samples, "seed": args.seed,
+                                             "aggregates": [a.to_dict() for a in aggs]})
+    print(report)  # the CLI's output (library code logs instead)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Standalone entry point (``python -m real2sim.eval``) until ``real2sim eval`` is wired."""
+    from real2sim.errors import Real2SimError
+
+    parser = argparse.ArgumentParser(prog="real2sim eval", description=__doc__.split("\n")[0])
+    add_arguments(parser)
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        return run(args)
+    except Real2SimError as e:
+        parser.exit(2, f"error: {e}\n")
