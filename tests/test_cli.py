@@ -118,3 +118,15 @@ def test_user_masks_drive_the_instances(capture, tmp_path):
             tmp_path / "small.png", check=False)
     assert p.returncode == 2 and "image's size" in p.stderr
     assert not (tmp_path / "m2").exists()
+
+
+def test_robot_composed_scene_loads_with_actuators(capture, tmp_path):
+    import mujoco
+
+    out = tmp_path / "r" / "scene.xml"
+    run("scene", capture, "--out", out, "--robot", "panda")
+    man = json.loads((tmp_path / "r" / "scene.json").read_text())
+    assert "scene_panda.xml" in man["files"]
+    m = mujoco.MjModel.from_xml_path(str(tmp_path / "r" / "scene_panda.xml"))
+    assert m.nu >= 8  # 7 arm joints + gripper, position actuators
+    assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "object_00") >= 0
