@@ -1,0 +1,148 @@
+"""Inverse kinematics of the tool frame: damped least squares with joint limits, several seeds.
+
+``build_ik`` makes an inspectable ``IKProblem`` (target pose, seeds, tolerances); ``solve_ik``
+solves it. The error is the 6-vector [p_target - p; log(R_target R^T)] in the world frame
+(metres, radians); each step solves (J J^T + lambda^2 I) dx = e, takes dq = J^T dx, clips the
+step and clamps to the joint limits.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from planners.errors import PlanningError
+from planners.robot import Robot
+
+
+@dataclass(frozen=True)
+class IKConfig:
+    """Solver settings.
+
+    Attributes:
+        damping: lambda of the damped least squares [-].
+        max_iters: iterations per seed.
+        pos_tol: position tolerance [m].
+        rot_tol: orientation tolerance [rad].
+        max_step: largest joint step per iteration [rad].
+        n_random_seeds: random seeds tried after the given ones.
+        posture_gain: null-space pull toward the posture (the robot's home) per iteration [-].
+    """
+
+    damping: float = 0.05
+    max_iters: int = 150
+    pos_tol: float = 1e-4
+    rot_tol: float = 1e-3
+    max_step: float = 0.3
+    n_random_seeds: int = 8
+    posture_gain: float = 0.0
+
+    def __post_init__(self):
+        if self.damping <= 0 or self.max_iters < 1 or self.pos_tol <= 0 or self.rot_tol <= 0:
+            raise PlanningError(f"Invalid IKConfig {self}: damping, tolerances > 0 and max_iters >= 1.")
+
+
+@dataclass(frozen=True)
+class IKProblem:
+    """A built IK problem: reach ``target`` (4, 4, world) from each of ``seeds`` (S, n_arm)."""
+
+    target: np.ndarray
+    seeds: np.ndarray
+    config: IKConfig = field(default_factory=IKConfig)
+
+
+@dataclass(frozen=True)
+class IKResult:
+    """Outcome: q (n_arm,), success, final errors [m], [rad], iterations used, seed index."""
+
+    q: np.ndarray
+    success: bool
+    pos_err: float
+    rot_err: float
+    iterations: int
+    seed_index: int
+
+
+def _rot_log(R: np.ndarray) -> np.ndarray:
+    """so(3) log of a rotation matrix: (3,) axis * angle [rad]."""
+    c = np.clip((np.trace(R) - 1) / 2, -1.0, 1.0)
+    th = np.arccos(c)
+    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    if th < 1e-9:
+        return w / 2
+    if np.pi - th < 1e-6:
+        # near pi: axis from the diagonal
+        ax = np.sqrt(np.maximum((np.diag(R) + 1) / 2, 0))
+        ax *= np.sign(w + (np.abs(w) < 1e-12))
+        return ax * th
+    return w * th / (2 * np.sin(th))
+
+
+def pose_error(T: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """(6,) [dp; dw] from pose T to target, world frame [m, rad]."""
+    return np.concatenate([target[:3, 3] - T[:3, 3], _rot_log(target[:3, :3] @ T[:3, :3].T)])
+
+
+def build_ik(robot: Robot, target: np.ndarray, seeds: np.ndarray | list | None = None,
+             config: IKConfig = IKConfig(), rng: np.random.Generator | None = None) -> IKProblem:
+    """IK problem for ``target`` (4, 4) with the given seeds (default: home) plus random ones."""
+    T = np.asarray(target, np.float64)
+    if T.shape != (4, 4):
+        raise PlanningError(f"IK target must be a (4, 4) pose, got shape {T.shape}.")
+    given = np.atleast_2d(np.asarray(seeds if seeds is not None else robot.home, np.float64))
+    rng = rng if rng is not None else np.random.default_rng(0)
+    rand = np.array([robot.random_q(rng) for _ in range(config.n_random_seeds)]).reshape(-1, len(robot.lower))
+    return IKProblem(T, np.vstack([given, rand]), config)
+
+
+def _limit_margin(robot: Robot, q: np.ndarray) -> float:
+    """Smallest distance to a joint limit, as a fraction of the joint's range."""
+    return float(np.min(np.minimum(q - robot.lower, robot.upper - q) / (robot.upper - robot.lower)))
+
+
+def solve_ik(robot: Robot, problem: IKProblem, first: bool = True, min_margin: float = 0.03) -> IKResult:
+    """Solve from each seed in turn.
+
+    With ``first`` the first success is returned; otherwise every seed is solved and, among the
+    successes at least ``min_margin`` (fraction of each joint's range) from the joint limits, the
+    one closest to the first seed wins (a short, well-conditioned motion from there); failing
+    that, the success farthest from the limits. Without any success, the result closest to the
+    target is returned (``success=False``).
+    """
+    cfg = problem.config
+    best: IKResult | None = None
+    best_ok: IKResult | None = None
+    near: IKResult | None = None
+    ref = problem.seeds[0]
+    lam2 = cfg.damping ** 2
+    for si, q0 in enumerate(problem.seeds):
+        q = np.clip(q0.copy(), robot.lower, robot.upper)
+        it = 0
+        for it in range(cfg.max_iters):
+            e = pose_error(robot.tcp_pose(q), problem.target)
+            if np.linalg.norm(e[:3]) < cfg.pos_tol and np.linalg.norm(e[3:]) < cfg.rot_tol:
+                break
+            J = robot.tcp_jacobian(q)
+            Jp = J.T @ np.linalg.inv(J @ J.T + lam2 * np.eye(6))
+            dq = Jp @ e
+            if cfg.posture_gain > 0:
+                dq += cfg.posture_gain * (robot.home - q - Jp @ (J @ (robot.home - q)))
+            n = np.abs(dq).max()
+            if n > cfg.max_step:
+                dq *= cfg.max_step / n
+            q = np.clip(q + dq, robot.lower, robot.upper)
+        e = pose_error(robot.tcp_pose(q), problem.target)
+        pe, re = float(np.linalg.norm(e[:3])), float(np.linalg.norm(e[3:]))
+        res = IKResult(q, pe < cfg.pos_tol and re < cfg.rot_tol, pe, re, it, si)
+        if res.success:
+            if first:
+                return res
+            if best_ok is None or _limit_margin(robot, res.q) > _limit_margin(robot, best_ok.q):
+                best_ok = res
+            if _limit_margin(robot, res.q) >= min_margin and (
+                    near is None or np.abs(res.q - ref).sum() < np.abs(near.q - ref).sum()):
+                near = res
+        elif best is None or pe + 0.1 * re < best.pos_err + 0.1 * best.rot_err:
+            best = res
+    return near if near is not None else best_ok if best_ok is not None else best

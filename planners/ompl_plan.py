@@ -1,0 +1,197 @@
+"""Joint-space motion planning with OMPL (2.x nanobind bindings).
+
+``build_motion_problem`` checks start and goal and fixes the space, bounds, planner and
+resolution; ``solve_motion`` runs OMPL and returns the waypoints. The validity checker is any
+callable ``valid(q: (n,) ndarray) -> bool`` (e.g. ``CollisionChecker.state_valid``). Motions
+are checked by OMPL's discrete motion validator at ``resolution`` [rad] (L2 joint step), and every
+returned edge is re-checked here at the same resolution (L-inf joint step).
+
+OMPL's RNG is seeded once per process (OMPL ignores later seeds): the first ``solve_motion``
+call sets it from its config, so one process with the same inputs and seed gives the same plan.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from planners.errors import NoPlanError, PlanningError
+
+log = logging.getLogger(__name__)
+
+PLANNERS = {
+    "rrtconnect": "RRTConnect", "rrt": "RRT", "rrtstar": "RRTstar", "informedrrtstar": "InformedRRTstar",
+    "bitstar": "BITstar", "prm": "PRM", "prmstar": "PRMstar", "kpiece": "KPIECE1", "bkpiece": "BKPIECE1",
+    "lbkpiece": "LBKPIECE1", "fmt": "FMT", "bfmt": "BFMT", "aorrtc": "AORRTC",
+}
+#: planners that use the whole time limit (asymptotically optimal / roadmap)
+ANYTIME = {"rrtstar", "informedrrtstar", "bitstar", "prm", "prmstar", "fmt", "bfmt", "aorrtc"}
+
+_SEEDED: list[int] = []
+
+
+def planner_names() -> list[str]:
+    return sorted(PLANNERS)
+
+
+def normalize_planner(name: str) -> str:
+    key = name.lower().replace("*", "star").replace("-", "").replace("_", "")
+    if key not in PLANNERS:
+        raise PlanningError(f"Unknown planner {name!r}. Available planners: {planner_names()}")
+    return key
+
+
+@dataclass(frozen=True)
+class MotionConfig:
+    """Planner settings.
+
+    Attributes:
+        planner: one of ``planner_names()`` ("rrtconnect", "rrtstar", "bitstar", "prm", ...).
+        time_limit: planning time [s] (anytime planners use all of it, capped by ``anytime_time``).
+        anytime_time: time given to anytime planners [s].
+        resolution: motion-validation step [rad] (joint space).
+        range: planner step size [rad]; 0 = OMPL default.
+        seed: OMPL RNG seed (applied once per process).
+    """
+
+    planner: str = "rrtconnect"
+    time_limit: float = 5.0
+    anytime_time: float = 1.0
+    resolution: float = 0.01
+    range: float = 0.0
+    seed: int = 1
+
+    def __post_init__(self):
+        object.__setattr__(self, "planner", normalize_planner(self.planner))
+        if self.time_limit <= 0 or self.resolution <= 0:
+            raise PlanningError(f"time_limit and resolution must be > 0 (got {self.time_limit}, {self.resolution}).")
+
+
+@dataclass(frozen=True)
+class MotionProblem:
+    """A built joint-space problem: start/goal (n,), bounds (n,), validity callable."""
+
+    start: np.ndarray
+    goal: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    valid: Callable[[np.ndarray], bool]
+    config: MotionConfig = field(default_factory=MotionConfig)
+
+
+def motion_valid(valid: Callable[[np.ndarray], bool], a: np.ndarray, b: np.ndarray, resolution: float,
+                 check_ends: bool = False) -> bool:
+    """True if every state on the segment a -> b, at L-inf steps <= ``resolution`` [rad], is valid.
+
+    States are checked coarse-to-fine (bisection order) so collisions are found early.
+    """
+    n = max(1, int(np.ceil(np.abs(b - a).max() / resolution)))
+    ts = _bisection_order(n)
+    if check_ends:
+        ts = [0, n] + ts
+    for i in ts:
+        if not valid(a + (b - a) * (i / n)):
+            return False
+    return True
+
+
+def _bisection_order(n: int) -> list[int]:
+    """Interior indices 1..n-1 in coarse-to-fine order."""
+    out, seen = [], set()
+    step = n
+    while step > 1:
+        step = max(1, step // 2)
+        for i in range(step, n, step):
+            if i not in seen:
+                seen.add(i)
+                out.append(i)
+    for i in range(1, n):
+        if i not in seen:
+            out.append(i)
+    return out
+
+
+def path_valid(valid, path: np.ndarray, resolution: float) -> bool:
+    """All states of a (M, n) polyline valid at ``resolution`` (ends included)."""
+    return all(valid(p) for p in path) and all(
+        motion_valid(valid, path[i], path[i + 1], resolution) for i in range(len(path) - 1)
+    )
+
+
+def build_motion_problem(start, goal, lower, upper, valid, config: MotionConfig = MotionConfig()) -> MotionProblem:
+    """Check the inputs (shapes, bounds, start/goal validity) and return a ``MotionProblem``."""
+    s, g = np.asarray(start, np.float64), np.asarray(goal, np.float64)
+    lo, hi = np.asarray(lower, np.float64), np.asarray(upper, np.float64)
+    if not (s.shape == g.shape == lo.shape == hi.shape) or s.ndim != 1:
+        raise PlanningError(f"start/goal/bounds shapes differ: {s.shape}, {g.shape}, {lo.shape}, {hi.shape}.")
+    for name, q in (("start", s), ("goal", g)):
+        if np.any(q < lo - 1e-9) or np.any(q > hi + 1e-9):
+            raise PlanningError(f"The {name} configuration {np.round(q, 3).tolist()} is outside the joint limits.")
+        if not valid(q):
+            raise NoPlanError(f"The {name} configuration {np.round(q, 3).tolist()} is in collision.")
+    return MotionProblem(s, g, lo, hi, valid, config)
+
+
+def _seed_once(seed: int) -> None:
+    import ompl.util as ou
+
+    if not _SEEDED:
+        ou.RNG.setSeed(int(seed) if seed > 0 else 1)
+        _SEEDED.append(seed)
+    elif _SEEDED[0] != seed:
+        log.info("OMPL RNG was seeded with %s in this process; seed %s is ignored.", _SEEDED[0], seed)
+
+
+def solve_motion(problem: MotionProblem) -> np.ndarray:
+    """Plan; returns (M, n) waypoints from start to goal, each edge valid at the resolution.
+
+    Raises:
+        NoPlanError: no exact solution within the time limit.
+    """
+    import ompl.base as ob
+    import ompl.geometric as og
+    import ompl.util as ou
+
+    cfg = problem.config
+    s, g = problem.start, problem.goal
+    if motion_valid(problem.valid, s, g, cfg.resolution):
+        return np.stack([s, g])
+    ou.setLogLevel(ou.LOG_ERROR)
+    _seed_once(cfg.seed)
+    n = len(s)
+    space = ob.RealVectorStateSpace(n)
+    b = ob.RealVectorBounds(n)
+    for i in range(n):
+        b.setLow(i, float(problem.lower[i]))
+        b.setHigh(i, float(problem.upper[i]))
+    space.setBounds(b)
+    ss = og.SimpleSetup(space)
+    valid = problem.valid
+    ss.setStateValidityChecker(lambda st: bool(valid(np.array([st[i] for i in range(n)]))))
+    si = ss.getSpaceInformation()
+    si.setStateValidityCheckingResolution(cfg.resolution / space.getMaximumExtent())
+    st, gl = space.allocState(), space.allocState()
+    for i in range(n):
+        st[i], gl[i] = float(s[i]), float(g[i])
+    ss.setStartAndGoalStates(st, gl)
+    planner = getattr(og, PLANNERS[cfg.planner])(si)
+    if cfg.range > 0 and hasattr(planner, "setRange"):
+        planner.setRange(cfg.range)
+    ss.setPlanner(planner)
+    t = min(cfg.time_limit, cfg.anytime_time) if cfg.planner in ANYTIME else cfg.time_limit
+    ss.solve(float(t))
+    if not ss.haveExactSolutionPath():
+        raise NoPlanError(
+            f"{PLANNERS[cfg.planner]} found no collision-free motion in {t:.1f} s "
+            f"(from {np.round(s, 2).tolist()} to {np.round(g, 2).tolist()}). Try a longer --time-limit "
+            "or another --planner."
+        )
+    path = ss.getSolutionPath()
+    W = np.array([[path.getState(k)[i] for i in range(n)] for k in range(path.getStateCount())])
+    W[0], W[-1] = s, g
+    if not path_valid(valid, W, cfg.resolution):
+        raise NoPlanError("OMPL returned a path that fails the re-check at the stated resolution.")
+    return W

@@ -1,0 +1,377 @@
+"""Shelf retrieval: reach, grasp a named object, pull it out, carry it to a place configuration.
+
+``build_retrieval`` loads nothing itself: it takes the robot and the K scene samples, checks the
+target, builds the robust collision checker and the grasp candidates. ``solve_retrieval`` runs the
+task, per grasp candidate (best first) until one works:
+
+1. IK of the grasp (collision-free with the hand open, in all required samples);
+2. approach: straight Cartesian line from the pre-grasp (``pregrasp_distance`` back) to the grasp;
+3. attach the target to the tool; lift ``lift_height`` straight up (contacts between the target
+   and what it stood on are allowed for this segment only);
+4. retreat: pull straight back along the horizontal approach direction until the target is clear of
+   the geometry in front of it (plus ``retreat_margin``);
+5. OMPL transit home -> pre-grasp (target an obstacle) and transfer retreat -> place (target
+   attached, checked against everything else), shortcut-smoothed;
+then time-parameterised and re-checked densely in every sample.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from planners.cartesian import cartesian_path
+from planners.collision import CheckerConfig, CollisionChecker
+from planners.errors import NoPlanError, PlanningError, UnreachableError
+from planners.grasps import Grasp, GraspConfig, sample_grasps
+from planners.ik import IKConfig, build_ik, solve_ik
+from planners.ompl_plan import MotionConfig, build_motion_problem, motion_valid, solve_motion
+from planners.robot import Robot
+from planners.smoothing import shortcut
+from planners.timing import TimingConfig, time_parameterize
+from planners.world import SceneSample, check_target
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class RetrievalConfig:
+    """Task settings (lengths in metres, angles in radians, times in seconds).
+
+    Attributes:
+        motion: OMPL settings (planner, time limit, validation resolution, seed).
+        grasp, ik, checker, timing: the pieces' settings.
+        lift_height: straight lift after the grasp [m] (less if the shelf above is closer).
+        min_lift: smallest acceptable lift [m].
+        min_approach: shortest acceptable straight approach [m] (it is as long as needed to start
+            outside the shelf, or ``grasp.pregrasp_distance``, when the arm can).
+        retreat_margin: extra pull beyond the geometry in front of the target [m].
+        min_retreat: smallest pull-out distance [m].
+        cartesian_step: waypoint spacing of straight tool motions [m].
+        dense_resolution: joint step of the final per-sample re-check [rad].
+        max_grasps: grasp candidates tried at most.
+        motion_time: OMPL time per joint-space motion [s] (the whole task is capped by
+            ``motion.time_limit``), so one hard grasp does not use up the budget of the others.
+        smoothing_iterations: shortcut attempts per OMPL segment.
+        place: (n,) place configuration [rad]; None = the robot's home. If it is in collision with
+            the target in hand, the nearest free variation of joints 4-7 (+-0.4, +-0.8 rad) is used.
+        grasp_dwell: time the gripper is given to close [s].
+        seed: seed of every numpy random step (grasp sampling, IK seeds, shortcutting).
+    """
+
+    motion: MotionConfig = field(default_factory=MotionConfig)
+    grasp: GraspConfig = field(default_factory=GraspConfig)
+    ik: IKConfig = field(default_factory=IKConfig)
+    checker: CheckerConfig = field(default_factory=CheckerConfig)
+    timing: TimingConfig = field(default_factory=TimingConfig)
+    lift_height: float = 0.02
+    min_lift: float = 0.004
+    min_approach: float = 0.05
+    retreat_margin: float = 0.03
+    min_retreat: float = 0.10
+    cartesian_step: float = 0.005
+    dense_resolution: float = 0.005
+    max_grasps: int = 40
+    motion_time: float = 2.0
+    smoothing_iterations: int = 40
+    place: tuple[float, ...] | None = None
+    grasp_dwell: float = 0.5
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class RetrievalProblem:
+    """A built retrieval problem (inspect before solving)."""
+
+    robot: Robot
+    samples: tuple[SceneSample, ...]
+    target: str
+    checker: CollisionChecker
+    grasps: tuple[Grasp, ...]
+    start: np.ndarray
+    place: np.ndarray
+    config: RetrievalConfig
+
+
+@dataclass(frozen=True)
+class Phase:
+    """A planned phase: name, checker mode, joint polyline (M, n), gripper value [m]."""
+
+    name: str
+    mode: str
+    path: np.ndarray
+    gripper: float
+
+
+@dataclass(frozen=True)
+class RetrievalPlan:
+    """The result. times (T,) [s], positions (T, n) [rad], gripper (T,) [m per finger]; phases with
+    their start/end times; clearance (K,) [m] minimum distance to all non-target geometry per
+    sample; collides (K,) bool from the dense re-check; stats (planning time, checks/s, ...)."""
+
+    joint_names: tuple[str, ...]
+    gripper_joint: str
+    times: np.ndarray
+    positions: np.ndarray
+    gripper: np.ndarray
+    phases: tuple[Phase, ...]
+    phase_times: tuple[tuple[str, float, float], ...]
+    grasp: Grasp
+    target: str
+    sample_files: tuple[str, ...]
+    clearance: np.ndarray
+    collides: np.ndarray
+    stats: dict
+
+    def to_dict(self) -> dict:
+        return {
+            "format_version": 1,
+            "target": self.target,
+            "samples": list(self.sample_files),
+            "joint_names": list(self.joint_names),
+            "gripper_joint": self.gripper_joint,
+            "times": self.times.tolist(),
+            "positions": self.positions.tolist(),
+            "gripper": self.gripper.tolist(),
+            "phases": [{"name": n, "t_start": a, "t_end": b} for n, a, b in self.phase_times],
+            "waypoints": {p.name: p.path.tolist() for p in self.phases},
+            "grasp": self.grasp.to_dict(),
+            "clearance_per_sample": self.clearance.tolist(),
+            "min_clearance": float(self.clearance.min()),
+            "collides_per_sample": self.collides.tolist(),
+            "stats": self.stats,
+        }
+
+
+def build_retrieval(robot: Robot, samples: list[SceneSample], target: str,
+                    config: RetrievalConfig = RetrievalConfig(), start: np.ndarray | None = None) -> RetrievalProblem:
+    """Check the target in every sample, build the robust checker and the grasp candidates."""
+    check_target(samples, target)
+    checker = CollisionChecker(robot, samples, target, config.checker)
+    rng = np.random.default_rng(config.seed)
+    pts = np.vstack([g.world_vertices() for g in samples[0].object_geoms(target)])
+    if len(pts) < 4:
+        raise PlanningError(f"Target {target!r} has no collision geometry in {samples[0].path}.")
+    grasps = sample_grasps(pts, robot.base[:3, 3], config.grasp, rng)
+    if not grasps:
+        raise UnreachableError(
+            f"No antipodal grasp of {target!r} fits the gripper (max width {config.grasp.max_width} m)."
+        )
+    q0 = np.asarray(start if start is not None else robot.home, np.float64)
+    place = np.asarray(config.place if config.place is not None else robot.home, np.float64)
+    return RetrievalProblem(robot, tuple(samples), target, checker, tuple(grasps), q0, place, config)
+
+
+def _retreat_distance(problem: RetrievalProblem, a_h: np.ndarray) -> float:
+    """Pull-out distance along -a_h so the target clears what is in front of it [m]."""
+    cfg = problem.config
+    best = cfg.min_retreat
+    for s in problem.samples:
+        tv = np.vstack([g.world_vertices() for g in s.object_geoms(problem.target)])
+        lo, hi = tv.min(0) - 0.01, tv.max(0) + 0.01
+        perp = np.abs(a_h) < 0.7  # axes across the pull direction
+        far = (tv @ a_h).max()
+        for g in s.other_geoms(problem.target):
+            v = g.world_vertices()
+            if len(v) == 0:
+                continue
+            glo, ghi = v.min(0), v.max(0)
+            if np.all((glo[perp] <= hi[perp]) & (ghi[perp] >= lo[perp])) and (v @ a_h).min() < far:
+                best = max(best, far - (v @ a_h).min() + cfg.retreat_margin)
+    return best
+
+
+def _pull_axis(approach: np.ndarray, snap_deg: float = 30.0) -> np.ndarray:
+    """Horizontal unit axis the target is pulled back against (the horizontal part of the
+    approach), snapped to the nearest world axis when within ``snap_deg`` (shelves are usually
+    axis aligned, which keeps the clearance computation of ``_retreat_distance`` tight)."""
+    a = np.array([approach[0], approach[1], 0.0])
+    a /= max(np.linalg.norm(a), 1e-9)
+    k = int(np.argmax(np.abs(a[:2])))
+    if abs(a[k]) > np.cos(np.deg2rad(snap_deg)):
+        a = np.zeros(3)
+        a[k] = np.sign(approach[k])
+    return a
+
+
+def _valid_prefix(valid, path: np.ndarray, resolution: float) -> np.ndarray:
+    """The longest prefix of a (M, n) polyline whose states and edges are valid (>= 1 state)."""
+    for i in range(1, len(path)):
+        if not motion_valid(valid, path[i - 1], path[i], resolution, check_ends=True):
+            return path[:i]
+    return path
+
+
+def _place_goal(problem: RetrievalProblem) -> np.ndarray | None:
+    """The place configuration, or the nearest wrist/elbow variation of it that is collision-free
+    with the target in hand (a long object held at home can hit the arm or the shelf)."""
+    ck, robot, q0 = problem.checker, problem.robot, problem.place
+    cands = [q0]
+    for j in (5, 3, 4, 6):
+        for dq in (0.4, -0.4, 0.8, -0.8):
+            q = q0.copy()
+            q[j] += dq
+            cands.append(np.clip(q, robot.lower, robot.upper))
+    return next((q for q in cands if ck.state_valid(q)), None)
+
+
+def _try_grasp(problem: RetrievalProblem, g: Grasp, rng, deadline: float) -> list[Phase] | None:
+    robot, ck, cfg = problem.robot, problem.checker, problem.config
+    res = cfg.motion.resolution
+    ck.detach()
+    # seeds: the start, and the start turned toward the grasp (joint 1 = azimuth from the base)
+    rel = np.linalg.inv(robot.base) @ np.r_[g.pose[:3, 3], 1.0]
+    turned = problem.start.copy()
+    turned[0] = np.clip(np.arctan2(rel[1], rel[0]), robot.lower[0], robot.upper[0])
+    sol = solve_ik(robot, build_ik(robot, g.pose, [problem.start, turned], cfg.ik, rng), first=False)
+    if not sol.success or not ck.state_valid(sol.q):
+        log.debug("grasp %.3f: IK %s / grasp state in collision", g.score, sol.success)
+        return None
+    q_g = sol.q
+    step, a = cfg.cartesian_step, _pull_axis(g.pose[:3, 2])
+    exit_d = _retreat_distance(problem, a)
+    # approach: straight along the tool axis from outside the shelf if the arm can, else shorter
+    along = max(abs(float(a @ g.pose[:3, 2])), 0.3)
+    back = cartesian_path(robot, q_g, g.pregrasp(max(cfg.grasp.pregrasp_distance, exit_d / along)), step,
+                          valid=ck.state_valid, partial=True)
+    travel = np.linalg.norm(robot.tcp_pose(back[-1])[:3, 3] - g.pose[:3, 3])
+    if travel < cfg.min_approach - 1e-6:
+        log.debug("grasp %.3f: straight approach only %.3f m long", g.score, travel)
+        return None
+    approach = _valid_prefix(ck.state_valid, back, res)[::-1]
+    if len(approach) < len(back):
+        log.debug("grasp %.3f: approach in collision between waypoints", g.score)
+        return None
+    # attached: lift (as high as allowed, up to lift_height), then pull out as far as possible
+    ck.attach(q_g)
+    ck.set_mode("lift")
+    T_lift = g.pose.copy()
+    T_lift[:3, 3] += [0, 0, cfg.lift_height]
+    lift = _valid_prefix(ck.state_valid, cartesian_path(robot, q_g, T_lift, step / 2, valid=ck.state_valid,
+                                                         partial=True), res)
+    if robot.tcp_pose(lift[-1])[2, 3] - g.pose[2, 3] < cfg.min_lift:
+        log.debug("grasp %.3f: cannot lift the target %.3f m", g.score, cfg.min_lift)
+        return None
+    ck.set_mode("attached")
+    if not ck.state_valid(lift[-1]):
+        log.debug("grasp %.3f: the lifted target still touches its support", g.score)
+        return None
+    T_ret = robot.tcp_pose(lift[-1])
+    T_ret[:3, 3] -= exit_d * a
+    retreat = _valid_prefix(ck.state_valid, cartesian_path(robot, lift[-1], T_ret, step, valid=ck.state_valid,
+                                                           partial=True), res)
+    # OMPL transfer (attached) and transit (free)
+    budget = lambda: max(0.05, min(cfg.motion_time, deadline - time.perf_counter()))  # noqa: E731
+    mc = lambda: MotionConfig(**{**cfg.motion.__dict__, "time_limit": budget()})  # noqa: E731
+    place = _place_goal(problem)
+    if place is None:
+        log.debug("grasp %.3f: no place configuration is free with the target in hand", g.score)
+        return None
+    transfer = solve_motion(build_motion_problem(retreat[-1], place, robot.lower, robot.upper,
+                                                 ck.state_valid, mc()))
+    transfer = shortcut(transfer, ck.state_valid, res, cfg.smoothing_iterations, rng)
+    ck.detach()
+    transit = solve_motion(build_motion_problem(problem.start, approach[0], robot.lower, robot.upper,
+                                                ck.state_valid, mc()))
+    transit = shortcut(transit, ck.state_valid, res, cfg.smoothing_iterations, rng)
+    closed = max(robot.spec.gripper_closed, g.width / 2 - 0.005)
+    op = robot.spec.gripper_open
+    return [Phase("transit", "free", transit, op), Phase("approach", "free", approach, op),
+            Phase("grasp", "lift", np.stack([q_g, q_g]), closed), Phase("lift", "lift", lift, closed),
+            Phase("retreat", "attached", retreat, closed), Phase("transfer", "attached", transfer, closed)]
+
+
+def _timed(problem: RetrievalProblem, phases: list[Phase]):
+    cfg, robot = problem.config, problem.robot
+    ts, qs, gr, spans, t = [np.zeros(1)], [phases[0].path[:1]], [np.array([phases[0].gripper])], [], 0.0
+    modes = []
+    for p in phases:
+        t_start = t
+        if p.name == "grasp":
+            T = np.array([t + cfg.grasp_dwell])
+            Q = p.path[:1]
+        else:
+            groups = [p.path] if p.name in ("approach", "lift", "retreat") else [
+                p.path[i:i + 2] for i in range(len(p.path) - 1)]
+            T, Q = time_parameterize(groups, robot.velocity_limit, cfg.timing, t0=t)
+            T, Q = T[1:], Q[1:]
+        if len(T):
+            t = float(T[-1])
+        ts.append(T)
+        qs.append(Q)
+        gr.append(np.full(len(T), p.gripper))
+        modes += [p.mode] * len(T)
+        spans.append((p.name, t_start, t))
+    return np.concatenate(ts), np.vstack(qs), np.concatenate(gr), ["free"] + modes, spans
+
+
+def _dense_check(problem: RetrievalProblem, Q: np.ndarray, modes: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    """Per-sample collision (K,) and clearance (K,) along the timed path at dense resolution."""
+    ck, cfg = problem.checker, problem.config
+    hit = np.zeros(ck.K, dtype=bool)
+    clear = np.full(ck.K, np.inf)
+    for i in range(len(Q)):
+        ck.set_mode(modes[i])  # the target is attached at the grasp: "free" just ignores it
+        a = Q[i - 1] if i > 0 else Q[0]
+        n = max(1, int(np.ceil(np.abs(Q[i] - a).max() / cfg.dense_resolution)))
+        for k in range(1 if i > 0 else 0, n + 1):
+            hit |= ck.sample_collisions(a + (Q[i] - a) * (k / n))
+        if i % 5 == 0 or i == len(Q) - 1:
+            clear = np.minimum(clear, ck.clearance(Q[i]))
+    return hit, clear
+
+
+def solve_retrieval(problem: RetrievalProblem) -> RetrievalPlan:
+    """Plan the retrieval. Raises ``UnreachableError`` / ``NoPlanError`` with the reason."""
+    cfg, ck = problem.config, problem.checker
+    t0, c0 = time.perf_counter(), time.process_time()
+    deadline = t0 + cfg.motion.time_limit
+    rng = np.random.default_rng(cfg.seed + 1)
+    ck.n_checks = 0
+    tried, reasons = 0, []
+    if not ck.state_valid(problem.start):
+        raise NoPlanError(f"The start configuration {np.round(problem.start, 3).tolist()} is in collision.")
+    for g in problem.grasps[: cfg.max_grasps]:
+        if time.perf_counter() > deadline:
+            break
+        tried += 1
+        try:
+            phases = _try_grasp(problem, g, rng, deadline)
+        except NoPlanError as e:
+            reasons.append(str(e))
+            phases = None
+        if phases is None:
+            continue
+        t_plan, cpu_plan = time.perf_counter() - t0, time.process_time() - c0
+        n_plan_checks = ck.n_checks
+        times, Q, grip, modes, spans = _timed(problem, phases)
+        ck.attach(phases[2].path[0])
+        hit, clear = _dense_check(problem, Q, modes)
+        ck.detach()
+        if hit.sum() > ck.allowed:
+            reasons.append(f"dense re-check: collides in samples {np.flatnonzero(hit).tolist()}")
+            continue
+        stats = {"planning_time_s": t_plan, "planning_cpu_s": cpu_plan, "total_time_s": time.perf_counter() - t0,
+                 "validity_checks": n_plan_checks, "checks_per_s": n_plan_checks / max(t_plan, 1e-9),
+                 "checks_per_cpu_s": n_plan_checks / max(cpu_plan, 1e-9),
+                 "grasps_tried": tried, "grasp_candidates": len(problem.grasps), "K": ck.K,
+                 "allowed_colliding_samples": ck.allowed, "planner": cfg.motion.planner,
+                 "resolution_rad": cfg.motion.resolution, "dense_resolution_rad": cfg.dense_resolution,
+                 "duration_s": float(times[-1])}
+        return RetrievalPlan(problem.robot.spec.arm_joints, problem.robot.spec.gripper_joints[0], times, Q, grip,
+                             tuple(phases), tuple(spans), g, problem.target,
+                             tuple(s.path for s in problem.samples), clear, hit, stats)
+    elapsed = time.perf_counter() - t0
+    out_of_time = time.perf_counter() > deadline and tried < min(cfg.max_grasps, len(problem.grasps))
+    if out_of_time or (reasons and any("found no" in r for r in reasons)):
+        raise NoPlanError(f"No retrieval plan for {problem.target!r} within {cfg.motion.time_limit:.1f} s "
+                          f"({tried} of {len(problem.grasps)} grasps tried, {elapsed:.1f} s)"
+                          + (f": {reasons[-1]}" if reasons else "; try a longer --time-limit"))
+    raise UnreachableError(
+        f"No grasp of {problem.target!r} is reachable and collision-free in the required samples "
+        f"({tried} of {len(problem.grasps)} candidates tried in {elapsed:.1f} s"
+        + (f"; last reason: {reasons[-1]}" if reasons else "") + ")."
+    )

@@ -1,0 +1,120 @@
+"""Retrieval end to end on the inline demo shelf: plan, dense re-check, robust refusal, MuJoCo run."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import mujoco
+import numpy as np
+import pytest
+
+from planners.collision import CollisionChecker
+from planners.compose import compose_robot_scene
+from planners.execute import execute_plan
+from planners.ompl_plan import MotionConfig, path_valid
+from planners.retrieval import RetrievalConfig, build_retrieval, solve_retrieval
+from planners.robot import load_robot
+from planners.shelf_demo import write_shelf_scene
+from planners.world import load_scene, scene_from_model
+
+TARGET = "object_01"
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory):
+    d = tmp_path_factory.mktemp("retrieval")
+    scene = write_shelf_scene(d / "scene.xml")
+    robot = load_robot("panda")
+    sample = load_scene(scene)
+    cfg = RetrievalConfig(motion=MotionConfig(time_limit=20.0))
+    plan = solve_retrieval(build_retrieval(robot, [sample], TARGET, cfg))
+    return d, scene, robot, sample, plan
+
+
+def _with_box(scene_xml, p, half=0.04):
+    xml = open(scene_xml).read().replace(
+        "</worldbody>", f'<body name="env_09"><geom name="env_09_c00" type="box" size="{half} {half} {half}" '
+                        f'pos="{p[0]} {p[1]} {p[2]}"/></body></worldbody>')
+    return scene_from_model(mujoco.MjModel.from_xml_string(xml), "with_box")
+
+
+def test_plan_is_complete_and_dense_recheck_is_free(setup):
+    d, scene, robot, sample, plan = setup
+    names = [p.name for p in plan.phases]
+    assert names == ["transit", "approach", "grasp", "lift", "retreat", "transfer"]
+    assert np.all(np.diff(plan.times) > 0)
+    v = np.diff(plan.positions, axis=0) / np.diff(plan.times)[:, None]
+    assert np.all(np.abs(v) <= robot.velocity_limit * 1.01)
+    assert not plan.collides.any() and plan.clearance.shape == (1,)
+    np.testing.assert_allclose(plan.positions[0], robot.home)
+    # independent dense re-check (fresh checker, 2 mrad) of the timed path, phase by phase
+    ck = CollisionChecker(robot, [sample], TARGET)
+    grasp_q = plan.phases[2].path[0]
+    ck.attach(grasp_q)
+    spans = {n: (a, b) for n, a, b in plan.phase_times}
+    for i in range(1, len(plan.times)):
+        t = plan.times[i]
+        phase = next(n for n, (a, b) in spans.items() if a < t <= b + 1e-9)
+        ck.set_mode({"transit": "free", "approach": "free", "grasp": "lift", "lift": "lift"}.get(phase, "attached"))
+        a, b = plan.positions[i - 1], plan.positions[i]
+        n = max(1, int(np.ceil(np.abs(b - a).max() / 0.002)))
+        for k in range(n + 1):
+            assert not ck.sample_collisions(a + (b - a) * k / n)[0], f"collision in {phase} at t={t:.2f}"
+    json.dumps(plan.to_dict())  # serialisable
+
+
+def test_robust_planner_refuses_path_colliding_in_one_sample(setup):
+    d, scene, robot, sample, plan = setup
+    transit = plan.phases[0].path
+    # an obstacle on the wrist of the single-sample plan's transit motion, half way along
+    mid = transit[0] + 0.5 * (transit[-1] - transit[0]) if len(transit) == 2 else transit[len(transit) // 2]
+    other = _with_box(scene, robot.frame_pose(mid, "panda_link5")[:3, 3])
+    ck_b = CollisionChecker(robot, [other], TARGET)
+    assert not path_valid(ck_b.state_valid, transit, 0.01), "the test obstacle must block the first plan"
+    robust = CollisionChecker(robot, [sample, other], TARGET)
+    assert not path_valid(robust.state_valid, transit, 0.01)
+    cfg = RetrievalConfig(motion=MotionConfig(time_limit=20.0))
+    plan2 = solve_retrieval(build_retrieval(robot, [sample, other], TARGET, cfg))
+    assert plan2.collides.tolist() == [False, False] and plan2.clearance.shape == (2,)
+    assert path_valid(ck_b.state_valid, plan2.phases[0].path, 0.005)
+
+
+def test_execution_in_mujoco_extracts_target(setup):
+    d, scene, robot, sample, plan = setup
+    composed = compose_robot_scene(scene, d / "composed.xml")
+    res = execute_plan(str(composed), plan.to_dict())
+    assert res.target_in_hand and res.extracted, res
+    assert res.max_other_motion < 0.005, res.others_moved
+    assert res.tracking_error < 0.02
+
+
+def test_cli_writes_plan_and_preview(setup, tmp_path):
+    d, scene, robot, sample, plan = setup
+    out, png = tmp_path / "plan.json", tmp_path / "plan.png"
+    env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+    r = subprocess.run([sys.executable, "-m", "planners", str(scene), "--target", TARGET, "--out", str(out),
+                        "--preview", str(png), "--time-limit", "20"], capture_output=True, text=True, timeout=300, env=env)
+    assert r.returncode == 0, r.stderr[-2000:]
+    p = json.loads(out.read_text())
+    assert p["joint_names"] == list(robot.spec.arm_joints) and len(p["times"]) == len(p["positions"])
+    assert p["target"] == TARGET and len(p["clearance_per_sample"]) == 1 and "grasp" in p
+    assert png.exists() and png.stat().st_size > 10_000
+
+
+@pytest.mark.slow
+def test_same_seed_same_plan_and_planner_choice(setup, tmp_path):
+    """Two processes, same seed: identical plans (OMPL seeded once per process). RRT* also plans."""
+    d, scene, robot, sample, plan = setup
+    outs = []
+    for k, planner in enumerate(("rrtconnect", "rrtconnect", "rrtstar")):
+        out = tmp_path / f"plan_{k}.json"
+        r = subprocess.run([sys.executable, "-m", "planners", str(scene), "--target", TARGET, "--out", str(out),
+                            "--seed", "3", "--planner", planner, "--time-limit", "30"],
+                           capture_output=True, text=True, timeout=600)
+        assert r.returncode == 0, r.stderr[-1500:]
+        outs.append(json.loads(out.read_text()))
+    np.testing.assert_array_equal(np.asarray(outs[0]["positions"]), np.asarray(outs[1]["positions"]))
+    assert outs[2]["stats"]["planner"] == "rrtstar"
