@@ -177,8 +177,12 @@ class SceneCache:
         wrap = (lambda it: self.progress(it, total=len(todo), desc="caching targets")) \
             if (self.progress and todo) else (lambda it: it)
         if workers > 1 and len(todo) > 1:
+            import multiprocessing as mp
             from concurrent.futures import ProcessPoolExecutor
-            with ProcessPoolExecutor(workers) as pool:
+
+            # spawn, not fork: forking a process that already runs torch/OpenMP threads can
+            # deadlock the children
+            with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
                 futures = [pool.submit(_build_one, v, self.cfg, self.path_of(v)) for v in todo]
                 for f in wrap(futures):
                     f.result()
