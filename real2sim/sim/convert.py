@@ -32,7 +32,11 @@ class SimConfig:
     """Attributes:
         density: default object density [kg/m^3].
         densities: per-object overrides {name: kg/m^3}.
-        face_budget: max faces per repaired mesh (visual and decomposition input).
+        face_budget: max faces of the visual mesh.
+        hull_face_budget: max faces of the mesh that mass properties and convex hulls are
+            computed from (decimating round objects to a few hundred faces shifts where they
+            rest: a capsule rolled 10 degrees); CoACD's own input is decimated separately
+            (``CoacdConfig.input_faces``).
         coacd: convex decomposition options.
         contact: friction and timestep.
         workers: processes for decomposition (None = all cores).
@@ -41,6 +45,7 @@ class SimConfig:
     density: float = 500.0
     densities: dict = field(default_factory=dict)
     face_budget: int = 2000
+    hull_face_budget: int = 20000
     coacd: CoacdConfig = field(default_factory=CoacdConfig)
     contact: mjcf.ContactConfig = field(default_factory=mjcf.ContactConfig)
     workers: int | None = None
@@ -49,7 +54,8 @@ class SimConfig:
 @dataclass
 class SimObject:
     """Attributes:
-        name: body name. mesh: repaired mesh, world frame. parts: convex parts, world frame.
+        name: body name. mesh: repaired visual mesh, world frame. parts: convex parts, world
+        frame. full: the repaired mesh at hull_face_budget (mass, hulls).
         mass: MassProperties (world-frame COM). rgba: colour. pixels: input pixels explained.
     """
 
@@ -61,6 +67,7 @@ class SimObject:
     pixels: int = 0
     uncertainty: dict | None = None
     kind: str = "object"
+    full: trimesh.Trimesh | None = None
 
 
 @dataclass
@@ -91,20 +98,26 @@ class SimScene:
 def _convert_bodies(recon: Reconstruction, cfg: SimConfig, timings: dict):
     t0 = time.perf_counter()
     env, objs = [], []
+    def repaired(mesh, name):
+        full = repair_mesh(mesh, cfg.hull_face_budget, name)
+        if full.metadata.get("repair") == "convex_hull":
+            log.warning("%s: mesh could not be made manifold; using its convex hull", name)
+        vis = full if len(full.faces) <= cfg.face_budget else repair_mesh(full, cfg.face_budget, name)
+        return full, vis
+
     for p in recon.environment:
-        env.append(SimObject(p.name, repair_mesh(p.mesh, cfg.face_budget, p.name), [], None,
-                             np.asarray(p.rgba, float), kind=p.kind))
+        full, vis = repaired(p.mesh, p.name)
+        env.append(SimObject(p.name, vis, [], None, np.asarray(p.rgba, float), kind=p.kind,
+                             full=full))
     for o in recon.objects:
-        mesh = repair_mesh(o.mesh, cfg.face_budget, o.name)
-        if mesh.metadata.get("repair") == "convex_hull":
-            log.warning("%s: mesh could not be made manifold; using its convex hull", o.name)
+        full, vis = repaired(o.mesh, o.name)
         dens = float(cfg.densities.get(o.name, cfg.density))
-        objs.append(SimObject(o.name, mesh, [], mass_properties(mesh, dens, o.name),
-                              np.asarray(o.rgba, float), o.pixels, o.uncertainty))
+        objs.append(SimObject(o.name, vis, [], mass_properties(full, dens, o.name),
+                              np.asarray(o.rgba, float), o.pixels, o.uncertainty, full=full))
     timings["repair"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     bodies = env + objs
-    parts = decompose_all([b.mesh for b in bodies], cfg.coacd, cfg.workers)
+    parts = decompose_all([b.full for b in bodies], cfg.coacd, cfg.workers)
     for b, p in zip(bodies, parts):
         b.parts = p
     timings["decompose"] = time.perf_counter() - t0

@@ -35,7 +35,9 @@ class CoacdConfig:
         resolution: sampling resolution of the concavity metric.
         mcts_iterations, mcts_max_depth, mcts_nodes: search effort.
         seed: CoACD's RNG seed.
-        convex_ratio: meshes with volume / hull volume above this get one hull and no CoACD.
+        convex_ratio: meshes with volume / hull volume above this get one hull and no CoACD
+            (the hull of the full-resolution mesh, so round objects keep their curvature).
+        input_faces: other meshes are decimated to this many faces before CoACD.
     """
 
     threshold: float = 0.15
@@ -48,10 +50,12 @@ class CoacdConfig:
     mcts_nodes: int = 20
     seed: int = 0
     convex_ratio: float = 0.92
+    input_faces: int = 2000
 
     def coacd_kwargs(self) -> dict:
         d = asdict(self)
         d.pop("convex_ratio")
+        d.pop("input_faces")
         return d
 
 
@@ -75,6 +79,11 @@ def _decompose_one(args) -> list[tuple[np.ndarray, np.ndarray]]:
         return [(np.asarray(hull.vertices), np.asarray(hull.faces))]
     import coacd
 
+    from real2sim.sim.repair import repair_mesh
+
+    if len(faces) > cfg.input_faces:
+        small = repair_mesh(mesh, cfg.input_faces)
+        verts, faces = np.asarray(small.vertices), np.asarray(small.faces)
     coacd.set_log_level("error")
     parts = coacd.run_coacd(coacd.Mesh(verts, faces), **cfg.coacd_kwargs())
     out = []
