@@ -13,6 +13,7 @@ import argparse
 import importlib
 import json
 import logging
+import math
 import sys
 from pathlib import Path
 
@@ -58,13 +59,10 @@ def _add_scene(sub) -> None:
     p.set_defaults(func=_cmd_scene)
 
 
-def _sim_config(args):
-    from dataclasses import replace
-
+def _check_scene_flags(args) -> dict:
+    """Validate the physics/decomposition flags of ``scene`` (no heavy imports, so a bad flag is
+    reported at once); returns the per-object densities {name: kg/m^3}."""
     from real2sim.errors import InputError
-    from real2sim.sim.convert import SimConfig
-    from real2sim.sim.decompose import CoacdConfig
-    from real2sim.sim.mjcf import ContactConfig
 
     dens = {}
     for item in args.density_override:
@@ -73,10 +71,35 @@ def _sim_config(args):
             dens[name] = float(val)
         except ValueError:
             raise InputError(f"--density-override expects NAME=KG_M3, got {item!r}.") from None
-    if args.density <= 0 or any(v <= 0 for v in dens.values()):
-        raise InputError("Densities must be positive kg/m^3.")
-    if args.friction <= 0:
-        raise InputError(f"--friction must be positive, got {args.friction}.")
+    if not all(math.isfinite(v) and v > 0 for v in [args.density, *dens.values()]):
+        raise InputError(f"Densities must be positive finite kg/m^3, got --density "
+                         f"{args.density} and overrides {dens}.")
+    if not (math.isfinite(args.friction) and args.friction > 0):
+        raise InputError(f"--friction must be a positive finite number, got {args.friction}.")
+    if args.face_budget < 4:
+        raise InputError(f"--face-budget must be at least 4 faces per mesh, got {args.face_budget} "
+                         "(the default is 2000).")
+    if args.coacd_threshold is not None and not (0.01 <= args.coacd_threshold <= 1.0):
+        raise InputError(f"--coacd-threshold must lie in [0.01, 1] (CoACD's range), got "
+                         f"{args.coacd_threshold}.")
+    if args.coacd_max_hulls is not None and not (args.coacd_max_hulls == -1
+                                                 or args.coacd_max_hulls >= 1):
+        raise InputError(f"--coacd-max-hulls must be >= 1, or -1 for no limit, got "
+                         f"{args.coacd_max_hulls}.")
+    if args.coacd_preprocess_resolution is not None and args.coacd_preprocess_resolution < 1:
+        raise InputError(f"--coacd-preprocess-resolution must be >= 1, got "
+                         f"{args.coacd_preprocess_resolution}.")
+    return dens
+
+
+def _sim_config(args):
+    from dataclasses import replace
+
+    from real2sim.sim.convert import SimConfig
+    from real2sim.sim.decompose import CoacdConfig
+    from real2sim.sim.mjcf import ContactConfig
+
+    dens = _check_scene_flags(args)
     co = CoacdConfig()
     kw = {k: v for k, v in {"threshold": args.coacd_threshold, "max_convex_hull": args.coacd_max_hulls,
                             "preprocess_resolution": args.coacd_preprocess_resolution,
@@ -88,15 +111,18 @@ def _sim_config(args):
 
 def _cmd_scene(args) -> int:
     from real2sim.io import load_observation
-    from real2sim.scene import make_scene
 
+    _check_scene_flags(args)  # flags first: no loading before a flag error
     obs = load_observation(args.input, frame=args.frame, color=args.color, depth=args.depth,
                            intrinsics=args.intrinsics, depth_scale=args.depth_scale, seed=args.seed)
+    from real2sim.scene import make_scene  # after the input checks: it imports the backends
+
+    sim_config = _sim_config(args)
     opts = {}
     if args.masks is not None:
         opts["masks_path"] = args.masks
     res = make_scene(obs, args.out, backend=args.backend, seed=args.seed, samples=args.samples,
-                     sim_config=_sim_config(args), preview=args.preview, backend_options=opts,
+                     sim_config=sim_config, preview=args.preview, backend_options=opts,
                      robot=args.robot)
     m = res.manifest
     print(f"wrote {res.xml}: {len(m['environment'])} environment bodies, {len(m['objects'])} "
@@ -135,14 +161,20 @@ def _cmd_settle(args) -> int:
     return 0 if res.finite else 1
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(argv=None) -> argparse.ArgumentParser:
+    """The ``real2sim`` parser. Only the plugin named in ``argv`` (if any) is imported, so a
+    subcommand starts without loading the others (each pulls in heavy dependencies)."""
     parser = argparse.ArgumentParser(prog="real2sim", description=__doc__.split("\n")[0])
     parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
     sub = parser.add_subparsers(dest="command", required=True)
     _add_scene(sub)
     _add_settle(sub)
+    words = [a for a in (sys.argv[1:] if argv is None else argv) if not a.startswith("-")]
+    wanted = words[0] if words else None
     for name, (module, help_text) in PLUGINS.items():
         p = sub.add_parser(name, help=help_text)
+        if name != wanted:
+            continue
         try:
             mod = importlib.import_module(module)
         except ImportError as e:
@@ -159,7 +191,7 @@ def _missing(name, err) -> int:
 
 
 def main(argv=None) -> int:
-    parser = build_parser()
+    parser = build_parser(argv)
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")

@@ -2,12 +2,15 @@
 
 Everything is first written into a temporary sibling directory, compiled again there, and only
 then renamed into place; the files of the previous output (as listed by its manifest) are moved
-aside first. A lock file makes a second concurrent writer to the same output refuse.
+aside first, its main MJCF first of all, and the new main MJCF arrives last, so whenever the main
+MJCF exists it belongs to one complete output. Files no previous output lists are never
+overwritten. A lock (``flock``) makes a second concurrent writer to the same output refuse.
 """
 
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import json
 import os
 import shutil
@@ -17,6 +20,7 @@ from pathlib import Path
 from real2sim.errors import OutputError
 
 MANIFEST_FORMAT = "real2sim-scene"
+JOURNAL = ".entries.json"  # in the .<stem>.old-* folder of a commit in progress
 
 
 def _pid_alive(pid: int) -> bool:
@@ -33,31 +37,89 @@ def _pid_alive(pid: int) -> bool:
 def output_lock(out_dir: Path, stem: str):
     """Exclusive lock on ``out_dir/stem``; a concurrent writer gets OutputError.
 
-    A lock left by a killed process (its pid no longer alive) is taken over.
+    The lock is an ``flock`` on ``.<stem>.lock`` (released by the kernel when its holder dies,
+    so a lock left by a killed run is taken over), holding the holder's pid; a lock file naming
+    another live process is respected too. The file is removed when the holder is done.
     """
-    out_dir.mkdir(parents=True, exist_ok=True)
+    _mkdir(out_dir)
     lock = out_dir / f".{stem}.lock"
-    for _ in range(2):
+    for _ in range(20):
         try:
-            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-            os.write(fd, str(os.getpid()).encode())
+            fd = os.open(lock, os.O_CREAT | os.O_RDWR, 0o644)
+        except OSError as e:
+            raise OutputError(f"Cannot create the lock file {lock}: {e.strerror or e}. Check "
+                              "that the output folder is writable, or choose another --out."
+                              ) from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
             os.close(fd)
-            break
-        except FileExistsError:
-            try:
-                pid = int(lock.read_text().strip() or 0)
-            except (OSError, ValueError):
-                pid = 0
-            if pid and _pid_alive(pid):
-                raise OutputError(f"Another real2sim process (pid {pid}) is writing "
-                                  f"{out_dir / stem}.*; wait for it or choose another --out.") from None
-            lock.unlink(missing_ok=True)  # stale lock of a killed run
+            raise OutputError(f"Another real2sim process (pid {_lock_pid(lock) or '?'}) is writing "
+                              f"{out_dir / stem}.*; wait for it or choose another --out.") from None
+        try:
+            same = os.fstat(fd).st_ino == os.stat(lock).st_ino
+        except FileNotFoundError:
+            same = False
+        if not same:  # the previous holder removed the file while we waited on it: retry
+            os.close(fd)
+            continue
+        pid = _lock_pid(lock)
+        if pid and pid != os.getpid() and _pid_alive(pid):
+            os.close(fd)
+            raise OutputError(f"Another real2sim process (pid {pid}) is writing "
+                              f"{out_dir / stem}.*; wait for it or choose another --out.")
+        os.ftruncate(fd, 0)
+        os.write(fd, str(os.getpid()).encode())
+        break
     else:
         raise OutputError(f"Cannot lock {lock}.")
     try:
         yield
     finally:
         lock.unlink(missing_ok=True)
+        os.close(fd)
+
+
+def _lock_pid(lock: Path) -> int:
+    try:
+        return int(lock.read_text().strip() or 0)
+    except (OSError, ValueError):
+        return 0
+
+
+def _mkdir(d: Path) -> None:
+    """``mkdir -p`` that reports failures as OutputError naming the folder and the fix."""
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise OutputError(f"Cannot create the output folder {d}: {e.strerror or e}. Choose an "
+                          "--out whose folder can be created (writable, no file in the way)."
+                          ) from None
+
+
+def check_output_dir(out_dir: Path, stem: str, entries: list[str]) -> None:
+    """Refuse to overwrite anything in ``out_dir`` that no previous real2sim output owns.
+
+    ``entries`` are the names the new output will take; those that exist must be listed in the
+    manifest ``<stem>.json`` of a previous real2sim output there (the manifest itself included).
+    """
+    out_dir = Path(out_dir)
+    for d in (out_dir, *out_dir.parents):
+        if d.exists():
+            if not d.is_dir():
+                raise OutputError(f"Cannot write the output into {out_dir}: {d} is a file, not a "
+                                  "folder. Choose another --out.")
+            break
+    owned = set(previous_entries(out_dir, stem))
+    if owned:
+        owned.add(f"{stem}.json")
+    owned |= killed_commit_entries(out_dir, stem)
+    foreign = sorted(e for e in set(entries) if e not in owned
+                     and ((out_dir / e).exists() or (out_dir / e).is_symlink()))
+    if foreign:
+        raise OutputError(f"{out_dir} already holds {foreign}, which no previous real2sim output "
+                          f"there lists (in {stem}.json); refusing to overwrite them. Move them "
+                          "away or choose another --out.")
 
 
 def previous_entries(out_dir: Path, stem: str) -> list[str]:
@@ -74,36 +136,94 @@ def previous_entries(out_dir: Path, stem: str) -> list[str]:
     return [e for e in data.get("files", []) if isinstance(e, str) and "/" not in e and e != ".."]
 
 
-def new_staging_dir(out_dir: Path, stem: str) -> Path:
-    """A fresh temporary directory beside the output (same filesystem, so renames are atomic)."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    for stale in out_dir.glob(f".{stem}.tmp-*"):
-        pid = stale.name.split("-")[-2] if stale.name.count("-") >= 2 else ""
+def _dead(out_dir: Path, pattern: str) -> list[Path]:
+    """Entries ``.<stem>.<kind>-PID-<hex>`` matching ``pattern`` whose process is not alive."""
+    out = []
+    for p in out_dir.glob(pattern):
+        pid = p.name.split("-")[-2] if p.name.count("-") >= 2 else ""
         if pid.isdigit() and not _pid_alive(int(pid)):
-            shutil.rmtree(stale, ignore_errors=True)
+            out.append(p)
+    return out
+
+
+def killed_commit_entries(out_dir: Path, stem: str) -> set[str]:
+    """Entries that a run killed while committing was moving (from its journal), so a partial
+    output it left is recognised as real2sim's and replaced by the next run."""
+    names: set[str] = set()
+    for old in _dead(Path(out_dir), f".{stem}.old-*"):
+        try:
+            data = json.loads((old / JOURNAL).read_text())
+        except (OSError, ValueError):
+            continue
+        if isinstance(data, list):
+            names |= {e for e in data if isinstance(e, str) and "/" not in e and e != ".."}
+    return names
+
+
+def new_staging_dir(out_dir: Path, stem: str) -> Path:
+    """A fresh temporary directory beside the output (same filesystem, so renames are atomic).
+
+    Staging folders of killed runs (``.<stem>.tmp-PID-*``, process no longer alive) are removed
+    first; their ``.<stem>.old-PID-*`` folders go after the next successful :func:`commit`.
+    """
+    _mkdir(out_dir)
+    for stale in _dead(out_dir, f".{stem}.tmp-*"):
+        shutil.rmtree(stale, ignore_errors=True)
     d = out_dir / f".{stem}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}"
-    d.mkdir()
+    try:
+        d.mkdir()
+    except OSError as e:
+        raise OutputError(f"Cannot write in {out_dir}: {e.strerror or e}. Check that it is "
+                          "writable and has free space, or choose another --out.") from None
     return d
 
 
 def commit(staging: Path, out_dir: Path, stem: str, entries: list[str], last: str) -> None:
     """Move ``entries`` from ``staging`` into ``out_dir``; ``last`` (the main MJCF) goes last.
 
-    The previous output's entries are moved aside first and deleted after.
+    Order, so that whenever ``last`` exists it belongs to a complete output: the previous
+    output's MJCFs leave first (``last`` first of all), then its other entries; the new entries
+    arrive with the MJCFs after the rest and ``last`` at the very end. On an error the previous
+    output is put back. Entries that exist but belong to no previous output are refused
+    (:func:`check_output_dir`).
     """
+    check_output_dir(out_dir, stem, entries)
     old = out_dir / f".{stem}.old-{os.getpid()}-{uuid.uuid4().hex[:8]}"
     old.mkdir()
+    prev = (set(previous_entries(out_dir, stem)) | set(entries)
+            | killed_commit_entries(out_dir, stem))
+    prev = [e for e in prev if (out_dir / e).exists() or (out_dir / e).is_symlink()]
+    leave = sorted(prev, key=lambda e: (e != last, not e.endswith(".xml"), e))
+    arrive = [e for e in entries if e != last and not e.endswith(".xml")] + \
+             [e for e in entries if e != last and e.endswith(".xml")] + [last]
+    # journal: if this process is killed mid-way, the next run knows these names are ours
+    (old / JOURNAL).write_text(json.dumps(sorted(set(leave) | set(arrive))))
+    moved_out, moved_in = [], []
+    restored = True
     try:
-        for e in sorted(set(previous_entries(out_dir, stem)) | set(entries)):
-            if (out_dir / e).exists() or (out_dir / e).is_symlink():
-                os.rename(out_dir / e, old / e)
-        order = [e for e in entries if e != last] + [last]
-        for e in order:
+        for e in leave:
+            os.rename(out_dir / e, old / e)
+            moved_out.append(e)
+        for e in arrive:
             os.rename(staging / e, out_dir / e)
+            moved_in.append(e)
     except OSError as err:
-        raise OutputError(f"Could not move the output into {out_dir}: {err}") from None
+        for e in reversed(moved_in):  # put the previous output back
+            with contextlib.suppress(OSError):
+                os.rename(out_dir / e, staging / e)
+        for e in reversed(moved_out):
+            try:
+                os.rename(old / e, out_dir / e)
+            except OSError:
+                restored = False
+        keep = "" if restored else f" The previous output was kept in {old}."
+        raise OutputError(f"Could not move the output into {out_dir}: {err}.{keep}") from None
+    else:  # the journals of killed commits are no longer needed
+        for stale in _dead(out_dir, f".{stem}.old-*"):
+            shutil.rmtree(stale, ignore_errors=True)
     finally:
-        shutil.rmtree(old, ignore_errors=True)
+        if restored:
+            shutil.rmtree(old, ignore_errors=True)
         shutil.rmtree(staging, ignore_errors=True)
 
 

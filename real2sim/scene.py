@@ -6,6 +6,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import logging
@@ -18,9 +19,10 @@ import numpy as np
 
 from real2sim import __version__
 from real2sim.backends.base import Reconstruction, get_backend
-from real2sim.errors import InputError
+from real2sim.errors import InputError, OutputError
 from real2sim.observation import Observation
-from real2sim.output import MANIFEST_FORMAT, commit, new_staging_dir, output_lock
+from real2sim.output import (MANIFEST_FORMAT, check_output_dir, commit, new_staging_dir,
+                             output_lock)
 from real2sim.sim.convert import SimConfig, SimScene, build_sim_scene
 
 log = logging.getLogger(__name__)
@@ -128,6 +130,13 @@ def make_scene(obs: Observation, out_xml, backend: str = "geometric", seed: int 
     if samples < 1:
         raise InputError(f"--samples must be >= 1, got {samples}.")
     out_dir, stem = out_xml.parent, out_xml.stem
+    created = [d for d in (out_dir, *out_dir.parents) if not d.exists()]  # to remove on failure
+    if preview is not None and Path(preview).suffix.lower() != ".png":
+        raise InputError(f"--preview must name a .png file, got {preview}.")
+    check_output_dir(out_dir, stem, [f"{stem}.xml", f"{stem}.json", "assets"]
+                     + ([Path(preview).name] if preview is not None
+                        and Path(preview).resolve().parent == out_dir.resolve() else [])
+                     + ([f"{stem}_{robot}.xml"] if robot else []))
     timings: dict = {}
     t0 = time.perf_counter()
     be = get_backend(backend, **(backend_options or {}))
@@ -139,6 +148,11 @@ def make_scene(obs: Observation, out_xml, backend: str = "geometric", seed: int 
             sims.append(build_sim_scene(r, sim_config))
         for k in ("repair", "decompose", "write"):
             timings[k] = sum(s.timings[k] for s in sims)
+        if sims[0].objects and not sims[0].environment:
+            log.warning("%s: backend %s found no environment (support, walls); the %d objects "
+                        "of %s have nothing to rest on and fall under gravity. Check T_wc and the "
+                        "workspace B of the input.", obs.source, backend, len(sims[0].objects),
+                        out_xml)
         with output_lock(out_dir, stem):
             staging = new_staging_dir(out_dir, stem)
             try:
@@ -157,6 +171,10 @@ def make_scene(obs: Observation, out_xml, backend: str = "geometric", seed: int 
                 (staging / f"{stem}.json").write_text(json.dumps(manifest, indent=1))
                 entries.append(f"{stem}.json")
                 commit(staging, out_dir, stem, entries, last=f"{stem}.xml")
+            except OSError as e:  # disk full, permissions, ... while staging
+                shutil.rmtree(staging, ignore_errors=True)
+                raise OutputError(f"Cannot write the output in {out_dir}: {e}. Check free space "
+                                  "and permissions, or choose another --out.") from None
             except BaseException:
                 shutil.rmtree(staging, ignore_errors=True)
                 raise
@@ -164,8 +182,17 @@ def make_scene(obs: Observation, out_xml, backend: str = "geometric", seed: int 
             from real2sim.preview import preview_image, write_png
 
             t1 = time.perf_counter()
-            write_png(Path(preview), preview_image(sims[0].model, obs))
+            try:
+                write_png(Path(preview), preview_image(sims[0].model, obs))
+            except OSError as e:
+                raise OutputError(f"Wrote {out_xml}, but cannot write the preview {preview}: "
+                                  f"{e}. Choose a --preview path in a writable folder.") from None
             timings["preview"] = time.perf_counter() - t1
+    except BaseException:
+        for d in created:  # folders this run made and left empty
+            with contextlib.suppress(OSError):
+                d.rmdir()
+        raise
     finally:
         for s in sims:
             s.cleanup()

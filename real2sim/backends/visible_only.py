@@ -116,7 +116,7 @@ class VisibleOnlyBackend:
 
     def reconstruct(self, obs: Observation, seed: int = 0,
                     samples: int = 1) -> list[Reconstruction]:
-        from real2sim.backends.geometric import GeometricConfig, environment_model
+        from real2sim.backends.geometric import GeometricConfig, build_slabs, environment_model
         from real2sim.backends.geometric.segmentation import segment_instances
         from real2sim.backends.oracle import median_rgba, reference_from_extras
 
@@ -124,6 +124,7 @@ class VisibleOnlyBackend:
         gcfg = replace(gcfg, environment=replace(gcfg.environment, seed=seed))
         t0 = time.perf_counter()
         env = environment_model(obs, gcfg)
+        env.parts[:] = build_slabs(obs, env, gcfg)  # the environment slabs (no completion here)
         t1 = time.perf_counter()
         if self.config.use_gt_masks:
             masks = [o.visible_mask for o in reference_from_extras(obs, self.name).objects]

@@ -63,14 +63,20 @@ def read_depth(path: Path, depth_scale: float | None = None) -> tuple[np.ndarray
                              "(H, W) float32 array in metres.") from None
         if raw.ndim == 3 and raw.shape[2] == 1:
             raw = raw[:, :, 0]
-        if raw.ndim != 2 or not np.issubdtype(raw.dtype, np.number):
+        if raw.ndim != 2 or not (np.issubdtype(raw.dtype, np.integer)
+                                 or np.issubdtype(raw.dtype, np.floating)):
             raise InputError(f"Depth {path} has shape {raw.shape} and dtype {raw.dtype}; "
                              "expected a 2-D numeric (H, W) array in metres.")
         depth = raw.astype(np.float32)
     elif suffix in (".png", ".exr", ".tif", ".tiff"):
         raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED | cv2.IMREAD_ANYDEPTH)
+        if raw is None and suffix == ".exr" and not _opencv_has_openexr():
+            raise InputError(f"Cannot read depth image {path}: this OpenCV build has no OpenEXR "
+                             "support. Save depth as depth.npy (float32 metres, numpy.save) or a "
+                             "16-bit depth.png instead.")
         if raw is None:
-            raise InputError(f"Cannot read depth image {path}: not a valid image file.")
+            raise InputError(f"Cannot read depth image {path}: not a valid image file. "
+                             "Re-export it as a 16-bit single-channel PNG (or depth.npy).")
         if raw.ndim == 3:
             raise InputError(f"Depth image {path} has {raw.shape[2]} channels; expected a "
                              "single-channel 16-bit PNG or float image.")
@@ -79,6 +85,10 @@ def read_depth(path: Path, depth_scale: float | None = None) -> tuple[np.ndarray
                              "Save depth as a 16-bit PNG (e.g. millimetres, depth_scale 0.001).")
         if np.issubdtype(raw.dtype, np.integer):
             scale = 0.001 if depth_scale is None else float(depth_scale)
+            if not (np.isfinite(scale) and 0 < scale <= 1.0):
+                raise InputError(f"depth_scale {scale} for {path} is not a plausible number of "
+                                 "metres per depth unit (0 < depth_scale <= 1; 0.001 for "
+                                 "millimetres).")
             depth = raw.astype(np.float32) * np.float32(scale)
         else:
             depth = raw.astype(np.float32)
@@ -92,3 +102,11 @@ def read_depth(path: Path, depth_scale: float | None = None) -> tuple[np.ndarray
         raise InputError(f"Depth {path} contains negative values (min {depth.min():.4g}). "
                          "Depth must be >= 0 metres along the optical axis (0 = invalid).")
     return depth, scale
+
+
+def _opencv_has_openexr() -> bool:
+    """Whether this OpenCV build was compiled with the OpenEXR codec."""
+    for line in cv2.getBuildInformation().splitlines():
+        if "OpenEXR:" in line:
+            return "NO" not in line.split("OpenEXR:", 1)[1]
+    return False

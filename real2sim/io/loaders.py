@@ -27,8 +27,12 @@ def _read_json(path: Path) -> dict:
                          "fx, fy, cx, cy, width, height (see the README's input format).")
     try:
         data = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise InputError(f"Cannot parse {path}: {e}. It must be valid JSON.") from None
+    except (ValueError, UnicodeDecodeError, RecursionError) as e:
+        # ValueError covers JSONDecodeError and integers beyond Python's digit limit
+        raise InputError(f"Cannot parse {path}: {str(e)[:200]}. It must be valid JSON "
+                         "(UTF-8 text, numbers of ordinary size).") from None
+    except OSError as e:
+        raise InputError(f"Cannot read {path}: {e.strerror or e}. Check its permissions.") from None
     if not isinstance(data, dict):
         raise InputError(f"{path} must hold a JSON object, found {type(data).__name__}.")
     return data
@@ -41,23 +45,42 @@ def _number(data: dict, key: str, path: Path, default=None) -> float:
         raise InputError(f"{path} lacks '{key}'. Required keys: fx, fy, cx, cy, width, height.")
     try:
         v = float(data[key])
-    except (TypeError, ValueError):
-        raise InputError(f"{path}: '{key}' must be a number, got {data[key]!r}.") from None
+    except (TypeError, ValueError, OverflowError):
+        raise InputError(f"{path}: '{key}' must be a number, got {_short(data[key])}.") from None
     return v
+
+
+def _size(data: dict, key: str, path: Path) -> int:
+    """A positive integer image dimension [px]."""
+    v = _number(data, key, path)
+    if not (np.isfinite(v) and 1 <= v <= 100_000 and v == int(v)):
+        raise InputError(f"{path}: '{key}' must be a positive whole number of pixels, got {v!r}.")
+    return int(v)
+
+
+def _short(value, n: int = 80) -> str:
+    """``repr(value)`` cut to ``n`` characters, for messages about arbitrary user JSON."""
+    try:
+        r = repr(value)
+    except ValueError:  # an integer beyond Python's digit limit
+        r = f"<{type(value).__name__}>"
+    return r if len(r) <= n else r[:n] + "..."
 
 
 def parse_workspace(spec, source: str) -> Workspace:
     """Workspace from ``{"center": [x, y, z], "size": s or [sx, sy, sz]}`` (metres, world)."""
     if not isinstance(spec, dict) or "center" not in spec or "size" not in spec:
         raise InputError(f"{source}: workspace B must be {{\"center\": [x, y, z], \"size\": "
-                         f"[sx, sy, sz]}} in metres, got {spec!r}.")
+                         f"[sx, sy, sz]}} in metres, got {_short(spec)}.")
     try:
         c = np.asarray(spec["center"], np.float64).reshape(3)
         s = np.broadcast_to(np.asarray(spec["size"], np.float64), (3,)).copy()
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise InputError(f"{source}: workspace B center must be 3 numbers and size 1 or 3 "
-                         f"numbers, got {spec!r}.") from None
-    if not (np.isfinite(c).all() and np.isfinite(s).all()) or (s <= 0).any() or (s > 20).any():
+                         f"numbers, got {_short(spec)}.") from None
+    if not np.isfinite(c).all():
+        raise InputError(f"{source}: workspace B center must be finite metres, got {c}.")
+    if not np.isfinite(s).all() or (s <= 0).any() or (s > 20).any():
         raise InputError(f"{source}: workspace B size must be positive metres (<= 20), got {s}.")
     return Workspace(c, s)
 
@@ -111,11 +134,11 @@ def load_rgbd_folder(path, seed: int = 0) -> Observation:
         raise InputError(f"No depth image in {folder}: expected one of {list(DEPTH_NAMES)}.")
     rgb = read_color(color_path)
     scale = _number(cam, "depth_scale", cam_path, default=0.001)
-    if scale <= 0:
+    if not (np.isfinite(scale) and scale > 0):
         raise InputError(f"{cam_path}: depth_scale must be positive metres per unit, got {scale}.")
     depth, used_scale = read_depth(depth_path, scale)
     K = intrinsics_matrix(*(_number(cam, k, cam_path) for k in ("fx", "fy", "cx", "cy")))
-    w, h = int(_number(cam, "width", cam_path)), int(_number(cam, "height", cam_path))
+    w, h = _size(cam, "width", cam_path), _size(cam, "height", cam_path)
     if (w, h) != (depth.shape[1], depth.shape[0]):
         raise InputError(f"{cam_path} says {w}x{h} but {depth_path.name} is "
                          f"{depth.shape[1]}x{depth.shape[0]}. Fix width/height in camera.json.")
@@ -140,22 +163,33 @@ def load_bop_frame(scene_dir, frame: int, seed: int = 0) -> Observation:
         some = sorted(cams, key=lambda s: int(s) if s.isdigit() else 0)[:10]
         raise InputError(f"Frame {frame} not in {cam_path}. Available frames include {some}.")
     entry = cams[key]
+    if not isinstance(entry, dict):
+        raise InputError(f"{cam_path}: frame {frame} must be an object with cam_K and "
+                         f"depth_scale, found {type(entry).__name__}.")
     try:
         K = np.asarray(entry["cam_K"], np.float64).reshape(3, 3)
-    except (KeyError, ValueError, TypeError):
+    except (KeyError, ValueError, TypeError, OverflowError):
         raise InputError(f"{cam_path}: frame {frame} lacks a 9-number cam_K.") from None
     stem = f"{int(frame):06d}"
     color_path = next((p for ext in (".png", ".jpg", ".tif") for sub in ("rgb", "gray")
                        if (p := scene / sub / (stem + ext)).exists()), scene / "rgb" / (stem + ".png"))
     depth_path = scene / "depth" / (stem + ".png")
-    depth_scale_mm = float(entry.get("depth_scale", 1.0))
+    depth_scale_mm = _number(entry, "depth_scale", cam_path, default=1.0)
+    if not (np.isfinite(depth_scale_mm) and depth_scale_mm > 0):
+        raise InputError(f"{cam_path}: frame {frame} depth_scale must be positive millimetres "
+                         f"per depth.png unit (BOP convention, e.g. 1.0), got {depth_scale_mm}.")
     rgb = read_color(color_path)
     depth, scale = read_depth(depth_path, depth_scale_mm / 1000.0)
     T_wc = None
     if "cam_R_w2c" in entry and "cam_t_w2c" in entry:
         T_cw = np.eye(4)
-        T_cw[:3, :3] = np.asarray(entry["cam_R_w2c"], np.float64).reshape(3, 3)
-        T_cw[:3, 3] = np.asarray(entry["cam_t_w2c"], np.float64).reshape(3) / 1000.0
+        try:
+            T_cw[:3, :3] = np.asarray(entry["cam_R_w2c"], np.float64).reshape(3, 3)
+            T_cw[:3, 3] = np.asarray(entry["cam_t_w2c"], np.float64).reshape(3) / 1000.0
+        except (ValueError, TypeError, OverflowError):
+            raise InputError(f"{cam_path}: frame {frame} cam_R_w2c must be 9 numbers (row-major "
+                             "rotation) and cam_t_w2c 3 numbers [mm]; or omit both to estimate "
+                             "the world frame.") from None
         T_cw = check_rigid(T_cw, f"{cam_path} frame {frame} (cam_R_w2c, cam_t_w2c)")
         T_wc = np.linalg.inv(T_cw)
     return build_observation(rgb, depth, K, T_wc, None, f"{scene} frame {frame}", color_path,
@@ -178,7 +212,7 @@ def load_loose(color, depth, intrinsics, depth_scale: float = 0.001, T_wc=None,
                workspace=None, seed: int = 0) -> Observation:
     """Load loose files: colour image, depth image, ``"fx,fy,cx,cy"`` intrinsics."""
     K = parse_intrinsics(intrinsics) if isinstance(intrinsics, str) else np.asarray(intrinsics)
-    if depth_scale is None or depth_scale <= 0:
+    if depth_scale is None or not (np.isfinite(depth_scale) and depth_scale > 0):
         raise InputError(f"--depth-scale must be positive metres per unit, got {depth_scale}.")
     rgb = read_color(Path(color))
     d, scale = read_depth(Path(depth), depth_scale)

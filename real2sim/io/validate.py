@@ -63,7 +63,7 @@ def check_rigid(T: np.ndarray, source: str, tol: float = 1e-3) -> np.ndarray:
     """Return T as (4, 4) float64 if it is a rigid transform within ``tol``, else raise."""
     try:
         T = np.asarray(T, dtype=np.float64)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise InputError(f"{source}: T_wc must be a 4x4 array of numbers.") from None
     if T.shape != (4, 4):
         raise InputError(f"{source}: T_wc must be 4x4 (camera-to-world), got shape {T.shape}.")

@@ -59,17 +59,26 @@ def repair_mesh(mesh: trimesh.Trimesh, face_budget: int = 2000, name: str = "mes
         if len(out.faces) > face_budget * 1.2:
             out = from_manifold(to_manifold(m).simplify(1e-4))
     except ConversionError:
-        hull = mesh.convex_hull
-        if hull.volume <= 1e-9:
+        hull = _convex_hull(mesh)
+        if hull is None or hull.volume <= 1e-9:
             raise ConversionError(f"{name}: mesh is degenerate (no volume) and cannot be "
                                   "repaired.") from None
         out, how = hull, "convex_hull"
     if out.volume <= 1e-9:
-        hull = mesh.convex_hull
-        if hull.volume <= 1e-9:
+        hull = _convex_hull(mesh)
+        if hull is None or hull.volume <= 1e-9:
             raise ConversionError(f"{name}: mesh has no volume after repair.")
         out, how = hull, "convex_hull"
     if out.volume < 0:
         out.invert()
     out.metadata["repair"] = how
     return out
+
+
+def _convex_hull(mesh: trimesh.Trimesh) -> trimesh.Trimesh | None:
+    """The convex hull, or None when the vertices span no volume (qhull needs 4 points off a
+    plane and raises otherwise)."""
+    try:
+        return mesh.convex_hull
+    except Exception:  # scipy.spatial.QhullError (flat or < 4 points), ValueError
+        return None

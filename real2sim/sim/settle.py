@@ -77,6 +77,8 @@ def settle(model_or_xml, duration: float = 2.0) -> SettleResult:
     """
     import mujoco
 
+    if not (np.isfinite(duration) and 0 < duration <= 3600):
+        raise InputError(f"--duration must be positive seconds (at most 3600), got {duration}.")
     model = _load(model_or_xml)
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)

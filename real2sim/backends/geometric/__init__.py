@@ -190,6 +190,21 @@ def _median_rgba(rgb: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return np.append(np.median(rgb[mask], axis=0) / 255.0, 1.0)
 
 
+def _inferred_support(mesh, parts: list[EnvironmentPart], cfg: GeometricConfig) -> EnvironmentPart:
+    """A support slab under an object whose support was not seen (e.g. a shelf board hidden by
+    its own clutter): its footprint plus 1 cm, top at the object's base, 2 cm thick. Completion
+    already put the object's base on this height, so it rests instead of falling through."""
+    import trimesh
+
+    lo, hi = mesh.bounds
+    t = cfg.environment.wall_thickness
+    ext = [hi[0] - lo[0] + 0.02, hi[1] - lo[1] + 0.02, t]
+    centre = [(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, lo[2] - t / 2]
+    box = trimesh.creation.box(extents=ext, transform=trimesh.transformations.translation_matrix(centre))
+    return EnvironmentPart(name=f"env_{len(parts):02d}", mesh=box, kind="support",
+                           rgba=np.array([0.6, 0.6, 0.6, 1.0]))
+
+
 def _clear_of_environment(objects: list[ReconstructedObject],
                           parts: list[EnvironmentPart]) -> None:
     """Remove from each object the volume environment parts occupy, so no object starts
@@ -252,6 +267,7 @@ def objects_from_masks(obs: Observation, env: EnvironmentModel, masks: list[np.n
         support_idx.append(idx)
     meshes = complete_objects(evidence, obs.depth, obs.K, obs.T_wc, cfg.completion)
     out, fixed = [], []
+    unsupported: set[str] = set()
     resting: dict[int, list[np.ndarray]] = {}
     for m, mesh, idx in zip(kept, meshes, support_idx):
         if mesh is None or len(mesh.faces) == 0:
@@ -267,7 +283,12 @@ def objects_from_masks(obs: Observation, env: EnvironmentModel, masks: list[np.n
                                        pixel_mask=m))
         if idx is not None:
             resting.setdefault(idx, []).append(np.asarray(mesh.vertices))
+        else:
+            unsupported.add(out[-1].name)
     env.parts[:] = build_slabs(obs, env, cfg, resting)
+    for o in out:  # no support was seen under it: infer one, so that it rests on something
+        if o.name in unsupported:
+            env.parts.append(_inferred_support(o.mesh, env.parts, cfg))
     for mesh, rgba in fixed:
         env.parts.append(EnvironmentPart(name=f"env_{len(env.parts):02d}", mesh=mesh,
                                          kind="mesh", rgba=rgba))

@@ -1,0 +1,260 @@
+"""Soak: N generated scenes of every layout through ``real2sim scene`` with each backend.
+
+Per (layout, scene, backend) it runs the installed CLI in a child process, then loads the written
+``scene.xml`` with MuJoCo, simulates 2 s of gravity and records:
+
+* ``ok`` (exit 0 and the MJCF compiles), the exit code and the last stderr line otherwise;
+* ``max_disp_m``: the largest centre-of-mass displacement of any free body at any time during the
+  2 s (checked every 10 steps), ``nan``: any non-finite state, ``explode``: max_disp > 0.5 m;
+* ``rss_mb``: the peak resident memory (``VmHWM``) of the ``real2sim scene`` process (its CoACD
+  worker processes are not included), ``seconds``: its wall time.
+
+Scenes come from the generator (``python -m real2sim.synth``; one 320x240 view per scene by
+default). Work is ordered round-robin (scene i of every layout and backend before scene i + 1),
+appended to ``OUT/results.jsonl`` as it is done, and a rerun skips what is recorded, so a stopped
+soak resumes. ``OUT/summary.json`` and the printed table hold the figures.
+
+    python benchmarks/soak.py --n 100 --out /tmp/soak                       # geometric, all layouts
+    python benchmarks/soak.py --n 100 --backends geometric,visible-only --out /tmp/soak
+
+Backends other than those ``real2sim scene`` registers itself (``visible-only``) are reached
+through the same CLI entry point after importing the evaluation baselines
+(``real2sim.eval.cli.register_eval_backends``). ``oracle`` and ``object-first`` need ground truth
+in ``obs.extras`` that ``real2sim scene`` does not load, so they are not soaked here.
+
+Last run (2026-12-13, 2 shared CPU cores, ``--n 100``, 320x240, geometric; the generator and the
+backend changed during the run): 300 scenes, 100 % exit 0 and compile, 0 NaN.
+Bodies moving > 0.5 m in 2 s: table 0/100 (max 0.21 m, median 0.013 m), shelf 44/100 (41 with a
+body ending below every environment body: upper boards missed), container 19/100 (4 with no
+environment at all). Peak RSS of ``real2sim scene`` (VmHWM, 212 scenes): 276 / 382 / 421 MB
+(median 236 / 268 / 282 MB). Wall time per scene: median 7.3 / 7.7 / 9.2 s, p95 40 / 32 / 46 s
+(under contention; 5.8 / 5.9 / 7.5 s median once the machine was quieter). visible-only
+(5 scenes): every object falls 19.6 m, the backend returns no environment.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+LAYOUTS = ("table", "shelf", "container")
+EXPLODE_M = 0.5
+CLI_WITH_EVAL_BACKENDS = ("import sys; from real2sim.eval.cli import register_eval_backends; "
+                          "register_eval_backends(); from real2sim.cli import main; "
+                          "sys.exit(main())")
+
+
+def scene_command(backend: str) -> list[str]:
+    """The command that runs ``real2sim scene`` able to use ``backend``."""
+    exe = shutil.which("real2sim")
+    if backend == "geometric" and exe:
+        return [exe]
+    return [sys.executable, "-c", CLI_WITH_EVAL_BACKENDS]
+
+
+def generate(layout: str, n: int, seed: int, out: Path, resolution: str, log) -> list[Path]:
+    """Generate (or resume) ``n`` one-view scenes of ``layout``; returns their folders."""
+    cmd = [sys.executable, "-m", "real2sim.synth", "--layout", layout, "--n", str(n), "--seed",
+           str(seed), "--views", "1", "--flat", "--resolution", resolution, "--out", str(out),
+           "--workers", "1", "--no-progress"]
+    t0 = time.perf_counter()
+    p = subprocess.run(cmd, capture_output=True, text=True)
+    log(f"synth {layout}: exit {p.returncode} in {time.perf_counter() - t0:.1f} s")
+    if p.returncode not in (0, 1):
+        raise SystemExit(f"generator failed: {' '.join(cmd)}\n{p.stderr[-2000:]}")
+    return sorted(d for d in out.glob("scene_*") if (d / "camera.json").exists())
+
+
+def _vm_hwm_mb(pid: int) -> float | None:
+    """Peak resident memory [MB] of process ``pid`` so far (``VmHWM``), None once it is gone."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    except (OSError, ValueError):
+        return None
+    return None
+
+
+def run_scene(view: Path, backend: str, out_xml: Path, cache: Path) -> dict:
+    """One ``real2sim scene`` in a child process: exit code, wall time, peak RSS.
+
+    Peak RSS is the child's ``VmHWM`` polled every 50 ms: ``wait4``'s ``ru_maxrss`` would
+    include this (large, long-running) parent's resident set, which a forked child inherits
+    until it execs.
+    """
+    env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"), REAL2SIM_CACHE=str(cache))
+    cmd = scene_command(backend) + ["scene", str(view), "--out", str(out_xml), "--backend", backend]
+    errf = out_xml.parent.with_name(out_xml.parent.name + ".stderr")
+    out_xml.parent.parent.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    peak = 0.0
+    with open(errf, "w") as fe:
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=fe, env=env)
+        while proc.poll() is None:
+            hwm = _vm_hwm_mb(proc.pid)
+            if hwm is not None:
+                peak = max(peak, hwm)
+            time.sleep(0.05)
+    secs = time.perf_counter() - t0
+    err = errf.read_text().strip()
+    errf.unlink(missing_ok=True)
+    return {"rc": proc.returncode, "seconds": round(secs, 3), "rss_mb": round(peak, 1),
+            "rss_source": "VmHWM", "stderr": err[-400:]}
+
+
+def simulate(xml: Path, duration: float = 2.0) -> dict:
+    """Compile ``xml`` and run ``duration`` s of gravity: max COM displacement of free bodies."""
+    import mujoco
+
+    from real2sim.sim.settle import free_bodies
+
+    try:
+        model = mujoco.MjModel.from_xml_path(str(xml))
+    except Exception as e:  # noqa: BLE001 - a compile failure is a soak result
+        return {"compiles": False, "compile_error": str(e)[:300]}
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    ids = free_bodies(model)
+    p0 = data.xipos[ids].copy()
+    max_disp, nan = 0.0, False
+    steps = int(round(duration / model.opt.timestep))
+    for k in range(steps):
+        mujoco.mj_step(model, data)
+        if k % 10 == 9 or k == steps - 1:
+            if not (np.isfinite(data.qpos).all() and np.isfinite(data.qvel).all()):
+                nan = True
+                break
+            if ids:
+                max_disp = max(max_disp, float(np.linalg.norm(data.xipos[ids] - p0, axis=1).max()))
+    row = {"compiles": True, "objects": len(ids), "max_disp_m": None if nan else round(max_disp, 5),
+           "nan": nan, "explode": bool(nan or max_disp > EXPLODE_M)}
+    if ids and not nan:
+        # diagnosis: a body that ends below every environment body fell off or through its support
+        disp = np.linalg.norm(data.xipos[ids] - p0, axis=1)
+        worst = int(np.argmax(disp))
+        row["worst_body"] = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, ids[worst])
+        env = [b for b in range(1, model.nbody) if b not in ids]
+        env_low = min((float(data.xipos[b, 2]) for b in env), default=None)
+        row["environment_bodies"] = len(env)
+        row["fell_below_environment"] = int(sum(
+            1 for k in range(len(ids)) if disp[k] > EXPLODE_M
+            and (env_low is None or data.xipos[ids[k], 2] < env_low - 0.05)))
+        row["max_speed_mps"] = round(float(np.abs(data.cvel[ids, 3:]).max()), 3)
+    return row
+
+
+def summarize(rows: list[dict]) -> dict:
+    out = {}
+    for key in sorted({(r["layout"], r["backend"]) for r in rows}):
+        rs = [r for r in rows if (r["layout"], r["backend"]) == key]
+        ok = [r for r in rs if r.get("compiles")]
+        disp = [r["max_disp_m"] for r in ok if r.get("max_disp_m") is not None]
+        secs = [r["seconds"] for r in rs]
+        rss = [r["rss_mb"] for r in rs if r.get("rss_mb") and r.get("rss_source") == "VmHWM"]
+        out[f"{key[0]}/{key[1]}"] = {
+            "scenes": len(rs), "compiled": len(ok), "compile_rate": len(ok) / max(len(rs), 1),
+            "nan": sum(bool(r.get("nan")) for r in ok),
+            "exploded": sum(bool(r.get("explode")) for r in ok),
+            "scenes_with_body_below_environment": sum(bool(r.get("fell_below_environment"))
+                                                      for r in ok),
+            "scenes_without_environment": sum(r.get("environment_bodies") == 0 for r in ok),
+            "max_disp_m": max(disp, default=None),
+            "median_max_disp_m": float(np.median(disp)) if disp else None,
+            "peak_rss_mb": max(rss, default=None),
+            "median_rss_mb": float(np.median(rss)) if rss else None,
+            "mean_s": float(np.mean(secs)) if secs else None,
+            "median_s": float(np.median(secs)) if secs else None,
+            "p95_s": float(np.percentile(secs, 95)) if secs else None,
+            "failures": [{"scene": r["scene"], "rc": r["rc"], "stderr": r.get("stderr", "")[-200:],
+                          "compile_error": r.get("compile_error")}
+                         for r in rs if not r.get("compiles") or r.get("explode")],
+        }
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--n", type=int, default=100, help="scenes per layout")
+    ap.add_argument("--layouts", default=",".join(LAYOUTS))
+    ap.add_argument("--backends", default="geometric", help="comma list")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--resolution", default="320x240")
+    ap.add_argument("--out", type=Path, default=Path("/tmp/real2sim_soak"))
+    ap.add_argument("--keep", action="store_true", help="keep every written scene")
+    ap.add_argument("--summarize", action="store_true",
+                    help="only print the figures of OUT/results.jsonl (e.g. of a stopped soak)")
+    args = ap.parse_args(argv)
+    if args.summarize:
+        rows = [json.loads(x) for x in (args.out / "results.jsonl").read_text().splitlines() if x]
+        return report(rows, args.out)
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    layouts = [s for s in args.layouts.split(",") if s]
+    backends = [s for s in args.backends.split(",") if s]
+    args.out.mkdir(parents=True, exist_ok=True)
+    logf = open(args.out / "soak.log", "a")
+
+    def log(msg):
+        line = f"{time.strftime('%H:%M:%S')} {msg}"
+        print(line, flush=True)
+        logf.write(line + "\n")
+        logf.flush()
+
+    views = {L: generate(L, args.n, args.seed, args.out / "data" / L, args.resolution, log)
+             for L in layouts}
+    results = args.out / "results.jsonl"
+    rows = [json.loads(x) for x in results.read_text().splitlines() if x.strip()] \
+        if results.exists() else []
+    done = {(r["layout"], r["scene"], r["backend"]) for r in rows}
+    cache = args.out / "coacd_cache"
+    with open(results, "a") as fres:
+        for i in range(args.n):
+            for L in layouts:
+                if i >= len(views[L]):
+                    continue
+                v = views[L][i]
+                for b in backends:
+                    if (L, v.name, b) in done:
+                        continue
+                    out_xml = args.out / "scenes" / L / b / v.name / "scene.xml"
+                    r = run_scene(v, b, out_xml, cache)
+                    row = {"layout": L, "scene": v.name, "backend": b, **r}
+                    if r["rc"] == 0:
+                        row.update(simulate(out_xml))
+                    else:
+                        row["compiles"] = False
+                    fres.write(json.dumps(row) + "\n")
+                    fres.flush()
+                    rows.append(row)
+                    log(f"{L}/{b}/{v.name}: rc {r['rc']} {r['seconds']:.1f} s "
+                        f"{r['rss_mb']} MB disp {row.get('max_disp_m')} "
+                        f"{'' if row.get('compiles') else 'FAIL ' + r['stderr'][-160:]}")
+                    if row.get("compiles") and not row.get("explode") and not args.keep:
+                        shutil.rmtree(out_xml.parent, ignore_errors=True)
+    return report(rows, args.out)
+
+
+def report(rows: list[dict], out: Path) -> int:
+    """Write OUT/summary.json, print the table; 1 if any scene failed to compile or moved."""
+    summary = summarize(rows)
+    (out / "summary.json").write_text(json.dumps(summary, indent=1))
+    print(f"{'layout/backend':<26}{'scenes':>7}{'compile':>9}{'nan':>5}{'expl':>6}"
+          f"{'max disp m':>12}{'peak MB':>9}{'mean s':>8}{'p95 s':>7}")
+    for k, s in summary.items():
+        print(f"{k:<26}{s['scenes']:>7}{s['compile_rate']:>9.1%}{s['nan']:>5}{s['exploded']:>6}"
+              f"{s['max_disp_m'] if s['max_disp_m'] is not None else float('nan'):>12.4f}"
+              f"{s['peak_rss_mb'] or 0:>9.0f}{s['mean_s']:>8.2f}{s['p95_s']:>7.2f}")
+    bad = sum(s["scenes"] - s["compiled"] + s["exploded"] for s in summary.values())
+    return 1 if bad else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,71 @@
+"""Failures found by the soak (benchmarks/soak.py), kept as tests.
+
+* ``visible-only`` returns no environment, so every object of its scenes falls freely (19.6 m
+  in 2 s): its ``reconstruct`` uses ``environment_model(...).parts``, which is always empty
+  (the slabs come from ``build_slabs``). Owner: real2sim/backends/visible_only.py (eval).
+* ``geometric`` on generated shelves misses upper boards: objects standing on them fall to the
+  board below or off the shelf (9-15 m). Owner: real2sim/backends/geometric (lead).
+"""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from synthetic_capture import write_capture
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+
+def test_visible_only_scene_has_its_environment(tmp_path):
+    from real2sim.backends.base import get_backend
+    from real2sim.eval.cli import register_eval_backends
+    from real2sim.io import load_observation
+
+    register_eval_backends()
+    obs = load_observation(write_capture(tmp_path / "cap"))
+    assert len(get_backend("geometric").reconstruct(obs)[0].environment) >= 1
+    assert len(get_backend("visible-only").reconstruct(obs)[0].environment) >= 1
+
+
+def test_soak_simulation_measures_motion(tmp_path):
+    """The soak's 2 s check (compile, NaN, max displacement) on a scene written by the CLI."""
+    from soak import simulate
+
+    cap = write_capture(tmp_path / "cap")
+    out = tmp_path / "out" / "scene.xml"
+    exe = shutil.which("real2sim") or "real2sim"
+    subprocess.run([exe, "scene", str(cap), "--out", str(out)], check=True, capture_output=True)
+    r = simulate(out)
+    assert r["compiles"] and not r["nan"] and r["objects"] == 3
+    assert r["max_disp_m"] < 0.01 and not r["explode"]
+    bad = tmp_path / "bad.xml"
+    bad.write_text("<mujoco><worldbody><body><freejoint/><geom type='box' size='.1 .1 .1'/>"
+                   "</body></worldbody></mujoco>")  # nothing under it: falls 19.6 m in 2 s
+    r = simulate(bad)
+    assert r["explode"] and abs(r["max_disp_m"] - 0.5 * 9.81 * 4) < 0.3
+    assert r["fell_below_environment"] == 1
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=False, reason="geometric backend misses upper shelf boards on generated "
+                   "shelves (reported to the lead); passes once they are detected")
+def test_generated_shelves_hold_still(tmp_path):
+    from soak import generate, run_scene, simulate
+
+    views = generate("shelf", 5, 0, tmp_path / "data", "320x240", log=lambda *_: None)
+    worst = []
+    for v in views:
+        out = tmp_path / "scenes" / v.name / "scene.xml"
+        r = run_scene(v, "geometric", out, tmp_path / "cache")
+        assert r["rc"] == 0, r["stderr"]
+        s = simulate(out)
+        assert s["compiles"] and not s["nan"]
+        worst.append(s["max_disp_m"])
+    assert np.max(worst) <= 0.5, worst
