@@ -29,19 +29,12 @@ from coda_model.models import build_model, count_parameters  # noqa: E402
 from coda_model.observe import prepare_observation  # noqa: E402
 from coda_model.pipeline import CodaPipeline  # noqa: E402
 from coda_model.synthetic import primitive_scene  # noqa: E402
+from coda_model.synthetic import random_pipeline as _random_pipeline  # noqa: E402
 from coda_model.train import Trainer  # noqa: E402
 
 
 def random_pipeline(cfg) -> CodaPipeline:
-    torch.manual_seed(0)
-    models = {}
-    for stage in CodaPipeline.STAGES:
-        m = build_model(stage, cfg)
-        for name, p in m.named_parameters():
-            if "final" in name or "adaLN" in name:
-                torch.nn.init.normal_(p, std=0.02)
-        models[stage] = m.eval().requires_grad_(False)
-    return CodaPipeline(cfg, models)
+    return _random_pipeline(cfg, std=0.02)
 
 
 class Clock:

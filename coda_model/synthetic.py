@@ -116,3 +116,22 @@ def primitive_scene(seed: int = 0, n_objects: int = 3, width: int = 64, height: 
                       T_wc_source="given", workspace=ws, source=f"primitive_scene({seed})")
     return PrimitiveGroundTruth(observation=obs, objects=objects, environment=[table],
                                 instance_mask=instance, scene_seed=seed)
+
+
+def random_pipeline(cfg, steps: int | None = None, std: float = 0.05, seed: int = 0):
+    """A CodaPipeline whose six networks are randomly initialised, heads included (so the
+    velocities are non-zero): for tests of the sampling machinery and for timing benchmarks."""
+    import torch
+
+    from coda_model.models import build_model
+    from coda_model.pipeline import CodaPipeline
+
+    torch.manual_seed(seed)
+    models = {}
+    for stage in CodaPipeline.STAGES:
+        m = build_model(stage, cfg)
+        for name, p in m.named_parameters():
+            if "final" in name or "adaLN" in name:
+                torch.nn.init.normal_(p, std=std)
+        models[stage] = m.eval().requires_grad_(False)
+    return CodaPipeline(cfg, models, steps=steps)

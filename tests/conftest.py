@@ -13,3 +13,15 @@ def _isolated_cache(tmp_path_factory, monkeypatch):
     """CoACD cache per test session, so tests never read a user's cache."""
     monkeypatch.setenv("REAL2SIM_CACHE", str(tmp_path_factory.getbasetemp() / "cache"))
 
+
+
+@pytest.fixture(scope="module")
+def one_torch_thread():
+    """One intra-op torch thread for a module: on a shared 2-core machine two OpenMP threads
+    spin on each other (measured 6x slower under load)."""
+    import torch
+
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)

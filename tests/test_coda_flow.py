@@ -9,14 +9,7 @@ from coda_model.flows.path import FlowPath, grounded_init, seeded_noise
 from coda_model.flows.solver import ODESolver
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    """One intra-op thread: on a shared 2-core machine two OpenMP threads spin on each other
-    (measured 6x slower under load)."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def test_path_endpoints_and_velocity_is_time_derivative():

@@ -17,14 +17,7 @@ from coda_model.lora import LoRALinear, apply_lora, merge_lora
 from coda_model.models import build_model, load_model
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    """One intra-op thread: on a shared 2-core machine two OpenMP threads spin on each other
-    (measured 6x slower under load)."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def test_config_registry_round_trip():

@@ -13,17 +13,11 @@ from coda_model.data import build_example
 from coda_model.models import build_model
 from coda_model.pipeline import CodaPipeline
 from coda_model.synthetic import primitive_scene
+from coda_model.synthetic import random_pipeline as _random_pipeline
 from coda_model.train import Trainer
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    """One intra-op thread: on a shared 2-core machine two OpenMP threads spin on each other
-    (measured 6x slower under load)."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 STEPS = {"vae-occ": 150, "vae-shape": 150, "vae-id": 100, "occ": 150, "shape": 100, "id": 100}
 
@@ -41,15 +35,7 @@ def scene():
 
 def random_pipeline(cfg, steps=3) -> CodaPipeline:
     """All six networks randomly initialised (heads included, so velocities are non-zero)."""
-    torch.manual_seed(0)
-    models = {}
-    for stage in CodaPipeline.STAGES:
-        m = build_model(stage, cfg)
-        for name, p in m.named_parameters():
-            if "final" in name or "adaLN" in name:
-                torch.nn.init.normal_(p, std=0.05)
-        models[stage] = m.eval().requires_grad_(False)
-    return CodaPipeline(cfg, models, steps=steps)
+    return _random_pipeline(cfg, steps=steps)
 
 
 def test_overfit_stage1_and_sample_it_back(scene, tmp_path):
