@@ -88,11 +88,26 @@ def plan_from_files(scene: str, target: str, samples=None, planner="rrtconnect",
     return solve_retrieval(build_retrieval(rb, scenes, target, cfg)), files
 
 
+def _check_out(path: Path) -> None:
+    """Refuse an --out that cannot be written, before any planning is done."""
+    if path.is_dir():
+        raise PlanningError(f"--out {path} is a directory; give a file name such as {path / 'plan.json'}.")
+    for parent in [path.parent, *path.parent.parents]:
+        if parent.exists():
+            if not parent.is_dir():
+                raise PlanningError(f"--out {path}: {parent} is a file, not a directory; choose "
+                                    "another --out.")
+            if not os.access(parent, os.W_OK):
+                raise PlanningError(f"--out {path}: {parent} is not writable; choose another --out.")
+            break
+
+
 def run(args: argparse.Namespace) -> int:
     """Run ``real2sim plan``; returns the exit code."""
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO, format="%(message)s")
     base = _base_pose(args.base)
     try:
+        _check_out(Path(args.out))
         plan, files = plan_from_files(args.scene, args.target, args.samples, args.planner, args.time_limit,
                                       args.delta, args.robot, base, args.resolution, args.seed)
         d = plan.to_dict()

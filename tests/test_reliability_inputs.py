@@ -510,8 +510,7 @@ CASES = [
     Case("plan_out_parent_is_a_file", "plan", "--out afile/plan.json where afile is a file",
          command("plan", "{d}/tiny.xml", "--target", "object_00", "--out", "{d}/afile/plan.json",
                  named="afile", prepare=_tiny_scene_file),
-         r"afile", xfail="planners.cli writes --out with no check: FileExistsError traceback "
-         "after planning (reported to the planners owner)"),
+         r"afile"),
     Case("train_data_missing", "train", "--data names a missing folder",
          command("train", "--stage", "vae-occ", "--data", "{d}/nodata", "--out", "{d}/run",
                  named="{d}/nodata", out="{d}/run"),
