@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from real2sim.camera import transform_points
 from real2sim.errors import InputError
 from real2sim.geometry.plane import fit_plane_ransac, orient_towards
 from real2sim.observation import Workspace
@@ -104,10 +103,3 @@ def _subsample(points: np.ndarray, n: int, seed: int) -> np.ndarray:
     idx = np.random.default_rng(seed).choice(len(pts), n, replace=False)
     return pts[np.sort(idx)]
 
-
-def valid_points_world(depth: np.ndarray, K: np.ndarray, T_wc: np.ndarray) -> np.ndarray:
-    """(N, 3) world points of the valid pixels of a depth map [m]."""
-    from real2sim.camera import backproject_depth
-
-    pc = backproject_depth(depth, K)[depth > 0]
-    return transform_points(T_wc, pc)

@@ -336,16 +336,9 @@ def slab_mesh(env: EnvPlane, workspace: Workspace, cfg: EnvironmentConfig,
 
 def clip_to_workspace(mesh: trimesh.Trimesh, workspace: Workspace) -> trimesh.Trimesh | None:
     """Intersection of a watertight mesh with the box B (manifold3d); None if empty."""
-    import manifold3d as m3d
-
-    def to_manifold(t):
-        return m3d.Manifold(m3d.Mesh(vert_properties=np.asarray(t.vertices, np.float32),
-                                     tri_verts=np.asarray(t.faces, np.uint32)))
+    from real2sim.sim.repair import from_manifold, to_manifold
 
     bbox = trimesh.creation.box(extents=workspace.size,
                                 transform=trimesh.transformations.translation_matrix(workspace.center))
-    res = (to_manifold(mesh) ^ to_manifold(bbox)).to_mesh()
-    if len(res.tri_verts) == 0:
-        return None
-    return trimesh.Trimesh(np.asarray(res.vert_properties[:, :3], np.float64),
-                           np.asarray(res.tri_verts), process=True)
+    res = to_manifold(mesh) ^ to_manifold(bbox)
+    return None if res.is_empty() else from_manifold(res)
