@@ -172,14 +172,59 @@ def run_sample(args: argparse.Namespace) -> int:
     return 0
 
 
+def add_export_arguments(parser: argparse.ArgumentParser) -> None:
+    """Flags of ``export``."""
+    parser.add_argument("--run", required=True, type=Path, help="training run with the stages")
+    parser.add_argument("--out", required=True, type=Path,
+                        help="folder to write (e.g. coda_model/weights/cpu); replaced atomically")
+    parser.add_argument("--stages", nargs="+", default=list(STAGES), choices=STAGES)
+
+
+def run_export(args: argparse.Namespace) -> int:
+    """``export``: the EMA weights of every stage, without optimiser state, for shipping.
+
+    Each ``OUT/<stage>/`` holds ``config.json`` (config, sha256, the step and final losses) and
+    ``model.safetensors`` (the EMA weights). The folder is built next to OUT and renamed into
+    place, so a failed export leaves the previous one intact.
+    """
+    import shutil
+    import tempfile
+
+    from coda_model.checkpoint import load_checkpoint, save_checkpoint
+
+    out = args.out.resolve()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        sizes = {}
+        for stage in args.stages:
+            cfg, state, meta = load_checkpoint(args.run / stage, stage, "ema")
+            extra = {"weights": "ema", **{k: v for k, v in meta.items() if k not in (
+                "format_version", "kind", "config", "sha256")}}
+            save_checkpoint(tmp / stage, stage, cfg, state, None, extra)
+            sizes[stage] = (tmp / stage / "model.safetensors").stat().st_size
+        old = out.with_name(f".{out.name}.old")
+        if out.exists():
+            shutil.rmtree(old, ignore_errors=True)
+            out.replace(old)
+        tmp.replace(out)
+        shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    print(json.dumps({"out": str(out), "bytes": sizes, "total_mb": sum(sizes.values()) / 2**20}))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m coda_model")
     sub = parser.add_subparsers(dest="command", required=True)
     add_arguments(sub.add_parser("train", help="train one stage"))
     add_sample_arguments(sub.add_parser("sample", help="complete and decompose one view"))
+    add_export_arguments(sub.add_parser("export", help="write a run's EMA weights for shipping"))
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     try:
-        return run(args) if args.command == "train" else run_sample(args)
+        return {"train": run, "sample": run_sample, "export": run_export}[args.command](args)
     except CodaError as e:
         parser.exit(2, f"error: {e}\n")

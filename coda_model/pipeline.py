@@ -8,6 +8,7 @@ one batch from seeds seed, seed + 1, ...; sample k depends only on its own seed.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import time
 from dataclasses import dataclass, field
@@ -97,6 +98,27 @@ class CodaPipeline:
                                 / s, s, cfg, weights=weights, device=device)
                   for s in cls.STAGES}
         return cls(cfg, models, device, **kw)
+
+    def ablate(self, variant: str) -> "CodaPipeline":
+        """This pipeline with a Table II variant's grounding switched off at inference.
+
+        Observed initialisation is a sampling choice (x_init from noise instead of the
+        observation); feature matching is removed by dropping the flows' injectors. The weights
+        stay those trained with grounding, so this measures how much the trained model relies
+        on each grounding, not what a model trained without it would reach (for that, train
+        ``--config cpu-<variant>``).
+        """
+        from coda_model.configs import with_ablation
+
+        cfg = with_ablation(self.cfg, variant)
+        models = dict(self.models)
+        for stage in ("occ", "shape", "id"):
+            if not cfg.flow(stage).feature_matching and getattr(models[stage], "injector", None):
+                m = copy.copy(models[stage])  # shallow: shares the weights, drops the injector
+                m._modules = dict(m._modules)  # own submodule table, so the original keeps its
+                m.injector = None
+                models[stage] = m
+        return CodaPipeline(cfg, models, self.device, self.steps, self.solver)
 
     # -- the method ---------------------------------------------------------------------------
     @torch.no_grad()

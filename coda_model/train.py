@@ -45,17 +45,27 @@ def lr_factor(step: int, tc: TrainConfig) -> float:
 
 
 class EMA:
-    """Exponential moving average of a model's parameters and buffers (a frozen copy)."""
+    """Exponential moving average of a model's parameters and buffers (a frozen copy).
+
+    The decay warms up as ``min(decay, (1 + t) / (10 + t))`` at update ``t`` (0-based), so a
+    short run's EMA follows the trained weights instead of staying near the initialisation:
+    with a constant 0.999, 400 steps would leave 67% of the random initial weights in the EMA.
+    """
 
     def __init__(self, model: nn.Module, decay: float):
         self.decay = decay
         self.model = copy.deepcopy(model).eval().requires_grad_(False)
 
+    def decay_at(self, step: int) -> float:
+        """Decay used by the update after ``step`` finished optimiser steps."""
+        return min(self.decay, (1.0 + step) / (10.0 + step))
+
     @torch.no_grad()
-    def update(self, model: nn.Module) -> None:
+    def update(self, model: nn.Module, step: int) -> None:
+        d = self.decay_at(step)
         src = dict(model.named_parameters())
         for name, p in self.model.named_parameters():
-            p.lerp_(src[name].detach(), 1 - self.decay)
+            p.lerp_(src[name].detach(), 1 - d)
         for (name, b), (_, bs) in zip(self.model.named_buffers(), model.named_buffers()):
             b.copy_(bs)
 
@@ -210,7 +220,7 @@ class Trainer:
             nn.utils.clip_grad_norm_(trainable_parameters(self.model), self.tc.grad_clip)
         self.opt.step()
         self.sched.step()
-        self.ema.update(self.model)
+        self.ema.update(self.model, self.step)
         self.step += 1
         return float(out["loss"].detach())
 
@@ -237,6 +247,15 @@ class Trainer:
         finally:
             torch.set_flush_denormal(False)
 
+    def _log_metrics(self, losses: list[float], val: float | None, seconds: float) -> None:
+        """Append one line to ``OUT/metrics.jsonl``: step, mean loss of the last steps, the
+        latest validation loss, learning rate and seconds since this process started."""
+        rec = {"step": self.step, "loss": sum(losses) / max(len(losses), 1), "val": val,
+               "lr": self.sched.get_last_lr()[0], "seconds": round(seconds, 2)}
+        self.out.mkdir(parents=True, exist_ok=True)
+        with open(self.out / "metrics.jsonl", "a") as f:
+            f.write(json.dumps(rec) + "\n")
+
     def _fit(self) -> TrainResult:
         tc = self.tc
         history, val = [], None
@@ -248,6 +267,8 @@ class Trainer:
                 val = self.validate()
             if self.progress and self.dist.main:
                 self.progress(self.step, tc.steps, {"loss": loss, "val": val})
+            if tc.log_every and self.step % tc.log_every == 0 and self.dist.main:
+                self._log_metrics(history[-tc.log_every:], val, time.perf_counter() - t0)
             if tc.ckpt_every and self.step % tc.ckpt_every == 0:
                 self.save()
         dt = time.perf_counter() - t0

@@ -4,6 +4,7 @@ import shutil
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 import torch
 
@@ -12,7 +13,7 @@ from coda_model.data import build_example
 from coda_model.synthetic import primitive_scene
 from coda_model.train import Trainer
 from real2sim.backends import get_backend
-from real2sim.backends.coda import match_names
+from real2sim.backends.coda import STAGES, match_names
 from real2sim.errors import InputError
 from real2sim.sim.convert import SimConfig, build_sim_scene
 from real2sim.sim.settle import settle
@@ -67,3 +68,64 @@ def test_coda_backend_samples_convert_to_mjcf(tiny_run):
         assert res.finite and len(res.objects) == len(recs[0].objects)
     finally:
         sim.cleanup()
+
+
+def test_export_ships_ema_weights_that_the_backend_loads_and_checks(tiny_run, tmp_path):
+    from coda_model.cli import main
+
+    run, gt = tiny_run
+    out = tmp_path / "weights" / "cpu"
+    assert main(["export", "--run", str(run), "--out", str(out)]) == 0
+    for stage in STAGES:
+        files = sorted(p.name for p in (out / stage).iterdir())
+        assert files == ["config.json", "model.safetensors"]  # no optimiser state, no raw weights
+    a = get_backend("coda", run_dir=run).reconstruct(gt.observation, seed=3)[0]
+    b = get_backend("coda", run_dir=out).reconstruct(gt.observation, seed=3)[0]
+    assert [len(o.mesh.faces) for o in a.objects] == [len(o.mesh.faces) for o in b.objects]
+    # a corrupt shipped file fails loudly, naming the file
+    with open(out / "shape" / "model.safetensors", "r+b") as f:
+        f.seek(200)
+        f.write(b"\x00" * 16)
+    with pytest.raises(Exception, match=r"shape.model\.safetensors.*sha256"):
+        get_backend("coda", run_dir=out)
+    # exporting again replaces the folder whole (no leftovers, no temp folders beside it)
+    assert main(["export", "--run", str(run), "--out", str(out)]) == 0
+    assert sorted(p.name for p in out.parent.iterdir()) == ["cpu"]
+
+
+def test_inference_ablations_change_samples_and_leave_the_full_model_alone(tiny_run):
+    run, gt = tiny_run
+    full = get_backend("coda", run_dir=run)
+    ref = full.reconstruct(gt.observation, seed=1)[0]
+    for variant in ("neither", "no-matching"):
+        b = get_backend(f"coda-{variant}", run_dir=run)
+        assert b.pipeline.models["shape"].injector is None
+        assert full.pipeline.models["shape"].injector is not None
+        assert b.pipeline.cfg.occ_flow.observed_init == (variant == "no-matching")
+        b.reconstruct(gt.observation, seed=1)
+    again = full.reconstruct(gt.observation, seed=1)[0]
+    assert [len(o.mesh.faces) for o in again.objects] == [len(o.mesh.faces) for o in ref.objects]
+
+
+def test_object_first_keeps_one_object_per_mask_named_by_mask(tiny_run):
+    run, gt = tiny_run
+    obs = gt.observation
+    ids = [o.instance_id for o in gt.objects]
+    masks = [np.asarray(gt.instance_mask) == i for i in ids]
+    b = get_backend("coda", run_dir=run)
+    recs = b.reconstruct_object_first(obs, masks, seed=0, samples=2)
+    assert len(recs) == 2 and recs[0].backend == "coda-object-first"
+    names = [o.name for o in recs[0].objects]
+    assert len(names) == len(set(names)) and 1 <= len(names) <= len(masks)
+    for o in recs[0].objects:  # each kept object explains pixels of its own mask
+        j = int(o.name.split("_")[1])
+        assert o.pixel_mask is not None and (o.pixel_mask & masks[j]).any()
+    assert recs[0].environment
+
+
+def test_scene_backend_objects_get_colour_and_pixels(tiny_run):
+    run, gt = tiny_run
+    rec = get_backend("coda", run_dir=run).reconstruct(gt.observation, seed=0)[0]
+    assert any(o.pixels > 0 for o in rec.objects)
+    for o in rec.objects:
+        assert o.rgba.shape == (4,) and 0 <= o.rgba.min() and o.rgba.max() <= 1

@@ -179,3 +179,19 @@ def test_table2_ablation_configs():
         assert c.id_flow.feature_matching == m23 and not c.id_flow.observed_init
     with pytest.raises(ConfigError, match="Available ablations"):
         with_ablation(base, "nothing")
+
+
+def test_ema_decay_warms_up_so_short_runs_leave_the_initialisation():
+    from coda_model.train import EMA
+
+    model = torch.nn.Linear(3, 1, bias=False)
+    torch.nn.init.zeros_(model.weight)
+    ema = EMA(model, decay=0.999)
+    assert ema.decay_at(0) == pytest.approx(0.1)
+    assert ema.decay_at(10_000) == pytest.approx(0.999)
+    with torch.no_grad():
+        model.weight.fill_(1.0)  # the trained weights jump away from the zero initialisation
+    for t in range(400):
+        ema.update(model, t)
+    # a constant 0.999 would leave 1 - 0.999**400 = 0.33 of the way; the warm-up follows closely
+    assert float(ema.model.weight.min()) > 0.99

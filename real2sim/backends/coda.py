@@ -1,7 +1,21 @@
-"""The ``coda`` backend: CODA's three flows (coda_model) behind the common backend interface.
+"""The ``coda`` backends: CODA's three flows (coda_model) behind the common backend interface.
 
     coda_model.CodaPipeline.run(obs, K, seed) -> K samples, each a scene mesh split into
     environment and object meshes -> K Reconstructions with objects named consistently.
+
+Registered names:
+
+- ``coda``: scene-first (complete once, decompose afterward); ``--masks FILE`` switches it to
+  the object-first variant below with the user's instance masks.
+- ``coda-object-first``: the paper's object-first comparison with ground-truth visible masks
+  (evaluation only). One unmasked run gives the environment; then every mask gets its own run
+  with stage 1 grounded in that mask's pixels only, and the sampled object that best explains
+  the mask's observed points is kept. The shipped model is the scene model (no mask-trained
+  object model), so this isolates "one object at a time" from "one scene at once", not the
+  paper's separately trained object-first network.
+- ``coda-<variant>`` for the Table II variants (``no-matching``, ``genrecon``, ``points3d``,
+  ``neither``): the same weights with the grounding switched off *at inference* (observed
+  initialisation and/or depth-guided feature matching); see :meth:`CodaPipeline.ablate`.
 
 Objects are matched across samples to sample 0 by Hungarian assignment on the distance of their
 centroids (samples share the observed surfaces, so the same physical object lands near the same
@@ -24,6 +38,8 @@ from real2sim.backends.base import (
     Reconstruction,
     register_backend,
 )
+from coda_model.configs import ABLATIONS
+from real2sim.backends.oracle import median_rgba, reference_from_extras
 from real2sim.errors import InputError
 from real2sim.observation import Observation
 
@@ -50,55 +66,182 @@ def match_names(reference: list[np.ndarray], other: list[np.ndarray],
     return out
 
 
+def pixel_owners(obs: Observation, meshes: list, tolerance: float = 0.01,
+                 surface_points: int = 4000, seed: int = 0) -> np.ndarray:
+    """(H, W) int32: index of the mesh whose surface lies within ``tolerance`` [m] of each valid
+    pixel's back-projected point (nearest one), -1 where none does."""
+    from scipy.spatial import cKDTree
+
+    owner = np.full(obs.depth.shape, -1, np.int32)
+    if not meshes:
+        return owner
+    pts, ids = [], []
+    for i, m in enumerate(meshes):
+        p, _ = _sample_surface(m, surface_points, seed)
+        pts.append(p)
+        ids.append(np.full(len(p), i))
+    tree = cKDTree(np.concatenate(pts))
+    ids = np.concatenate(ids)
+    valid = obs.valid
+    d, j = tree.query(obs.points_world()[valid], distance_upper_bound=tolerance)
+    hit = np.isfinite(d)
+    vals = np.full(len(d), -1, np.int32)
+    vals[hit] = ids[j[hit]]
+    owner[valid] = vals
+    return owner
+
+
+def _sample_surface(mesh, n: int, seed: int):
+    import trimesh
+
+    return trimesh.sample.sample_surface(mesh, n, seed=seed)
+
+
+def _named_reconstructions(obs: Observation, samples, backend: str, run_dir) -> list[Reconstruction]:
+    """CodaSamples -> Reconstructions, objects named across samples (matched to sample 0),
+    coloured and given pixel masks from the input view."""
+    ref_centroids: list[np.ndarray] = []
+    recs = []
+    for k, s in enumerate(samples):
+        meshes = [m for m in s.objects if len(m.faces)]
+        cents = [np.asarray(m.bounds.mean(axis=0)) for m in meshes]
+        if k == 0:
+            names = [f"object_{i:02d}" for i in range(len(meshes))]
+            ref_centroids = cents
+        else:
+            match = match_names(ref_centroids, cents)
+            used = {m for m in match if m is not None}
+            extra = iter(i for i in range(len(ref_centroids), 10_000) if i not in used)
+            names = [f"object_{m:02d}" if m is not None else f"object_{next(extra):02d}"
+                     for m in match]
+        owner = pixel_owners(obs, meshes, seed=s.seed)
+        objs = [ReconstructedObject(n, m, median_rgba(obs.rgb, owner == i), owner == i)
+                for i, (n, m) in enumerate(zip(names, meshes))]
+        objs.sort(key=lambda o: o.name)
+        env = [EnvironmentPart(f"env_{i:02d}", m, "mesh") for i, m in enumerate(s.environment)
+               if len(m.faces)]
+        recs.append(Reconstruction(env, objs, backend, s.seed,
+                                   {"timings": s.timings, "run": str(run_dir)}))
+    return recs
+
+
+def _load_pipeline(run_dir, steps: int | None, ablation: str | None):
+    run = Path(run_dir or os.environ.get("REAL2SIM_CODA_RUN", DEFAULT_RUN))
+    missing = [s for s in STAGES if not (run / s / "config.json").exists()]
+    if missing:
+        raise InputError(f"CODA checkpoint incomplete in {run}: missing stages {missing} "
+                         f"({run / missing[0] / 'config.json'} not found). Rebuild it with "
+                         f"`{REBUILD}`, or point REAL2SIM_CODA_RUN at a trained run.")
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+    from coda_model.errors import CodaError
+    from coda_model.pipeline import CodaPipeline
+
+    try:
+        pipe = CodaPipeline.from_run(run, steps=steps)
+        if ablation:
+            pipe = pipe.ablate(ablation)
+    except CodaError as e:
+        raise InputError(f"{e} (default rebuild: `{REBUILD}`)") from e
+    return pipe, run
+
+
 @register_backend("coda")
 class CodaBackend:
     """CODA scene-first completion and decomposition (see module docstring).
 
     Args:
-        run_dir: a training run with all six stages (``<run>/<stage>/``); default the shipped
-            checkpoint ``coda_model/weights/cpu`` (or ``$REAL2SIM_CODA_RUN``).
+        run_dir: a training run or export with all six stages (``<run>/<stage>/``); default the
+            shipped checkpoint ``coda_model/weights/cpu`` (or ``$REAL2SIM_CODA_RUN``).
         steps: ODE steps per stage (default: the config's).
-        masks_path: not supported here (use ``--backend geometric --masks``).
+        masks_path: optional instance-label PNG (0 = none, k = instance k): the object-first
+            variant, one grounded run per mask (``real2sim scene --masks``).
+        ablation: optional Table II variant applied at inference (see module docstring).
     """
 
     name = "coda"
 
-    def __init__(self, run_dir=None, steps: int | None = None, masks_path=None):
-        if masks_path is not None:
-            raise InputError("--masks with --backend coda needs the object-first CODA variant, "
-                             "which has no shipped checkpoint; use --backend geometric --masks.")
-        run = Path(run_dir or os.environ.get("REAL2SIM_CODA_RUN", DEFAULT_RUN))
-        missing = [s for s in STAGES if not (run / s / "config.json").exists()]
-        if missing:
-            raise InputError(f"CODA checkpoint incomplete in {run}: missing stages {missing} "
-                             f"({run / missing[0] / 'config.json'} not found). Rebuild it with "
-                             f"`{REBUILD}`, or point REAL2SIM_CODA_RUN at a trained run.")
-        os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-        from coda_model.pipeline import CodaPipeline
-
-        self.pipeline = CodaPipeline.from_run(run, steps=steps)
-        self.run_dir = run
+    def __init__(self, run_dir=None, steps: int | None = None, masks_path=None,
+                 ablation: str | None = None):
+        self.pipeline, self.run_dir = _load_pipeline(run_dir, steps, ablation)
+        self.masks_path = masks_path
+        if ablation:
+            self.name = f"coda-{ablation}"
 
     def reconstruct(self, obs: Observation, seed: int = 0, samples: int = 1) -> list[Reconstruction]:
+        if self.masks_path is not None:
+            from real2sim.backends.geometric import read_instance_masks
+
+            labels = read_instance_masks(self.masks_path, obs.depth.shape)
+            masks = [labels == i for i in range(1, int(labels.max()) + 1)]
+            return self.reconstruct_object_first(obs, masks, seed, samples)
         out = self.pipeline.run(obs, samples=samples, seed=seed)
-        ref_centroids: list[np.ndarray] = []
-        recs = []
-        for k, s in enumerate(out):
-            meshes = [m for m in s.objects if len(m.faces)]
-            cents = [np.asarray(m.bounds.mean(axis=0)) for m in meshes]
-            if k == 0:
-                names = [f"object_{i:02d}" for i in range(len(meshes))]
-                ref_centroids = cents
-            else:
-                match = match_names(ref_centroids, cents)
-                used = {m for m in match if m is not None}
-                extra = iter(i for i in range(len(ref_centroids), 10_000) if i not in used)
-                names = [f"object_{m:02d}" if m is not None else f"object_{next(extra):02d}"
-                         for m in match]
-            objs = [ReconstructedObject(n, m) for n, m in zip(names, meshes)]
-            objs.sort(key=lambda o: o.name)
-            env = [EnvironmentPart(f"env_{i:02d}", m, "mesh") for i, m in enumerate(s.environment)
-                   if len(m.faces)]
-            recs.append(Reconstruction(env, objs, self.name, s.seed,
-                                       {"timings": s.timings, "run": str(self.run_dir)}))
-        return recs
+        return _named_reconstructions(obs, out, self.name, self.run_dir)
+
+    def reconstruct_object_first(self, obs: Observation, masks: list[np.ndarray], seed: int = 0,
+                                 samples: int = 1, min_points: int = 10) -> list[Reconstruction]:
+        """Object-first: environment from one unmasked run, each mask's object from its own run.
+
+        Args:
+            masks: (H, W) bool each, one per object; objects are named ``object_NN`` in mask
+                order (the same name in every sample). Masks with fewer than ``min_points``
+                valid depth pixels are skipped.
+
+        Returns:
+            ``samples`` Reconstructions; sample k uses seed + k in every run.
+        """
+        scene = self.pipeline.run(obs, samples=samples, seed=seed)
+        envs = [[EnvironmentPart(f"env_{i:02d}", m, "mesh") for i, m in enumerate(s.environment)
+                 if len(m.faces)] for s in scene]
+        objects: list[list[ReconstructedObject]] = [[] for _ in range(samples)]
+        valid = obs.valid
+        for j, mask in enumerate(masks):
+            mask = np.asarray(mask, bool) & valid
+            if mask.sum() < min_points:
+                continue
+            runs = self.pipeline.run(obs, samples=samples, seed=seed, instance_mask=mask)
+            for k, s in enumerate(runs):
+                cand = [m for m in s.objects if len(m.faces)]
+                owner = pixel_owners(obs, cand, seed=s.seed)
+                votes = np.bincount(owner[mask] + 1, minlength=len(cand) + 1)[1:]
+                if not len(votes) or votes.max() == 0:
+                    continue
+                best = int(np.argmax(votes))
+                objects[k].append(ReconstructedObject(f"object_{j:02d}", cand[best],
+                                                      median_rgba(obs.rgb, mask), mask))
+        name = self.name if self.name.endswith("object-first") else f"{self.name}-object-first"
+        info = {"timings": scene[0].timings, "run": str(self.run_dir)}
+        return [Reconstruction(envs[k], objects[k], name, scene[k].seed, info)
+                for k in range(samples)]
+
+
+@register_backend("coda-object-first")
+class CodaObjectFirstBackend(CodaBackend):
+    """``coda-object-first``: object-first CODA with ground-truth visible masks (evaluation)."""
+
+    name = "coda-object-first"
+    needs_ground_truth = True
+
+    def __init__(self, run_dir=None, steps: int | None = None, min_pixels: int = 10):
+        super().__init__(run_dir, steps)
+        self.min_pixels = int(min_pixels)
+
+    def reconstruct(self, obs: Observation, seed: int = 0, samples: int = 1) -> list[Reconstruction]:
+        ref = reference_from_extras(obs, self.name)
+        masks = [o.visible_mask for o in ref.objects if o.visible_pixels >= self.min_pixels]
+        return self.reconstruct_object_first(obs, masks, seed, samples, self.min_pixels)
+
+
+def _register_ablation(variant: str) -> None:
+    @register_backend(f"coda-{variant}")
+    class _Ablated(CodaBackend):
+        __doc__ = f"``coda-{variant}``: the coda weights with Table II's {variant!r} grounding."
+        name = f"coda-{variant}"
+
+        def __init__(self, run_dir=None, steps: int | None = None, masks_path=None):
+            super().__init__(run_dir, steps, masks_path, ablation=variant)
+
+    _Ablated.__name__ = _Ablated.__qualname__ = f"Coda_{variant.replace('-', '_')}"
+
+
+for _v in ABLATIONS:
+    _register_ablation(_v)
