@@ -52,6 +52,10 @@ class GeometricConfig:
             belong to that surface, not to an object [m].
         min_height: a segment whose points (95th percentile) rise less than this above its
             support is a remnant of the surface (sensor noise, a bevelled edge), not an object [m].
+        wall_sheet: a segment whose points (90 %) lie within this distance of a wall's plane is
+            a part of that wall seen outside its rectangle (a side panel between boards) [m].
+        min_thickness: completed meshes thinner than this are dropped [m].
+        max_object_size: completed segments larger than this are fixed environment [m].
     """
 
     environment: EnvironmentConfig = field(default_factory=EnvironmentConfig)
@@ -59,6 +63,7 @@ class GeometricConfig:
     completion: CompletionConfig = field(default_factory=CompletionConfig)
     surface_clearance: float = 0.008
     min_height: float = 0.012
+    wall_sheet: float = 0.03
     min_thickness: float = 0.01
     max_object_size: float = 0.45
 
@@ -108,7 +113,8 @@ def environment_model(obs: Observation, cfg: GeometricConfig = GeometricConfig()
     ys, xs = np.nonzero(usable)
     pts = pw[ys, xs]
     cam = obs.T_wc[:3, 3]
-    planes = detect_planes(pts, cam, cfg.environment, seen_through=_free_space_test(obs))
+    planes = detect_planes(pts, cam, cfg.environment, seen_through=_free_space_test(obs),
+                           image_pixels=obs.depth.size)
     env = np.zeros(obs.depth.shape, bool)
     c = cfg.surface_clearance
     supports = [p for p in planes if p.kind == "support"]
@@ -116,12 +122,14 @@ def environment_model(obs: Observation, cfg: GeometricConfig = GeometricConfig()
     for p in planes:
         env[ys[p.point_idx], xs[p.point_idx]] = True
         sd = p.plane.signed_distance(pts)  # > 0 on the camera side
-        if p.kind == "support":
+        if p.kind == "support" and not p.edge_only:
             near_plane = np.abs(sd) < 0.05
             sd = np.where(near_plane, np.inf, sd)
             sd[near_plane] = surface_residual(p, pts[p.point_idx], pts[near_plane])
             # the table continues beyond its seen patch (behind the clutter, to its edge)
             inside = p.contains_xy(pts[:, :2], margin=0.1 if p is lowest else 0.02)
+        elif p.kind == "support":  # a board seen edge-on: its edge and slab only
+            inside = p.contains_xy(pts[:, :2], margin=0.02)
         else:
             inside = _in_rectangle(p, pts, margin=0.02)
         # on the surface or inside its slab; below the lowest support (table legs, floor
@@ -254,6 +262,7 @@ def objects_from_masks(obs: Observation, env: EnvironmentModel, masks: list[np.n
         Objects named ``object_00``... in the order of ``masks``; empty masks are skipped.
     """
     evidence, kept, support_idx = [], [], []
+    walls = [p for p in env.planes if p.kind == "wall"]
     for m in masks:
         m = m & env.usable & ~env.env_pixels
         if m.sum() < 10:
@@ -261,6 +270,9 @@ def objects_from_masks(obs: Observation, env: EnvironmentModel, masks: list[np.n
         pts = env.points_world[m]
         z, idx = env.support_below(pts, cfg.surface_clearance)
         if idx is not None and np.percentile(pts[:, 2], 95) - z < cfg.min_height:
+            continue
+        if any(np.percentile(np.abs(w.plane.signed_distance(pts)), 90) < cfg.wall_sheet
+               for w in walls):
             continue
         evidence.append(ObjectEvidence(pts, z))
         kept.append(m)

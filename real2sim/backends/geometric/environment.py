@@ -25,7 +25,8 @@ class EnvironmentConfig:
     Attributes:
         plane_threshold: RANSAC inlier distance [m].
         min_plane_fraction: a plane must explain this share of the points in B ...
-        min_plane_points: ... and at least this many points.
+        min_plane_points: ... and at least this many points at 640x480 (scaled by the image's
+            pixel count: a 320x240 view sees a quarter of the points on the same board).
         min_extent: its patch must span this much along its short side [m] ...
         min_length: ... and this much along its long side (object faces are smaller; tables,
             boards and walls larger) ...
@@ -40,6 +41,7 @@ class EnvironmentConfig:
             "planes" are the sensor-noise band of the first one plus object bases).
         max_seen_through: a slab rectangle may overlap observed free space by at most this share.
         max_planes: stop after this many planes.
+        min_edge_points: points a height band needs to be tried as a board seen edge-on.
         support_thickness: slab thickness under horizontal surfaces [m].
         wall_thickness: slab thickness behind vertical surfaces [m].
         cell: raster cell for the connected-patch analysis [m].
@@ -59,6 +61,7 @@ class EnvironmentConfig:
     max_seen_through: float = 0.15
     vertical_sin: float = 0.1
     max_planes: int = 8
+    min_edge_points: int = 300
     support_thickness: float = 0.04
     wall_thickness: float = 0.02
     cell: float = 0.02
@@ -74,12 +77,14 @@ class EnvPlane:
         kind: "support" (horizontal, facing up), "ceiling" (horizontal, facing down) or "wall".
         corners: (4, 3) float64, rectangle of the patch on the plane [m], world frame.
         point_idx: (M,) int indices (into the points given to detect_planes) of the patch.
+        edge_only: only the front edge was seen (a board inferred by :func:`_edge_board`).
     """
 
     plane: Plane
     kind: str
     corners: np.ndarray
     point_idx: np.ndarray
+    edge_only: bool = False
 
     @property
     def height(self) -> float:
@@ -165,6 +170,89 @@ def _surface_patch(p2: np.ndarray, cfg: EnvironmentConfig, seen_fraction, fill_n
     return patch, rect
 
 
+def _edge_board(edge: np.ndarray, camera_pos: np.ndarray, points: np.ndarray,
+                cfg: EnvironmentConfig, seen_fraction, seed: int = 0,
+                line_tolerance: float = 0.01, max_gap: float = 0.1,
+                min_coverage: float = 0.6) -> np.ndarray | None:
+    """A support board inferred from its front edge alone, or None.
+
+    A shelf board seen from (nearly) its own height shows only its front edge: a long, straight,
+    horizontal line of points, while its top is hidden by the objects on it. The dominant 2-D
+    line of the ``edge`` points (RANSAC, ``line_tolerance`` [m]) is taken; its longest run with
+    gaps of at most ``max_gap`` [m] (objects standing in front of the edge) must be at least
+    ``cfg.min_length`` long and ``min_coverage`` covered (a continuous edge, not the bases of a
+    few objects at one height), and the line must not go on 3-8 cm above (a horizontal cut
+    through a vertical panel). The board then extends from the line away from the camera to the
+    far side of the observed points (the back wall), shortened until the camera did not see
+    through it.
+
+    Args:
+        edge: (M, 3) points of one height band, world frame. points: (N, 3) all points in B.
+        seen_fraction: rectangle corners (4, 3) -> share of it the camera saw past.
+
+    Returns:
+        ((4, 3) rectangle corners at the edge's top height, world frame; (M,) bool, the edge's
+        points among ``edge``), or None.
+    """
+    if len(edge) < 20:
+        return None
+    xy = edge[:, :2]
+    rng = np.random.default_rng(seed)
+    pairs = rng.integers(0, len(xy), size=(200, 2))
+    best, best_n = None, 0
+    for i, j in pairs:
+        d = xy[j] - xy[i]
+        norm = np.linalg.norm(d)
+        if norm < 0.05:
+            continue
+        along = d / norm
+        normal = np.array([-along[1], along[0]])
+        n_in = int((np.abs((xy - xy[i]) @ normal) < line_tolerance).sum())
+        if n_in > best_n:
+            best, best_n = (xy[i], along, normal), n_in
+    if best is None:
+        return None
+    origin, along, normal = best
+    on = np.abs((xy - origin) @ normal) < line_tolerance
+    s = (xy[on] - origin) @ along
+    cells = np.unique(np.floor(s / cfg.cell).astype(np.int64))
+    # the longest run of occupied cells with gaps <= max_gap
+    breaks = np.nonzero(np.diff(cells) * cfg.cell > max_gap)[0]
+    starts, ends = np.r_[0, breaks + 1], np.r_[breaks, len(cells) - 1]
+    k = int(np.argmax(cells[ends] - cells[starts]))
+    c0, c1 = cells[starts[k]], cells[ends[k]]
+    length = (c1 - c0 + 1) * cfg.cell
+    if length < cfg.min_length or (ends[k] - starts[k] + 1) < min_coverage * (c1 - c0 + 1):
+        return None
+    run = on.copy()
+    run[on] = (s >= c0 * cfg.cell) & (s < (c1 + 1) * cfg.cell)
+    offset = float(np.median((xy[run] - origin) @ normal))
+    z = float(np.percentile(edge[run, 2], 90))
+    # a board's front face is a few cm tall; a line that goes on above it is a horizontal cut
+    # through a vertical panel (a cabinet front, a box side), not an edge
+    near_line = np.abs((points[:, :2] - origin) @ normal - offset) < line_tolerance
+    above = near_line & (points[:, 2] > z + 0.03) & (points[:, 2] < z + 0.08)
+    sa = (points[above, :2] - origin) @ along
+    sa = sa[(sa >= c0 * cfg.cell) & (sa < (c1 + 1) * cfg.cell)]
+    if len(np.unique(np.floor(sa / cfg.cell))) > 0.5 * (c1 - c0 + 1):
+        return None
+    mid = origin + normal * offset + along * (c0 + c1 + 1) * cfg.cell / 2
+    away = normal if normal @ (mid - camera_pos[:2]) > 0 else -normal
+    depth = float(np.max((points[:, :2] - mid) @ away))
+    half = along * length / 2
+    for d in (depth, 0.75 * depth, 0.5 * depth, 0.3 * depth):
+        if d < cfg.min_extent:
+            break
+        c2 = np.array([mid - half, mid + half, mid + half + away * d, mid - half + away * d])
+        corners = np.column_stack([c2, np.full(4, z)])
+        # test the part behind the edge (the edge itself is seen, not seen through)
+        inner = corners.copy()
+        inner[[0, 1], :2] += away * min(0.03, d / 4)
+        if seen_fraction(inner) <= cfg.max_seen_through:
+            return corners, run
+    return None
+
+
 def _seen_through_fraction(corners: np.ndarray, seen_through, n: int = 24) -> float:
     """Share of a rectangle (grid of n x n samples) that the camera saw past (free space)."""
     if seen_through is None:
@@ -178,7 +266,7 @@ def _seen_through_fraction(corners: np.ndarray, seen_through, n: int = 24) -> fl
 
 def detect_planes(points: np.ndarray, camera_pos: np.ndarray,
                   cfg: EnvironmentConfig = EnvironmentConfig(),
-                  seen_through=None) -> list[EnvPlane]:
+                  seen_through=None, image_pixels: int | None = None) -> list[EnvPlane]:
     """Find environment planes in a world-frame point cloud.
 
     Args:
@@ -189,19 +277,47 @@ def detect_planes(points: np.ndarray, camera_pos: np.ndarray,
             patches are joined into one rectangle only if the camera did not see through it
             (the table behind clutter joins; the front edges of shelf boards do not).
 
+        image_pixels: pixels of the view (H * W) the points come from; scales
+            ``cfg.min_plane_points`` (given at 640x480). None: no scaling.
+
     Returns:
         Environment planes, horizontal ones first, each a large connected patch.
     """
     n_total = len(points)
-    min_pts = max(cfg.min_plane_points, int(cfg.min_plane_fraction * n_total))
+    scale = 1.0 if image_pixels is None else image_pixels / (640 * 480)
+    min_pts = max(int(cfg.min_plane_points * scale), int(cfg.min_plane_fraction * n_total))
     remaining = np.arange(n_total)
     out: list[EnvPlane] = []
     filters = [("h", lambda n: abs(n[2]) > cfg.horizontal_cos),
                ("v", lambda n: abs(n[2]) < cfg.vertical_sin)]
+
+    def _try_edge(idx) -> bool:
+        """A board seen edge-on (camera near its height, top hidden by its clutter): only its
+        front edge is observed; infer the board behind it (appends it; True if found)."""
+        nonlocal remaining
+        if len(out) >= cfg.max_planes:
+            return False
+        found = _edge_board(points[idx], camera_pos, points, cfg,
+                            lambda c: _seen_through_fraction(c, seen_through), cfg.seed)
+        if found is None:
+            return False
+        rect_w, run = found
+        idx = idx[run]
+        z = float(rect_w[0, 2])
+        if any(q.kind in ("support", "ceiling") and abs(abs(q.plane.offset) - z) < cfg.min_separation
+               for q in out):
+            return False
+        out.append(EnvPlane(Plane(np.array([0.0, 0.0, 1.0]), z, None), "support", rect_w, idx,
+                            edge_only=True))
+        remaining = np.setdiff1d(remaining, idx, assume_unique=True)
+        return True
+
     for tag, filt in filters:
         failures = 0
         fill_needed = cfg.min_fill if tag == "h" else cfg.min_fill_wall
-        heights = list(_height_peaks(points[remaining], min_pts)) if tag == "h" else []
+        # weaker peaks than min_pts are kept for boards seen edge-on (see _edge_board)
+        heights = list(_height_peaks(points[remaining], min(min_pts, cfg.min_edge_points))) \
+            if tag == "h" else []
         while len(out) < cfg.max_planes and len(remaining) >= min_pts and failures < 4:
             if tag == "h":
                 # horizontal surfaces in a gravity-aligned frame: one hypothesis per peak of the
@@ -222,7 +338,8 @@ def detect_planes(points: np.ndarray, camera_pos: np.ndarray,
                 # re-evaluate its inliers on all remaining points
                 inl = np.abs(points[remaining] @ pl.normal - pl.offset) < cfg.plane_threshold
                 pl = Plane(pl.normal, pl.offset, inl)
-                if inl.sum() < min_pts:
+                if inl.sum() < min_pts:  # too sparse for a surface; maybe a board's edge
+                    _try_edge(remaining[inl])
                     continue
             else:
                 pl = fit_plane_ransac(points[remaining], cfg.plane_threshold, 250,
@@ -243,6 +360,8 @@ def detect_planes(points: np.ndarray, camera_pos: np.ndarray,
                 abs(q.plane.normal @ pl.normal) > 0.985
                 and abs(q.plane.offset - pl.offset * (q.plane.normal @ pl.normal)) < cfg.min_separation
                 for q in out)
+            if patch is None and tag == "h" and _try_edge(idx):
+                continue
             if patch is None or patch.sum() < min_pts or parallel_near:
                 failures += 1
                 # exclude these points from further hypotheses of this orientation
