@@ -178,17 +178,22 @@ def add_export_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, type=Path,
                         help="folder to write (e.g. coda_model/weights/cpu); replaced atomically")
     parser.add_argument("--stages", nargs="+", default=list(STAGES), choices=STAGES)
+    parser.add_argument("--dtype", default="float16", choices=("float16", "bfloat16", "float32"),
+                        help="storage type of the floating-point weights (default float16: half "
+                             "the size; loading casts them back to float32)")
 
 
 def run_export(args: argparse.Namespace) -> int:
     """``export``: the EMA weights of every stage, without optimiser state, for shipping.
 
-    Each ``OUT/<stage>/`` holds ``config.json`` (config, sha256, the step and final losses) and
-    ``model.safetensors`` (the EMA weights). The folder is built next to OUT and renamed into
+    Each ``OUT/<stage>/`` holds ``config.json`` (config, sha256, training step, storage dtype)
+    and ``model.safetensors`` (the EMA weights, float16 by default). The folder is built next to OUT and renamed into
     place, so a failed export leaves the previous one intact.
     """
     import shutil
     import tempfile
+
+    import torch
 
     from coda_model.checkpoint import load_checkpoint, save_checkpoint
 
@@ -199,8 +204,11 @@ def run_export(args: argparse.Namespace) -> int:
         sizes = {}
         for stage in args.stages:
             cfg, state, meta = load_checkpoint(args.run / stage, stage, "ema")
-            extra = {"weights": "ema", **{k: v for k, v in meta.items() if k not in (
-                "format_version", "kind", "config", "sha256")}}
+            dtype = getattr(torch, args.dtype)
+            state = {k: v.to(dtype) if v.is_floating_point() else v for k, v in state.items()}
+            extra = {"weights": "ema", "stored_dtype": args.dtype, **{
+                k: v for k, v in meta.items() if k not in (
+                    "format_version", "kind", "config", "sha256", "stored_dtype")}}
             save_checkpoint(tmp / stage, stage, cfg, state, None, extra)
             sizes[stage] = (tmp / stage / "model.safetensors").stat().st_size
         old = out.with_name(f".{out.name}.old")

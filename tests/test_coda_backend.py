@@ -75,13 +75,19 @@ def test_export_ships_ema_weights_that_the_backend_loads_and_checks(tiny_run, tm
 
     run, gt = tiny_run
     out = tmp_path / "weights" / "cpu"
-    assert main(["export", "--run", str(run), "--out", str(out)]) == 0
+    assert main(["export", "--run", str(run), "--out", str(out), "--dtype", "float32"]) == 0
     for stage in STAGES:
         files = sorted(p.name for p in (out / stage).iterdir())
         assert files == ["config.json", "model.safetensors"]  # no optimiser state, no raw weights
     a = get_backend("coda", run_dir=run).reconstruct(gt.observation, seed=3)[0]
     b = get_backend("coda", run_dir=out).reconstruct(gt.observation, seed=3)[0]
     assert [len(o.mesh.faces) for o in a.objects] == [len(o.mesh.faces) for o in b.objects]
+    # the default float16 export is half the size and still samples a scene
+    half = tmp_path / "half"
+    assert main(["export", "--run", str(run), "--out", str(half)]) == 0
+    size = lambda d: sum(f.stat().st_size for f in d.rglob("*.safetensors"))  # noqa: E731
+    assert size(half) < 0.6 * size(out)
+    assert get_backend("coda", run_dir=half).reconstruct(gt.observation, seed=3)[0].objects
     # a corrupt shipped file fails loudly, naming the file
     with open(out / "shape" / "model.safetensors", "r+b") as f:
         f.seek(200)

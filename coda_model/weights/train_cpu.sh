@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
 # Build the CPU training set and train all six CODA stages on it, resumably.
 # Every step resumes: the generator skips finished scenes, each stage resumes from RUN/STAGE.
-#   bash coda_model/weights/train_cpu.sh [DATA_DIR] [RUN_DIR]
-# Env: N_SCENES (120), S_VAE (400), S_OCC (400), S_SHAPE (300), S_ID (300), JOBS (2: the
-# occupancy chain and the shape/identity chain train side by side, one torch thread each).
+#   bash coda_model/weights/train_cpu.sh [DATA_DIR] [RUN_DIR]   (then exports to $EXPORT)
+# Env: EXPORT (coda_model/weights/cpu; empty: no export), N_SCENES (120), S_VAE (400/400/300),
+# S_OCC (1000), S_SHAPE (400), S_ID (300), JOBS (2: two flow chains side by side, 1 thread each).
 set -euo pipefail
 DATA=${1:-data/synth_train}
 RUN=${2:-runs/cpu}
@@ -15,15 +15,22 @@ train() {  # train STAGE STEPS
     real2sim train --stage "$1" --config cpu --data "$DATA" --out "$RUN" --steps "$2" \
         --threads 1 --cache-workers "${JOBS:-2}"
 }
-# build the target cache once, before the chains share it
+# the autoencoders first (minutes; the first also builds the target cache the others share)
 train vae-occ "${S_VAE:-400}"
-chain_occ() { train occ "${S_OCC:-400}"; }
-chain_fine() { train vae-shape "${S_VAE:-400}"; train vae-id "${S_VAE:-300}";
-               train shape "${S_SHAPE:-300}"; train id "${S_ID:-300}"; }
+train vae-shape "${S_VAE:-400}"
+train vae-id "${S_VAE:-300}"
+# then the flows: occupancy + identity on one core, shape (the slowest) on the other
+chain_a() { train occ "${S_OCC:-1000}"; train id "${S_ID:-300}"; }
+chain_b() { train shape "${S_SHAPE:-400}"; }
 if [ "${JOBS:-2}" -gt 1 ]; then
-    chain_occ > "$RUN/occ.log" 2>&1 & pid=$!
-    chain_fine
+    chain_a > "$RUN/chain_a.log" 2>&1 & pid=$!
+    chain_b
     wait $pid
 else
-    chain_occ; chain_fine
+    chain_a; chain_b
+fi
+# ship: the EMA weights of every stage, hashed, into EXPORT (default: the backend's default run)
+EXPORT=${EXPORT-coda_model/weights/cpu}
+if [ -n "$EXPORT" ]; then
+    python -m coda_model export --run "$RUN" --out "$EXPORT"
 fi

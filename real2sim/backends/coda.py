@@ -44,7 +44,7 @@ from real2sim.errors import InputError
 from real2sim.observation import Observation
 
 DEFAULT_RUN = Path(__file__).resolve().parents[2] / "coda_model" / "weights" / "cpu"
-REBUILD = "bash coda_model/weights/train_cpu.sh data/synth_train coda_model/weights/cpu"
+REBUILD = "bash coda_model/weights/train_cpu.sh data/synth_train runs/cpu"
 STAGES = ("vae-occ", "vae-shape", "vae-id", "occ", "shape", "id")
 
 
