@@ -116,3 +116,23 @@ def test_reconstructed_capture_compiles_and_settles(tmp_path):
         assert res.retention == 1.0, [(o.name, o.translation, o.rotation) for o in res.objects]
     finally:
         sim.cleanup()
+
+
+def test_bundles_of_killed_processes_are_swept(tmp_path, monkeypatch):
+    import subprocess
+    import sys
+    import tempfile
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True).stdout.strip()
+    stale = tmp_path / f"real2sim-bundle-{dead}-abc123"
+    (stale / "assets").mkdir(parents=True)
+    unrelated = tmp_path / "real2sim-bundle-xyz"  # not ours to judge: no pid in the name
+    unrelated.mkdir()
+    sim = build_sim_scene(_table_and_box(), SimConfig(workers=1))
+    try:
+        assert sim.bundle_dir.parent == tmp_path and not stale.exists() and unrelated.exists()
+    finally:
+        sim.cleanup()
+    assert not sim.bundle_dir.exists()

@@ -8,6 +8,7 @@ loaded. A compile failure raises :class:`~real2sim.errors.ConversionError`.
 from __future__ import annotations
 
 import logging
+import os
 import shutil
 import tempfile
 import time
@@ -124,6 +125,19 @@ def _convert_bodies(recon: Reconstruction, cfg: SimConfig, timings: dict):
     return env, objs
 
 
+def _new_bundle_dir() -> Path:
+    """A private temporary folder ``real2sim-bundle-PID-XXXX`` for one scene bundle.
+
+    Bundles of processes that were killed before they could clean up (``PID`` no longer alive)
+    are removed first, so killed runs do not pile up folders in the temporary directory.
+    """
+    from real2sim.output import _dead
+
+    for stale in _dead(Path(tempfile.gettempdir()), "real2sim-bundle-*-*"):
+        shutil.rmtree(stale, ignore_errors=True)
+    return Path(tempfile.mkdtemp(prefix=f"real2sim-bundle-{os.getpid()}-"))
+
+
 def build_sim_scene(recon: Reconstruction, config: SimConfig | None = None,
                     xml_name: str = "scene.xml") -> SimScene:
     """Convert a reconstruction into a compiled MuJoCo scene bundle (temporary directory)."""
@@ -133,7 +147,7 @@ def build_sim_scene(recon: Reconstruction, config: SimConfig | None = None,
     timings: dict = {}
     env, objs = _convert_bodies(recon, cfg, timings)
     t0 = time.perf_counter()
-    bundle = Path(tempfile.mkdtemp(prefix="real2sim-bundle-"))
+    bundle = _new_bundle_dir()
     try:
         assets = bundle / "assets"
         assets.mkdir()
