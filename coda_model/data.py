@@ -171,8 +171,23 @@ class SceneCache:
         return self.dir / f"{rel}.npz"
 
     def build(self, workers: int = 1) -> None:
-        """Build every missing cache file (once per dataset), in ``workers`` processes."""
+        """Build every missing cache file (once per dataset), in ``workers`` processes.
+
+        If building fails, cache folders this call created and left empty are removed again,
+        so a failed run leaves the dataset folder as it was."""
+        created = [d for d in (self.dir.parent, self.dir) if not d.exists()]
         self.dir.mkdir(parents=True, exist_ok=True)
+        try:
+            self._build(workers)
+        except BaseException:
+            for d in reversed(created):
+                try:
+                    d.rmdir()  # only if still empty
+                except OSError:
+                    pass
+            raise
+
+    def _build(self, workers: int) -> None:
         todo = [v for v in self.views if not self.path_of(v).exists()]
         wrap = (lambda it: self.progress(it, total=len(todo), desc="caching targets")) \
             if (self.progress and todo) else (lambda it: it)

@@ -4,7 +4,7 @@ checkpoints, periodic validation, and data parallelism over ``torchrun`` process
 CPU, NCCL on GPU).
 
 Run folder layout: ``RUN/<stage>/`` with config.json, model.safetensors, ema.safetensors,
-optimizer.pt, state.json. Flow stages read the frozen autoencoders from ``RUN/vae-*``.
+optimizer.pt, state.json, metrics.jsonl; each save replaces the folder whole. Flow stages read the frozen autoencoders from ``RUN/vae-*``.
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ import json
 import logging
 import math
 import os
+import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,6 +43,21 @@ def lr_factor(step: int, tc: TrainConfig) -> float:
     p = min(1.0, (step - tc.warmup) / max(1, tc.steps - tc.warmup))
     floor = tc.lr_min / tc.lr
     return floor + (1 - floor) * 0.5 * (1 + math.cos(math.pi * p))
+
+
+def recover_checkpoint(out: Path) -> None:
+    """Undo what a kill during :meth:`Trainer.save` left beside ``out``.
+
+    ``save`` writes ``.<name>.tmp-PID`` completely, renames ``out`` to ``.<name>.old-PID`` and
+    the temporary folder to ``out``. Killed before the second rename, ``out`` is missing: the
+    old folder is put back. Leftover temporary and old folders are removed.
+    """
+    out = Path(out)
+    olds = sorted(out.parent.glob(f".{out.name}.old-*"), key=lambda q: q.stat().st_mtime)
+    if olds and not out.exists():
+        os.replace(olds.pop(), out)
+    for q in [*olds, *out.parent.glob(f".{out.name}.tmp-*")]:
+        shutil.rmtree(q, ignore_errors=True)
 
 
 class EMA:
@@ -159,6 +175,7 @@ class Trainer:
                                      betas=self.tc.betas, weight_decay=self.tc.weight_decay)
         self.sched = torch.optim.lr_scheduler.LambdaLR(self.opt, lambda s: lr_factor(s, self.tc))
         self.step = 0
+        recover_checkpoint(self.out)
         if resume and (self.out / "state.json").exists():
             self._resume()
         self.ddp = self.model
@@ -179,12 +196,24 @@ class Trainer:
         extra = {"step": self.step, "stage": self.stage}
         if self.lora:
             extra["lora"] = self.lora
-        save_checkpoint(self.out, self.stage, self.cfg, self.model.state_dict(),
+        # the whole checkpoint goes into a sibling folder that then replaces OUT (two renames;
+        # a kill between them is rolled back by recover_checkpoint), so weights, config.json,
+        # optimizer state and step always belong together
+        tmp = self.out.with_name(f".{self.out.name}.tmp-{os.getpid()}")
+        shutil.rmtree(tmp, ignore_errors=True)
+        save_checkpoint(tmp, self.stage, self.cfg, self.model.state_dict(),
                         self.ema.model.state_dict(), extra)
         torch.save({"opt": self.opt.state_dict(), "sched": self.sched.state_dict()},
-                   self.out / "optimizer.pt.tmp")
-        (self.out / "optimizer.pt.tmp").replace(self.out / "optimizer.pt")
-        (self.out / "state.json").write_text(json.dumps({"step": self.step}))
+                   tmp / "optimizer.pt")
+        (tmp / "state.json").write_text(json.dumps({"step": self.step}))
+        if (self.out / "metrics.jsonl").exists():
+            shutil.copy2(self.out / "metrics.jsonl", tmp / "metrics.jsonl")
+        old = self.out.with_name(f".{self.out.name}.old-{os.getpid()}")
+        shutil.rmtree(old, ignore_errors=True)
+        if self.out.exists():
+            os.replace(self.out, old)
+        os.replace(tmp, self.out)
+        shutil.rmtree(old, ignore_errors=True)
 
     def _resume(self) -> None:
         meta = read_meta(self.out, self.stage)

@@ -195,3 +195,20 @@ def test_ema_decay_warms_up_so_short_runs_leave_the_initialisation():
         ema.update(model, t)
     # a constant 0.999 would leave 1 - 0.999**400 = 0.33 of the way; the warm-up follows closely
     assert float(ema.model.weight.min()) > 0.99
+
+
+def test_recover_checkpoint_rolls_back_an_interrupted_swap(tmp_path):
+    from coda_model.train import recover_checkpoint
+
+    out = tmp_path / "occ"
+    old = tmp_path / ".occ.old-123"
+    old.mkdir()
+    (old / "config.json").write_text("{}")
+    (tmp_path / ".occ.tmp-123").mkdir()  # a half-written new checkpoint
+    recover_checkpoint(out)  # killed between the two renames: OUT is missing
+    assert (out / "config.json").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["occ"]
+    new_old = tmp_path / ".occ.old-456"
+    new_old.mkdir()
+    recover_checkpoint(out)  # OUT present: a leftover old folder is only removed
+    assert (out / "config.json").exists() and not new_old.exists()

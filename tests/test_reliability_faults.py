@@ -423,14 +423,14 @@ def test_train_resumes_after_kill(train_data, tmp_path):
     load_checkpoint(run / "vae-occ", "vae-occ")
 
 
-@pytest.mark.xfail(strict=True, reason="coda_model.train.Trainer.save replaces model.safetensors "
-                   "before config.json (with its sha256) and state.json: a kill in between leaves "
-                   "a checkpoint that refuses to load (reported to the coda_model owner)")
 @pytest.mark.slow
-def test_train_kill_during_checkpoint_save_keeps_a_checkpoint(train_data, tmp_path):
+@pytest.mark.parametrize("k", [1, 3, 4])  # inside the new folder; OUT moved aside; new moved in
+def test_train_kill_during_checkpoint_save_keeps_a_checkpoint(train_data, tmp_path, k):
     run = tmp_path / "run"
     assert _train(train_data, run, 2).returncode == 0
-    p = _train(train_data, run, 4, kill_at_rename=1)  # after model.safetensors is replaced
+    p = _train(train_data, run, 4, kill_at_rename=k)
     assert p.returncode == -signal.SIGKILL
     p = _train(train_data, run, 4)
     assert p.returncode == 0, p.stderr[-1500:]
+    assert json.loads(p.stdout.strip().splitlines()[-1])["step"] == 4
+    assert sorted(q.name for q in run.iterdir()) == ["vae-occ"]  # no leftovers beside it

@@ -524,8 +524,7 @@ CASES = [
          command("train", "--stage", "vae-occ", "--data", "{d}/data", "--out", "{d}/run",
                  named="gt/view.json", out="{d}/data",
                  prepare=lambda d, base: shutil.copytree(base, d / "data")),
-         r"gt/view\.json not found", xfail="coda_model.data.SceneCache creates an empty "
-         ".coda_cache/<key>/ in the input folder before it fails (reported)"),
+         r"gt/view\.json not found"),
     Case("synth_objects_all_empty", "synth", "--objects folder whose only mesh is empty",
          synth(named="empty.obj", objects=_empty_obj),
          r"^--objects .*: 1 mesh file\(s\), none usable: \[\('empty\.obj', .*no triangles"),
