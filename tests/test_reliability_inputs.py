@@ -647,8 +647,6 @@ def test_objects_folder_mesh_zoo(tmp_path):
             assert mesh.is_watertight and mesh.extents.max() < 0.5, m
 
 
-@pytest.mark.xfail(strict=True, reason="synth MeshLibrary: trimesh drops the NaN vertex on load, "
-                   "so the mesh is used and scenes are rejected without naming it (reported)")
 @pytest.mark.slow
 def test_objects_nan_vertex_mesh_is_skipped_and_named(tmp_path):
     meshes = tmp_path / "meshes"

@@ -27,12 +27,15 @@ MAX_FACES = 4000
 
 
 def _load_one(path: Path) -> trimesh.Trimesh:
-    loaded = trimesh.load(str(path), force="mesh", process=True)
+    # process=False first: processing silently drops NaN vertices (and their faces), which
+    # would hide a broken file behind a mesh with holes
+    loaded = trimesh.load(str(path), force="mesh", process=False)
     if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
         raise ValueError("no triangles")
+    if not np.isfinite(loaded.vertices).all():
+        raise ValueError("non-finite vertex coordinates (NaN or inf)")
+    loaded.process()
     m = loaded
-    if not np.isfinite(m.vertices).all():
-        raise ValueError("non-finite vertex coordinates")
     if m.extents.max() <= 0 or m.extents.min() < 0.01 * m.extents.max():
         raise ValueError(f"flat or degenerate (extents {np.round(m.extents, 6).tolist()})")
     m.merge_vertices()
