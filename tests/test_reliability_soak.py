@@ -3,8 +3,10 @@
 * ``visible-only`` returns no environment, so every object of its scenes falls freely (19.6 m
   in 2 s): its ``reconstruct`` uses ``environment_model(...).parts``, which is always empty
   (the slabs come from ``build_slabs``). Owner: real2sim/backends/visible_only.py (eval).
-* ``geometric`` on generated shelves misses upper boards: objects standing on them fall to the
-  board below or off the shelf (9-15 m). Owner: real2sim/backends/geometric (lead).
+* ``geometric`` on generated shelves missed upper boards: objects standing on them fell to the
+  board below or off the shelf (9-15 m). Fixed: boards seen edge-on are inferred from their
+  front edge, side-panel sheets are no longer objects, and the plane point threshold scales
+  with the image size (320x240 soak views have a quarter of the points).
 """
 
 from __future__ import annotations
@@ -54,12 +56,11 @@ def test_soak_simulation_measures_motion(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="geometric backend misses upper shelf boards on generated "
-                   "shelves (reported to the lead); passes once they are detected")
-def test_generated_shelves_hold_still(tmp_path):
+@pytest.mark.parametrize("layout", ["shelf", "container"])
+def test_generated_shelves_and_bins_hold_still(tmp_path, layout):
     from soak import generate, run_scene, simulate
 
-    views = generate("shelf", 5, 0, tmp_path / "data", "320x240", log=lambda *_: None)
+    views = generate(layout, 8, 0, tmp_path / "data", "320x240", log=lambda *_: None)
     worst = []
     for v in views:
         out = tmp_path / "scenes" / v.name / "scene.xml"
