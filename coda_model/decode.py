@@ -7,7 +7,12 @@
   watertight wherever the surface closes inside B (the field is padded with +1 at the border).
 - :func:`split_by_identity`: per-vertex identity codes, averaged per triangle, nearest codebook
   entry per triangle -> environment and object meshes, geometry unchanged (the pieces are open
-  along the boundaries where identities meet).
+  along the boundaries where identities meet). Used for the per-triangle codes.
+- :func:`label_solids` + :func:`split_solids`: the same identities on the *volume*: every fine
+  cell inside the scene's solid takes the nearest code of the identity field, and each identity's
+  cells are meshed on their own, so environment and objects come out as closed, watertight
+  solids that meet without overlapping (what a physics simulator needs; a surface piece of the
+  environment cannot be made watertight, and its convex hull would swallow the objects).
 """
 
 from __future__ import annotations
@@ -136,3 +141,96 @@ def split_by_identity(mesh: trimesh.Trimesh, vert_codes: np.ndarray, codebook: n
         objects.append(mesh.submesh([np.flatnonzero(codes == j)], append=True))
         obj_codes.append(int(j))
     return SceneSplit(codes, environment, objects, obj_codes)
+
+
+def label_solids(field: np.ndarray, coords: np.ndarray, code_blocks: np.ndarray,
+                 codebook: np.ndarray, min_cells: int = 150,
+                 by_component: bool = True) -> np.ndarray:
+    """Identity of every fine cell inside the scene's solid.
+
+    Args:
+        field: (R, R, R) TSDF-like field, < 0 inside (:func:`assemble_field`).
+        coords: (N, 3) active coarse cells; code_blocks: (N, C, b, b, b) decoded codes.
+        codebook: (Q, C); code 0 is the environment.
+        min_cells: object pieces (connected, 26-neighbourhood) smaller than this many fine cells
+            become environment (noise in the identity field).
+        by_component: objects are the connected pieces of non-environment cells, each taking
+            its majority code (the identity field decides environment vs object; which object
+            a cell belongs to follows from connectivity). False: every object code's pieces are
+            objects as predicted. The shipped CPU model's identity codes change from coarse cell
+            to coarse cell inside one object (cm-sized fragments with per-code pieces), while
+            its environment/object decision is usable; see coda_model/weights/README.md.
+
+    Returns:
+        (R, R, R) int16: code index inside the solid (0 environment, j >= 1 objects), -1 outside.
+        Cells inside but away from every active site take the nearest labelled cell's code.
+    """
+    r = field.shape[0]
+    lab = np.full((r, r, r), -1, np.int16)
+    if len(coords):
+        n, c, b = code_blocks.shape[0], code_blocks.shape[1], code_blocks.shape[-1]
+        coarse = r // b
+        codes = nearest_code(code_blocks.transpose(0, 2, 3, 4, 1).reshape(-1, c), codebook)
+        grid = np.full((coarse, coarse, coarse, b, b, b), -1, np.int16)
+        grid[coords[:, 0], coords[:, 1], coords[:, 2]] = codes.reshape(n, b, b, b)
+        lab = np.ascontiguousarray(grid.transpose(0, 3, 1, 4, 2, 5).reshape(r, r, r))
+    inside = field < 0
+    known = inside & (lab >= 0)
+    if not known.any():
+        return np.where(inside, 0, -1).astype(np.int16)
+    idx = ndimage.distance_transform_edt(~known, return_distances=False, return_indices=True)
+    lab = np.where(inside, lab[idx[0], idx[1], idx[2]], -1).astype(np.int16)
+    if by_component:
+        pieces, n = ndimage.label(lab > 0, structure=np.ones((3, 3, 3)))
+        out = np.where(lab >= 0, 0, -1).astype(np.int16)
+        if n == 0:
+            return out
+        sizes = np.bincount(pieces.ravel(), minlength=n + 1)
+        keep = [k for k in range(1, n + 1) if sizes[k] >= min_cells]
+        # majority code per piece, then a fresh code per piece (1, 2, ... by size)
+        for new, k in enumerate(sorted(keep, key=lambda k: -sizes[k]), start=1):
+            out[pieces == k] = new
+        return out
+    for j in np.unique(lab[lab > 0]):
+        pieces, n = ndimage.label(lab == j, structure=np.ones((3, 3, 3)))
+        sizes = np.bincount(pieces.ravel())
+        small = np.flatnonzero(sizes[1:] < min_cells) + 1
+        if len(small):
+            lab[np.isin(pieces, small)] = 0
+    return lab
+
+
+def _solid_mesh(field: np.ndarray, labels: np.ndarray, j: int, workspace) -> trimesh.Trimesh:
+    """Closed mesh of the cells labelled ``j``; 1/3 fine voxel clear of other identities."""
+    mine = labels == j
+    others = (labels >= 0) & ~mine
+    f = field.copy()
+    f[others] = 1.0
+    border = mine & ndimage.binary_dilation(others, structure=np.ones((3, 3, 3)))
+    f[border] = np.maximum(f[border], -0.5)  # the level set stops 1/3 voxel short of others
+    f[~mine & ~others] = np.maximum(f[~mine & ~others], 1e-3)
+    f[mine] = np.minimum(f[mine], -1e-3)
+    return extract_mesh(f, workspace)
+
+
+def split_solids(field: np.ndarray, labels: np.ndarray, workspace) -> SceneSplit:
+    """Watertight environment and object solids from :func:`label_solids`'s labels.
+
+    Each connected piece of an object code is its own object (two separate solids with one
+    code are two bodies); ``face_codes`` is left empty (see :func:`split_by_identity`).
+    """
+    environment = []
+    if (labels == 0).any():
+        env = _solid_mesh(field, labels, 0, workspace)
+        if len(env.faces):
+            environment.append(env)
+    objects, obj_codes = [], []
+    for j in np.unique(labels[labels > 0]).tolist():
+        pieces, n = ndimage.label(labels == j, structure=np.ones((3, 3, 3)))
+        for k in range(1, n + 1):
+            sub = np.where(pieces == k, j, np.where((labels >= 0) & (pieces != k), 0, -1))
+            m = _solid_mesh(field, sub.astype(np.int16), j, workspace)
+            if len(m.faces):
+                objects.append(m)
+                obj_codes.append(int(j))
+    return SceneSplit(np.zeros(0, np.int64), environment, objects, obj_codes)

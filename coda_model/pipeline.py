@@ -20,7 +20,8 @@ import trimesh
 
 from coda_model.checkpoint import read_meta
 from coda_model.configs import CodaConfig, config_from_dict
-from coda_model.decode import assemble_field, extract_mesh, split_by_identity, vertex_codes
+from coda_model.decode import (assemble_field, extract_mesh, label_solids, split_by_identity,
+                               split_solids, vertex_codes)
 from coda_model.encoders.condition import ObservationBatch
 from coda_model.errors import CheckpointError
 from coda_model.flows.path import FlowPath, grounded_init, seeded_noise
@@ -156,8 +157,9 @@ class CodaPipeline:
         for k, s in enumerate(seeds):
             n = int(sites["mask"][k].sum())
             coords = sites["coords"][k, :n].cpu().numpy()
-            mesh = self.decode_shape(coords, z[k, :n], obs.workspace)
-            split = self.decompose(mesh, coords, a[k, :n], obs.workspace)
+            field = self.decode_field(coords, z[k, :n])
+            mesh = extract_mesh(field, obs.workspace)
+            split = self.decompose(mesh, coords, a[k, :n], obs.workspace, field)
             out.append(CodaSample(s, omega[k].cpu().numpy(), coords, z[k, :n].cpu().numpy(),
                                   a[k, :n].cpu().numpy(), mesh, split.face_codes,
                                   split.environment, split.objects, timings))
@@ -267,15 +269,25 @@ class CodaPipeline:
         return out
 
     # -- decoding -----------------------------------------------------------------------------
-    def decode_shape(self, coords: np.ndarray, z: torch.Tensor, workspace) -> trimesh.Trimesh:
-        """Shape latents -> TSDF blocks -> fine field -> marching cubes (world frame)."""
+    def decode_field(self, coords: np.ndarray, z: torch.Tensor) -> np.ndarray:
+        """Shape latents -> TSDF blocks -> (R_f, R_f, R_f) fine field (< 0 inside)."""
         blocks = self.models["vae-shape"].decode(z)[:, 0].cpu().numpy()  # (N, b, b, b)
-        field = assemble_field(coords, blocks, self.cfg.grid.coarse)
-        return extract_mesh(field, workspace)
+        return assemble_field(coords, blocks, self.cfg.grid.coarse)
 
-    def decompose(self, mesh, coords, a: torch.Tensor, workspace):
-        """Identity latents -> per-vertex codes -> nearest code per triangle -> split."""
+    def decode_shape(self, coords: np.ndarray, z: torch.Tensor, workspace) -> trimesh.Trimesh:
+        """Shape latents -> fine field -> marching cubes (world frame)."""
+        return extract_mesh(self.decode_field(coords, z), workspace)
+
+    def decompose(self, mesh, coords, a: torch.Tensor, workspace, field: np.ndarray | None = None):
+        """Identity latents -> codes -> per-triangle codes of ``mesh`` and, given the fine
+        ``field``, watertight environment and object solids (:func:`split_solids`); without
+        it, the surface split (open pieces)."""
         codes = self.models["vae-id"].decode(a).cpu().numpy()  # (N, 6, b, b, b)
         vc = vertex_codes(workspace.normalize(mesh.vertices), coords, codes,
                           self.cfg.grid.coarse, self.cfg.grid.fine, self.codebook[0])
-        return split_by_identity(mesh, vc, self.codebook)
+        surface = split_by_identity(mesh, vc, self.codebook)
+        if field is None:
+            return surface
+        solids = split_solids(field, label_solids(field, coords, codes, self.codebook), workspace)
+        solids.face_codes = surface.face_codes
+        return solids

@@ -143,7 +143,10 @@ def test_overfit_all_six_stages_through_the_pipeline(scene, tmp_path):
     for s in pipe.run(gt.observation, samples=2, seed=0):
         assert iou(s.omega, ex.omega) > 0.9
         assert s.mesh.is_watertight and len(s.environment) == 1 and len(s.objects) >= 1
-        assert sum(len(m.faces) for m in s.objects + s.environment) == len(s.mesh.faces)
+        # the split is of the volume: closed solids that together fill the scene's solid
+        assert all(m.is_watertight for m in s.objects + s.environment)
+        parts = sum(m.volume for m in s.objects + s.environment)
+        assert 0.8 * s.mesh.volume < parts <= 1.01 * s.mesh.volume, (parts, s.mesh.volume)
         centres = ws.normalize(s.mesh.triangles_center)
         truth = nearest_code(vertex_codes(centres, ex.coords.astype(np.int64), gt_codes,
                                           cfg.grid.coarse, cfg.grid.fine, cb[0]), cb)
