@@ -111,12 +111,15 @@ class SceneSplit:
         environment: the triangles of code 0 as one mesh, world frame.
         objects: one mesh per object code present, in code order, world frame.
         object_codes: the code index of each entry of ``objects``.
+        environment_boxes: optional (M, 2, 3) axis-aligned boxes (min, max corners; metres,
+            world frame) that together fill the environment solid: its collision geometry.
     """
 
     face_codes: np.ndarray
     environment: list[trimesh.Trimesh]
     objects: list[trimesh.Trimesh]
     object_codes: list[int]
+    environment_boxes: np.ndarray | None = None
 
 
 def split_by_identity(mesh: trimesh.Trimesh, vert_codes: np.ndarray, codebook: np.ndarray,
@@ -219,11 +222,12 @@ def split_solids(field: np.ndarray, labels: np.ndarray, workspace) -> SceneSplit
     Each connected piece of an object code is its own object (two separate solids with one
     code are two bodies); ``face_codes`` is left empty (see :func:`split_by_identity`).
     """
-    environment = []
+    environment, boxes = [], None
     if (labels == 0).any():
         env = _solid_mesh(field, labels, 0, workspace)
         if len(env.faces):
             environment.append(env)
+            boxes = environment_boxes(labels, workspace)
     objects, obj_codes = [], []
     for j in np.unique(labels[labels > 0]).tolist():
         pieces, n = ndimage.label(labels == j, structure=np.ones((3, 3, 3)))
@@ -233,4 +237,51 @@ def split_solids(field: np.ndarray, labels: np.ndarray, workspace) -> SceneSplit
             if len(m.faces):
                 objects.append(m)
                 obj_codes.append(int(j))
-    return SceneSplit(np.zeros(0, np.int64), environment, objects, obj_codes)
+    return SceneSplit(np.zeros(0, np.int64), environment, objects, obj_codes, boxes)
+
+
+def grid_boxes(grid: np.ndarray) -> np.ndarray:
+    """Greedy cover of a (R, R, R) bool grid by disjoint axis-aligned boxes of cells.
+
+    Each still-uncovered cell (lexicographic order) starts a box that grows along the last
+    axis, then the middle, then the first, while every cell it adds is set and uncovered.
+
+    Returns:
+        (M, 2, 3) int64: [min index, max index + 1] per box.
+    """
+    g = np.asarray(grid, bool).copy()
+    n = g.shape
+    out = []
+    for i, j, k in np.argwhere(g):
+        if not g[i, j, k]:
+            continue
+        k2 = k + 1
+        while k2 < n[2] and g[i, j, k2]:
+            k2 += 1
+        j2 = j + 1
+        while j2 < n[1] and g[i, j2, k:k2].all():
+            j2 += 1
+        i2 = i + 1
+        while i2 < n[0] and g[i2, j:j2, k:k2].all():
+            i2 += 1
+        g[i:i2, j:j2, k:k2] = False
+        out.append(((i, j, k), (i2, j2, k2)))
+    return np.array(out, np.int64).reshape(-1, 2, 3)
+
+
+def environment_boxes(labels: np.ndarray, workspace, pool: int = 2) -> np.ndarray:
+    """Collision boxes of the environment solid (labels == 0), metres, world frame.
+
+    The grid is pooled ``pool``^3 (a pooled cell is environment if at least half its cells
+    are), so a shelf becomes tens to hundreds of boxes instead of one box per fine cell.
+    Returns (M, 2, 3) float64 [min corner, max corner] per box.
+    """
+    env = labels == 0
+    r = env.shape[0] // pool * pool
+    e = env[:r, :r, :r].reshape(r // pool, pool, r // pool, pool, r // pool, pool)
+    pooled = e.sum(axis=(1, 3, 5)) * 2 >= pool ** 3
+    cells = grid_boxes(pooled)
+    if not len(cells):
+        return np.zeros((0, 2, 3))
+    norm = cells * pool / env.shape[0] - 0.5
+    return workspace.denormalize(norm.reshape(-1, 3)).reshape(-1, 2, 3)

@@ -52,6 +52,8 @@ class CodaSample:
         mesh: the scene mesh, metres, world frame.
         face_codes: (F,) identity code per triangle (0 = environment).
         environment: environment meshes; objects: object meshes (world frame).
+        environment_boxes: (M, 2, 3) boxes filling the environment solid (collision geometry),
+            metres, world frame, or None.
         timings: seconds per step of this batch (shared by the samples of a batch).
     """
 
@@ -65,6 +67,7 @@ class CodaSample:
     environment: list[trimesh.Trimesh]
     objects: list[trimesh.Trimesh]
     timings: dict = field(default_factory=dict)
+    environment_boxes: np.ndarray | None = None
 
 
 class CodaPipeline:
@@ -162,7 +165,8 @@ class CodaPipeline:
             split = self.decompose(mesh, coords, a[k, :n], obs.workspace, field)
             out.append(CodaSample(s, omega[k].cpu().numpy(), coords, z[k, :n].cpu().numpy(),
                                   a[k, :n].cpu().numpy(), mesh, split.face_codes,
-                                  split.environment, split.objects, timings))
+                                  split.environment, split.objects, timings,
+                                  split.environment_boxes))
         tick("decode")
         return out
 

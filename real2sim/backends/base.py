@@ -50,12 +50,16 @@ class EnvironmentPart:
         mesh: watertight mesh, metres, world frame.
         kind: "support" | "wall" | "mesh" (free-form label).
         rgba: (4,) float colour in [0, 1].
+        collision: optional convex meshes (world frame) the backend already decomposed the part
+            into (e.g. boxes from a voxel grid); conversion then uses them as the collision
+            geometry instead of running CoACD on ``mesh``, which stays the visual.
     """
 
     name: str
     mesh: trimesh.Trimesh
     kind: str = "mesh"
     rgba: np.ndarray = field(default_factory=lambda: np.array([0.55, 0.5, 0.45, 1.0]))
+    collision: list[trimesh.Trimesh] | None = None
 
 
 @dataclass

@@ -97,6 +97,23 @@ def _sample_surface(mesh, n: int, seed: int):
     return trimesh.sample.sample_surface(mesh, n, seed=seed)
 
 
+def _environment_parts(sample) -> list[EnvironmentPart]:
+    """The sample's environment solid; its collision geometry is the boxes that fill it (a
+    shelf's CoACD hulls would bridge the gaps between boards and swallow the objects)."""
+    import trimesh
+
+    boxes = getattr(sample, "environment_boxes", None)
+    out = []
+    for i, m in enumerate(sample.environment):
+        if not len(m.faces):
+            continue
+        coll = None
+        if i == 0 and boxes is not None and len(boxes):
+            coll = [trimesh.creation.box(bounds=b) for b in np.asarray(boxes)]
+        out.append(EnvironmentPart(f"env_{i:02d}", m, "mesh", collision=coll))
+    return out
+
+
 def _named_reconstructions(obs: Observation, samples, backend: str, run_dir) -> list[Reconstruction]:
     """CodaSamples -> Reconstructions, objects named across samples (matched to sample 0),
     coloured and given pixel masks from the input view."""
@@ -118,8 +135,7 @@ def _named_reconstructions(obs: Observation, samples, backend: str, run_dir) -> 
         objs = [ReconstructedObject(n, m, median_rgba(obs.rgb, owner == i), owner == i)
                 for i, (n, m) in enumerate(zip(names, meshes))]
         objs.sort(key=lambda o: o.name)
-        env = [EnvironmentPart(f"env_{i:02d}", m, "mesh") for i, m in enumerate(s.environment)
-               if len(m.faces)]
+        env = _environment_parts(s)
         recs.append(Reconstruction(env, objs, backend, s.seed,
                                    {"timings": s.timings, "run": str(run_dir)}))
     return recs
@@ -190,8 +206,7 @@ class CodaBackend:
             ``samples`` Reconstructions; sample k uses seed + k in every run.
         """
         scene = self.pipeline.run(obs, samples=samples, seed=seed)
-        envs = [[EnvironmentPart(f"env_{i:02d}", m, "mesh") for i, m in enumerate(s.environment)
-                 if len(m.faces)] for s in scene]
+        envs = [_environment_parts(s) for s in scene]
         objects: list[list[ReconstructedObject]] = [[] for _ in range(samples)]
         valid = obs.valid
         for j, mask in enumerate(masks):

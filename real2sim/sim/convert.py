@@ -106,10 +106,13 @@ def _convert_bodies(recon: Reconstruction, cfg: SimConfig, timings: dict):
         vis = full if len(full.faces) <= cfg.face_budget else repair_mesh(full, cfg.face_budget, name)
         return full, vis
 
+    given = {}  # environment parts whose backend supplied convex collision parts
     for p in recon.environment:
         full, vis = repaired(p.mesh, p.name)
         env.append(SimObject(p.name, vis, [], None, np.asarray(p.rgba, float), kind=p.kind,
                              full=full))
+        if p.collision:
+            given[p.name] = list(p.collision)
     for o in recon.objects:
         full, vis = repaired(o.mesh, o.name)
         dens = float(cfg.densities.get(o.name, cfg.density))
@@ -117,10 +120,13 @@ def _convert_bodies(recon: Reconstruction, cfg: SimConfig, timings: dict):
                               np.asarray(o.rgba, float), o.pixels, o.uncertainty, full=full))
     timings["repair"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    bodies = env + objs
+    bodies = [b for b in env if b.name not in given] + objs
     parts = decompose_all([b.full for b in bodies], cfg.coacd, cfg.workers)
     for b, p in zip(bodies, parts):
         b.parts = p
+    for b in env:
+        if b.name in given:
+            b.parts = given[b.name]
     timings["decompose"] = time.perf_counter() - t0
     return env, objs
 
