@@ -134,3 +134,44 @@ def test_decode_ground_truth_blocks_gives_watertight_mesh_and_split():
     for code, m in zip(split.object_codes, split.objects):
         truth = gt.objects[order[code - 1]].mesh
         assert np.linalg.norm(m.centroid - truth.centroid) < 0.03
+
+
+def test_grid_boxes_cover_the_grid_exactly_with_disjoint_boxes():
+    from coda_model.decode import grid_boxes
+
+    rng = np.random.default_rng(0)
+    g = np.zeros((12, 12, 12), bool)
+    g[2:9, 1:11, 3:5] = True  # a board
+    g[2:4, 1:3, 5:11] = True  # a post
+    assert len(grid_boxes(g)) <= 3  # merged into a few boxes, not one per cell
+    g |= rng.random(g.shape) < 0.05  # clutter
+    boxes = grid_boxes(g)
+    cover = np.zeros(g.shape, int)
+    for lo, hi in boxes:
+        cover[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]] += 1
+    assert (cover == g).all()  # every set cell once, nothing else
+
+
+def test_backend_collision_parts_replace_coacd(tmp_path):
+    import trimesh
+
+    from real2sim.backends.base import EnvironmentPart, ReconstructedObject, Reconstruction
+    from real2sim.sim.convert import SimConfig, build_sim_scene
+
+    # a U-shaped support whose hull would fill the gap where the box stands
+    a = trimesh.creation.box(bounds=[[-0.3, -0.3, -0.04], [0.3, 0.3, 0.0]])
+    w1 = trimesh.creation.box(bounds=[[-0.3, -0.3, 0.0], [-0.2, 0.3, 0.3]])
+    w2 = trimesh.creation.box(bounds=[[0.2, -0.3, 0.0], [0.3, 0.3, 0.3]])
+    env = EnvironmentPart("env_00", trimesh.util.concatenate([a, w1, w2]), "mesh",
+                          collision=[a, w1, w2])
+    box = trimesh.creation.box(bounds=[[-0.03, -0.03, 0.0], [0.03, 0.03, 0.06]])
+    sim = build_sim_scene(Reconstruction([env], [ReconstructedObject("object_00", box)], "t", 0),
+                          SimConfig(workers=1))
+    try:
+        assert len(sim.environment[0].parts) == 3
+        from real2sim.sim.settle import settle
+
+        res = settle(sim.model, 1.0)
+        assert res.finite and res.objects[0].retained
+    finally:
+        sim.cleanup()
