@@ -211,6 +211,9 @@ def run_export(args: argparse.Namespace) -> int:
                     "format_version", "kind", "config", "sha256", "stored_dtype")}}
             save_checkpoint(tmp / stage, stage, cfg, state, None, extra)
             sizes[stage] = (tmp / stage / "model.safetensors").stat().st_size
+        for f in tmp.rglob("*"):  # mkdtemp makes 0700: shipped weights are for every user
+            f.chmod(0o755 if f.is_dir() else 0o644)
+        tmp.chmod(0o755)
         old = out.with_name(f".{out.name}.old")
         if out.exists():
             shutil.rmtree(old, ignore_errors=True)
