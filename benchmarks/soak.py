@@ -22,14 +22,14 @@ through the same CLI entry point after importing the evaluation baselines
 (``real2sim.eval.cli.register_eval_backends``). ``oracle`` and ``object-first`` need ground truth
 in ``obs.extras`` that ``real2sim scene`` does not load, so they are not soaked here.
 
-Last run (2026-12-13, 2 shared CPU cores, ``--n 100``, 320x240, geometric; the generator and the
-backend changed during the run): 300 scenes, 100 % exit 0 and compile, 0 NaN.
-Bodies moving > 0.5 m in 2 s: table 0/100 (max 0.21 m, median 0.013 m), shelf 44/100 (41 with a
-body ending below every environment body: upper boards missed), container 19/100 (4 with no
-environment at all). Peak RSS of ``real2sim scene`` (VmHWM, 212 scenes): 276 / 382 / 421 MB
-(median 236 / 268 / 282 MB). Wall time per scene: median 7.3 / 7.7 / 9.2 s, p95 40 / 32 / 46 s
-(under contention; 5.8 / 5.9 / 7.5 s median once the machine was quieter). visible-only
-(5 scenes): every object falls 19.6 m, the backend returns no environment.
+Last run (2026-12-14, 2 CPU cores shared with two evaluation jobs, ``--n 100``, 320x240,
+geometric, final code): 300 scenes, 100 % exit 0 and compile, 0 NaN. Bodies moving > 0.5 m in
+2 s: table 0/100 (max 0.27 m, median 0.012 m), shelf 29/100 (median 0.12 m), container 5/100
+(median 0.08 m); every one of them has a body ending below every environment body (it fell off
+or through its support). Before the edge-on board inference the figures were 0 / 44 / 19. Peak
+RSS of ``real2sim scene`` (VmHWM): 258 / 297 / 407 MB (median 228 / 243 / 266 MB). Wall time
+per scene: median 7.0 / 6.7 / 9.8 s, p95 11.0 / 12.6 / 15.0 s. The earlier visible-only finding
+(no environment, every object falls 19.6 m) is fixed and kept as a test.
 """
 
 from __future__ import annotations
