@@ -318,7 +318,11 @@ def detect_planes(points: np.ndarray, camera_pos: np.ndarray,
         # weaker peaks than min_pts are kept for boards seen edge-on (see _edge_board)
         heights = list(_height_peaks(points[remaining], min(min_pts, cfg.min_edge_points))) \
             if tag == "h" else []
-        while len(out) < cfg.max_planes and len(remaining) >= min_pts and failures < 4:
+        # horizontal hypotheses are the finite list of height peaks, so every peak is tried (a
+        # board's peak may come after several failed ones: object tops, floor noise); random
+        # wall hypotheses stop after 4 failures
+        while len(out) < cfg.max_planes and len(remaining) >= min_pts and \
+                (tag == "h" or failures < 4):
             if tag == "h":
                 # horizontal surfaces in a gravity-aligned frame: one hypothesis per peak of the
                 # height histogram (a random triple rarely lands on a small shelf board)
