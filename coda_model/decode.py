@@ -157,8 +157,8 @@ def label_solids(field: np.ndarray, coords: np.ndarray, code_blocks: np.ndarray,
         codebook: (Q, C); code 0 is the environment.
         min_cells: object pieces (connected, 26-neighbourhood) smaller than this many fine cells
             become environment (noise in the identity field).
-        by_component: objects are the connected pieces of non-environment cells, each taking
-            its majority code (the identity field decides environment vs object; which object
+        by_component: objects are the connected pieces of non-environment cells, numbered
+            1, 2, ... by size (the identity field decides environment vs object; which object
             a cell belongs to follows from connectivity). False: every object code's pieces are
             objects as predicted. The shipped CPU model's identity codes change from coarse cell
             to coarse cell inside one object (cm-sized fragments with per-code pieces), while
@@ -190,7 +190,7 @@ def label_solids(field: np.ndarray, coords: np.ndarray, code_blocks: np.ndarray,
             return out
         sizes = np.bincount(pieces.ravel(), minlength=n + 1)
         keep = [k for k in range(1, n + 1) if sizes[k] >= min_cells]
-        # majority code per piece, then a fresh code per piece (1, 2, ... by size)
+        # a fresh code per piece (1, 2, ... by size); the predicted object codes are not used
         for new, k in enumerate(sorted(keep, key=lambda k: -sizes[k]), start=1):
             out[pieces == k] = new
         return out

@@ -73,6 +73,13 @@ class Reconstruction:
     info: dict = field(default_factory=dict)
 
 
+def median_rgba(rgb: np.ndarray, mask: np.ndarray | None) -> np.ndarray:
+    """(4,) colour in [0, 1]: median of ``rgb`` (H, W, 3) uint8 over ``mask``, grey if empty."""
+    if mask is None or not np.any(mask):
+        return np.array([0.6, 0.6, 0.6, 1.0])
+    return np.append(np.median(rgb[mask], axis=0) / 255.0, 1.0)
+
+
 class Backend(Protocol):
     """A reconstruction backend: ``reconstruct(obs, seed, samples) -> [Reconstruction] * samples``."""
 

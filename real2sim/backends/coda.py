@@ -36,10 +36,11 @@ from real2sim.backends.base import (
     EnvironmentPart,
     ReconstructedObject,
     Reconstruction,
+    median_rgba,
     register_backend,
 )
 from coda_model.configs import ABLATIONS
-from real2sim.backends.oracle import median_rgba, reference_from_extras
+from real2sim.backends.oracle import reference_from_extras
 from real2sim.errors import InputError
 from real2sim.observation import Observation
 
@@ -67,9 +68,14 @@ def match_names(reference: list[np.ndarray], other: list[np.ndarray],
 
 
 def pixel_owners(obs: Observation, meshes: list, tolerance: float = 0.01,
-                 surface_points: int = 4000, seed: int = 0) -> np.ndarray:
+                 surface_points: int = 4000, seed: int = 0,
+                 points: np.ndarray | None = None) -> np.ndarray:
     """(H, W) int32: index of the mesh whose surface lies within ``tolerance`` [m] of each valid
-    pixel's back-projected point (nearest one), -1 where none does."""
+    pixel's back-projected point (nearest one), -1 where none does.
+
+    ``points``: the (V, 3) world points of ``obs.valid`` if already computed (callers that
+    assign several samples or masks pass them once)."""
+    import trimesh
     from scipy.spatial import cKDTree
 
     owner = np.full(obs.depth.shape, -1, np.int32)
@@ -77,24 +83,19 @@ def pixel_owners(obs: Observation, meshes: list, tolerance: float = 0.01,
         return owner
     pts, ids = [], []
     for i, m in enumerate(meshes):
-        p, _ = _sample_surface(m, surface_points, seed)
+        p, _ = trimesh.sample.sample_surface(m, surface_points, seed=seed)
         pts.append(p)
         ids.append(np.full(len(p), i))
     tree = cKDTree(np.concatenate(pts))
     ids = np.concatenate(ids)
-    valid = obs.valid
-    d, j = tree.query(obs.points_world()[valid], distance_upper_bound=tolerance)
+    if points is None:
+        points = obs.points_world()[obs.valid]
+    d, j = tree.query(points, distance_upper_bound=tolerance)
     hit = np.isfinite(d)
     vals = np.full(len(d), -1, np.int32)
     vals[hit] = ids[j[hit]]
-    owner[valid] = vals
+    owner[obs.valid] = vals
     return owner
-
-
-def _sample_surface(mesh, n: int, seed: int):
-    import trimesh
-
-    return trimesh.sample.sample_surface(mesh, n, seed=seed)
 
 
 def _environment_parts(sample) -> list[EnvironmentPart]:
@@ -119,6 +120,7 @@ def _named_reconstructions(obs: Observation, samples, backend: str, run_dir) -> 
     coloured and given pixel masks from the input view."""
     ref_centroids: list[np.ndarray] = []
     recs = []
+    points = obs.points_world()[obs.valid]
     for k, s in enumerate(samples):
         meshes = [m for m in s.objects if len(m.faces)]
         cents = [np.asarray(m.bounds.mean(axis=0)) for m in meshes]
@@ -131,7 +133,7 @@ def _named_reconstructions(obs: Observation, samples, backend: str, run_dir) -> 
             extra = iter(i for i in range(len(ref_centroids), 10_000) if i not in used)
             names = [f"object_{m:02d}" if m is not None else f"object_{next(extra):02d}"
                      for m in match]
-        owner = pixel_owners(obs, meshes, seed=s.seed)
+        owner = pixel_owners(obs, meshes, seed=s.seed, points=points)
         objs = [ReconstructedObject(n, m, median_rgba(obs.rgb, owner == i), owner == i)
                 for i, (n, m) in enumerate(zip(names, meshes))]
         objs.sort(key=lambda o: o.name)
@@ -209,6 +211,7 @@ class CodaBackend:
         envs = [_environment_parts(s) for s in scene]
         objects: list[list[ReconstructedObject]] = [[] for _ in range(samples)]
         valid = obs.valid
+        points = obs.points_world()[valid]
         for j, mask in enumerate(masks):
             mask = np.asarray(mask, bool) & valid
             if mask.sum() < min_points:
@@ -216,7 +219,7 @@ class CodaBackend:
             runs = self.pipeline.run(obs, samples=samples, seed=seed, instance_mask=mask)
             for k, s in enumerate(runs):
                 cand = [m for m in s.objects if len(m.faces)]
-                owner = pixel_owners(obs, cand, seed=s.seed)
+                owner = pixel_owners(obs, cand, seed=s.seed, points=points)
                 votes = np.bincount(owner[mask] + 1, minlength=len(cand) + 1)[1:]
                 if not len(votes) or votes.max() == 0:
                     continue

@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from real2sim.backends.base import (EnvironmentPart, ReconstructedObject, Reconstruction,
-                                    register_backend)
+                                    median_rgba, register_backend)
 from real2sim.errors import InputError
 from real2sim.observation import Observation
 
@@ -34,13 +34,6 @@ def reference_from_extras(obs: Observation, backend: str):
     from real2sim.eval.dataset import ReferenceScene, reference_from_ground_truth
 
     return gt if isinstance(gt, ReferenceScene) else reference_from_ground_truth(gt)
-
-
-def median_rgba(rgb: np.ndarray, mask: np.ndarray | None) -> np.ndarray:
-    """(4,) colour in [0, 1]: median of ``rgb`` (H, W, 3) uint8 over ``mask``, grey if empty."""
-    if mask is None or not np.any(mask):
-        return np.array([0.6, 0.6, 0.6, 1.0])
-    return np.append(np.median(rgb[mask], axis=0) / 255.0, 1.0)
 
 
 @register_backend("oracle")

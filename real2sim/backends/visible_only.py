@@ -19,7 +19,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 import trimesh
 
-from real2sim.backends.base import ReconstructedObject, Reconstruction, register_backend
+from real2sim.backends.base import (ReconstructedObject, Reconstruction, median_rgba,
+                                    register_backend)
 from real2sim.camera import backproject_pixels, transform_points
 from real2sim.errors import InputError, ReconstructionError
 from real2sim.observation import Observation
@@ -118,7 +119,7 @@ class VisibleOnlyBackend:
                     samples: int = 1) -> list[Reconstruction]:
         from real2sim.backends.geometric import GeometricConfig, build_slabs, environment_model
         from real2sim.backends.geometric.segmentation import segment_instances
-        from real2sim.backends.oracle import median_rgba, reference_from_extras
+        from real2sim.backends.oracle import reference_from_extras
 
         gcfg = GeometricConfig()
         gcfg = replace(gcfg, environment=replace(gcfg.environment, seed=seed))

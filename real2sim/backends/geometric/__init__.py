@@ -18,6 +18,7 @@ from real2sim.backends.base import (
     EnvironmentPart,
     ReconstructedObject,
     Reconstruction,
+    median_rgba,
     register_backend,
 )
 from real2sim.backends.geometric.completion import (
@@ -153,7 +154,7 @@ def build_slabs(obs: Observation, env: EnvironmentModel, cfg: GeometricConfig,
         mesh = slab_mesh(p, obs.workspace, cfg.environment)
         if mesh is not None and len(mesh.faces):
             parts.append(EnvironmentPart(name=f"env_{len(parts):02d}", mesh=mesh, kind=p.kind,
-                                         rgba=_median_rgba(obs.rgb, _plane_mask(obs, ys, xs, p))))
+                                         rgba=median_rgba(obs.rgb, _plane_mask(obs, ys, xs, p))))
     return parts
 
 
@@ -190,12 +191,6 @@ def _plane_mask(obs, ys, xs, p):
     m = np.zeros(obs.depth.shape, bool)
     m[ys[p.point_idx], xs[p.point_idx]] = True
     return m
-
-
-def _median_rgba(rgb: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    if not mask.any():
-        return np.array([0.6, 0.6, 0.6, 1.0])
-    return np.append(np.median(rgb[mask], axis=0) / 255.0, 1.0)
 
 
 def _inferred_support(mesh, parts: list[EnvironmentPart], cfg: GeometricConfig) -> EnvironmentPart:
@@ -287,7 +282,7 @@ def objects_from_masks(obs: Observation, env: EnvironmentModel, masks: list[np.n
         ext = mesh.extents
         if ext.min() < cfg.min_thickness:
             continue
-        rgba = _median_rgba(obs.rgb, m)
+        rgba = median_rgba(obs.rgb, m)
         if ext.max() > cfg.max_object_size:
             fixed.append((mesh, rgba))
             continue
