@@ -29,7 +29,9 @@ geometric, final code): 300 scenes, 100 % exit 0 and compile, 0 NaN. Bodies movi
 or through its support). Before the edge-on board inference the figures were 0 / 44 / 19. Peak
 RSS of ``real2sim scene`` (VmHWM): 258 / 297 / 407 MB (median 228 / 243 / 266 MB). Wall time
 per scene: median 7.0 / 6.7 / 9.8 s, p95 11.0 / 12.6 / 15.0 s. The earlier visible-only finding
-(no environment, every object falls 19.6 m) is fixed and kept as a test.
+(no environment, every object falls 19.6 m) is fixed and kept as a test. The change after
+this run (every height peak is tried as a surface) was re-checked on the 34 failing scenes and
+18 passing ones only: 5 of the failures hold still now, no passing scene broke.
 """
 
 from __future__ import annotations
