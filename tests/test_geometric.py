@@ -10,6 +10,7 @@ from real2sim.backends.geometric.completion import (
     ObjectEvidence,
     candidate_voxels,
     complete_objects,
+    reflected_footprint,
 )
 from real2sim.io import load_rgbd_folder
 from synthetic_capture import DEFAULT_BOXES, render_boxes, write_capture
@@ -115,3 +116,48 @@ def test_same_seed_same_output(recon):
     again = get_backend("geometric").reconstruct(obs, seed=0)[0]
     for o1, o2 in zip(rec.objects, again.objects):
         np.testing.assert_array_equal(o1.mesh.vertices, o2.mesh.vertices)
+
+
+def test_reflection_restores_the_hidden_back_of_a_disc_and_a_corner_on_box():
+    """Rule (1)'s prior: the visible footprint reflected through the grazing points' midpoint."""
+    cam = np.array([-1.0, 0.2])
+    c, r = np.array([0.1, 0.05]), 0.04
+    # the arc of a disc's rim a camera at ``cam`` sees (normals facing it)
+    a = np.linspace(0, 2 * np.pi, 721)[:-1]
+    rim = c + r * np.stack([np.cos(a), np.sin(a)], -1)
+    seen = rim[np.einsum("ij,ij->i", rim - c, cam - rim) > 0]
+    back = reflected_footprint(seen, cam)
+    allp = np.concatenate([seen, back])
+    # the union covers the whole rim: every rim point within 5 mm of it (r = 4 cm; the tangent
+    # points sit r^2 / distance = 1.5 mm in front of the centre, which doubles on reflection)
+    d = np.linalg.norm(rim[:, None] - allp[None], axis=-1).min(1)
+    assert d.max() < 5e-3
+    # a 6 x 4 cm box rotated 30 degrees, seen corner-on: two faces visible -> the opposite two
+    R = np.array([[np.cos(0.5), -np.sin(0.5)], [np.sin(0.5), np.cos(0.5)]])
+    corners = c + np.array([[-0.03, -0.02], [0.03, -0.02], [0.03, 0.02], [-0.03, 0.02]]) @ R.T
+    edges = [np.linspace(corners[i], corners[(i + 1) % 4], 60) for i in range(4)]
+    outward = [(corners[i] + corners[(i + 1) % 4]) / 2 - c for i in range(4)]
+    faces = [e for e, n in zip(edges, outward) if n @ (cam - e.mean(0)) > 0]
+    assert len(faces) == 2
+    seen = np.concatenate(faces)
+    back = reflected_footprint(seen, cam, grazing_fraction=0.01)
+    hidden = np.concatenate([e for e, n in zip(edges, outward) if n @ (cam - e.mean(0)) <= 0])
+    d = np.linalg.norm(hidden[:, None] - back[None], axis=-1).min(1)
+    assert d.max() < 3e-3
+
+
+def test_reflection_adds_no_volume_where_the_camera_sees_the_support():
+    """A box whose whole top is visible is not grown: its reflected cells in front of it have
+    a visible foot (the table), so they stay empty (also without carving's margin)."""
+    rgb, depth, K, T_wc, inst = render_boxes(boxes=(DEFAULT_BOXES[0],))
+    from real2sim.camera import backproject_depth, transform_points
+
+    pw = transform_points(T_wc, backproject_depth(depth, K).reshape(-1, 3)).reshape(depth.shape + (3,))
+    ev = ObjectEvidence(pw[inst == 1], 0.0)
+    with_r, o1, v = candidate_voxels(ev, depth, K, T_wc, CompletionConfig(reflect=True))
+    without, o2, _ = candidate_voxels(ev, depth, K, T_wc, CompletionConfig(reflect=False))
+    c1 = o1 + v * np.stack(np.nonzero(with_r), -1)
+    c2 = o2 + v * np.stack(np.nonzero(without), -1)
+    np.testing.assert_allclose(c1.min(0), c2.min(0), atol=v + 1e-9)
+    np.testing.assert_allclose(c1.max(0), c2.max(0), atol=v + 1e-9)
+    assert abs(len(c1) - len(c2)) < 0.03 * len(c2)

@@ -57,6 +57,9 @@ class GeometricConfig:
             a part of that wall seen outside its rectangle (a side panel between boards) [m].
         min_thickness: completed meshes thinner than this are dropped [m].
         max_object_size: completed segments larger than this are fixed environment [m].
+        sheet_min_height, sheet_flatness, sheet_thickness, sheet_edge: pieces of structure (a
+            shelf's side or back panel seen between objects, a bin's wall) kept as fixed
+            environment; see ``is_structure_piece`` [m].
     """
 
     environment: EnvironmentConfig = field(default_factory=EnvironmentConfig)
@@ -67,6 +70,10 @@ class GeometricConfig:
     wall_sheet: float = 0.03
     min_thickness: float = 0.01
     max_object_size: float = 0.45
+    sheet_min_height: float = 0.04
+    sheet_flatness: float = 0.008
+    sheet_thickness: float = 0.03
+    sheet_edge: float = 0.04
 
 
 @dataclass
@@ -244,6 +251,82 @@ def _clear_of_environment(objects: list[ReconstructedObject],
     objects[:] = keep
 
 
+def plan_width(xy: np.ndarray, n_dirs: int = 90, q: float = 5.0) -> float:
+    """Smallest width of (N, 2) points over ``n_dirs`` horizontal directions, each measured
+    between the ``q`` and ``100 - q`` percentiles (robust to stray points) [m]."""
+    c = xy - xy.mean(axis=0)
+    a = np.linspace(0.0, np.pi, n_dirs, endpoint=False)
+    t = c @ np.stack([np.cos(a), np.sin(a)])
+    lo, hi = np.percentile(t, [q, 100 - q], axis=0)
+    return float((hi - lo).min())
+
+
+def _at_side_or_back_edge(support: EnvPlane, xy: np.ndarray, camera_xy: np.ndarray,
+                          within: float) -> bool:
+    """Whether (2,) ``xy`` lies within ``within`` of an edge of ``support``'s rectangle other
+    than the edge facing the camera, or outside the rectangle."""
+    if not support.contains_xy(xy[None], margin=-within)[0]:
+        c = support.corners[:, :2]
+        edges = [(c[i], c[(i + 1) % 4]) for i in range(4)]
+
+        def dist(p, e):
+            a, b = e
+            t = np.clip((p - a) @ (b - a) / max((b - a) @ (b - a), 1e-12), 0.0, 1.0)
+            return float(np.linalg.norm(p - (a + t * (b - a))))
+
+        nearest = min(range(4), key=lambda i: dist(xy, edges[i]))
+        front = min(range(4), key=lambda i: dist(camera_xy, edges[i]))
+        return nearest != front
+    return False
+
+
+def is_structure_piece(points: np.ndarray, support: EnvPlane | None, camera_xy: np.ndarray,
+                       cfg: GeometricConfig) -> bool:
+    """Whether a segment is a piece of fixed structure rather than a free object.
+
+    Shelf side and back panels and bin walls are often seen in pieces between the objects, too
+    small to be detected as walls, and each piece becomes a segment. As free bodies they are
+    slabs a few millimetres to 3 cm thick standing on edge, which fall over; kept as fixed
+    environment they are what they are. A segment is such a piece when its visible points rise
+    at least ``cfg.sheet_min_height`` and either
+
+    * (a sheet) they lie on one vertical plane: its normal within 0.2 (|n_z|) of horizontal, 90 %
+      of the points within ``cfg.sheet_flatness`` of it, spanning at least 1 cm along it. A free
+      object whose whole visible surface is one vertical plane shows no top and no second face:
+      its depth is unknown and it cannot be completed as a body that stands; or
+    * (a panel seen edge-on, an L of edge and inner face) they are at most
+      ``cfg.sheet_thickness`` wide in plan (``plan_width``), at least twice as tall as wide, and
+      stand within ``cfg.sheet_edge`` of a side or the back edge of their support (or beyond
+      it). The front edge, the one facing the camera, is excluded: an object seen from the
+      front also looks thin in plan (its visible crescent), and objects stand at front edges.
+
+    Args:
+        points: (M, 3) float64 visible points, metres, world frame.
+        support: the support plane under it, or None.
+        camera_xy: (2,) the camera centre's horizontal position [m], world frame.
+    """
+    if len(points) < 20:
+        return False
+    z = points[:, 2]
+    height = float(np.percentile(z, 98) - np.percentile(z, 2))
+    if height < cfg.sheet_min_height:
+        return False
+    c = points - points.mean(axis=0)
+    _, _, vt = np.linalg.svd(c, full_matrices=False)
+    n = vt[2]
+    if abs(n[2]) <= 0.2 and np.percentile(np.abs(c @ n), 90) <= cfg.sheet_flatness:
+        along = np.cross(n, [0.0, 0.0, 1.0])
+        along /= max(np.linalg.norm(along), 1e-12)
+        if np.ptp(c @ along) >= 0.01:
+            return True
+    if support is None:
+        return False
+    if not _at_side_or_back_edge(support, points[:, :2].mean(axis=0), camera_xy, cfg.sheet_edge):
+        return False
+    w = plan_width(points[:, :2])
+    return w <= cfg.sheet_thickness and height >= 2 * w
+
+
 def objects_from_masks(obs: Observation, env: EnvironmentModel, masks: list[np.ndarray],
                        cfg: GeometricConfig = GeometricConfig()) -> list[ReconstructedObject]:
     """Complete one object per 2D mask with the geometric rule (shared by the scene-first
@@ -280,11 +363,15 @@ def objects_from_masks(obs: Observation, env: EnvironmentModel, masks: list[np.n
         if mesh is None or len(mesh.faces) == 0:
             continue
         ext = mesh.extents
-        if ext.min() < cfg.min_thickness:
-            continue
         rgba = median_rgba(obs.rgb, m)
         if ext.max() > cfg.max_object_size:
-            fixed.append((mesh, rgba))
+            fixed.append((mesh, rgba, "mesh"))
+            continue
+        support = env.planes[idx] if idx is not None else None
+        if is_structure_piece(env.points_world[m], support, obs.T_wc[:2, 3], cfg):
+            fixed.append((mesh, rgba, "wall"))  # before the thickness test: an obstacle
+            continue
+        if ext.min() < cfg.min_thickness:
             continue
         out.append(ReconstructedObject(name=f"object_{len(out):02d}", mesh=mesh, rgba=rgba,
                                        pixel_mask=m))
@@ -296,9 +383,9 @@ def objects_from_masks(obs: Observation, env: EnvironmentModel, masks: list[np.n
     for o in out:  # no support was seen under it: infer one, so that it rests on something
         if o.name in unsupported:
             env.parts.append(_inferred_support(o.mesh, env.parts, cfg))
-    for mesh, rgba in fixed:
+    for mesh, rgba, kind in fixed:
         env.parts.append(EnvironmentPart(name=f"env_{len(env.parts):02d}", mesh=mesh,
-                                         kind="mesh", rgba=rgba))
+                                         kind=kind, rgba=rgba))
     _clear_of_environment(out, env.parts)
     return out
 

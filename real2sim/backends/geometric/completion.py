@@ -4,7 +4,9 @@ The completion rule (explicit, tested):
 
     An object occupies a voxel v iff
       (1) v lies in the vertical prism over the object's footprint: the convex hull of its
-          visible points projected onto its support plane;
+          visible points projected onto its support plane, grown by the hull of their
+          reflection through the footprint's estimated centre (below) wherever the camera
+          does not see the support there (the base of the reflected part must be hidden);
       (2) v lies between the support's top surface and the object's highest visible point;
       (3) the camera did not see through v: v's pixel has no valid depth farther than v
           (free-space carving along camera rays; pixels outside the image or without depth
@@ -12,6 +14,18 @@ The completion rule (explicit, tested):
       (4) among all objects, v is nearest to this object's visible points, by more than a gap
           (Voronoi split of contested hidden space, with a margin so that neighbours' convex
           decompositions do not start interpenetrating).
+
+The reflection in (1) is the symmetry prior for the hidden back. Boxes, cylinders, cones,
+bowls and most containers have centrally symmetric footprints, and the two points where the
+camera's viewing rays graze the object (the visible points at the smallest and the largest
+bearing) lie on opposite sides of the centre: the tangent points of a disc, the diagonal corners
+of a box seen corner-on. Their midpoint is taken as the centre and the visible footprint is
+reflected through it. A box seen face-on has its two front corners as grazing points, so it gains
+nothing (its depth stays unknown); a cylinder or a corner-on box gets its back. Without this an
+object seen from the front is completed as its front half, whose centre of mass sits ahead of the
+hidden half of its base, and it topples in simulation. Reflected cells whose foot the camera
+sees (the support in front of or beside the object) stay empty; above that, rule (3) carves
+what the camera saw through and rule (4) gives contested space to the nearer neighbour.
 
 The largest 6-connected part of the voxels, with its internal holes filled, is meshed by
 marching cubes (watertight); vertices are clamped to the support so objects rest on it.
@@ -38,6 +52,8 @@ class CompletionConfig:
         smooth_sigma: Gaussian smoothing of the occupancy before marching cubes [voxels].
         max_voxels: per-object guard; coarser voxels are used above it.
         gap: contested hidden space within this margin of the Voronoi boundary stays empty [m].
+        reflect: add the footprint's reflection through its estimated centre (rule 1).
+        grazing_fraction: the share of points at each bearing extreme that locates the centre.
     """
 
     voxel: float = 0.005
@@ -45,6 +61,8 @@ class CompletionConfig:
     smooth_sigma: float = 0.6
     max_voxels: int = 1_500_000
     gap: float = 0.006
+    reflect: bool = True
+    grazing_fraction: float = 0.02
 
 
 @dataclass(frozen=True)
@@ -58,6 +76,40 @@ class ObjectEvidence:
 
     points: np.ndarray
     support_z: float
+
+
+def reflected_footprint(points_xy: np.ndarray, camera_xy: np.ndarray,
+                        grazing_fraction: float = 0.02) -> np.ndarray:
+    """The visible footprint reflected through its estimated centre (the prior of rule 1).
+
+    Args:
+        points_xy: (M, 2) float64 visible points projected on the support [m], world frame.
+        camera_xy: (2,) the camera centre's horizontal position [m], world frame.
+        grazing_fraction: share of the points at each bearing extreme that locate the centre.
+
+    Returns:
+        (M, 2) float64: ``2 c - points_xy``, with ``c`` the midpoint of the points seen at the
+        smallest and at the largest bearing from the camera (the two grazing points of the
+        silhouette; each located by its group's mean lateral offset and far depth).
+    """
+    if len(points_xy) < 3:
+        return points_xy.copy()
+    rel = points_xy - camera_xy
+    d = rel.mean(axis=0)
+    if np.linalg.norm(d) < 1e-9:  # camera straight above: the top view shows the footprint
+        return points_xy.copy()
+    d = d / np.linalg.norm(d)
+    perp = np.array([-d[1], d[0]])
+    depth, lateral = rel @ d, rel @ perp
+    bearing = np.arctan2(lateral, depth)
+    k = max(3, int(round(grazing_fraction * len(points_xy))))
+    order = np.argsort(bearing)
+    # near a grazing point the visible surface only runs towards the camera, so a group mean
+    # would sit in front of it: take the group's far depth (90th percentile, robust to noise)
+    g_depth = [np.percentile(depth[g], 90) for g in (order[:k], order[-k:])]
+    g_lat = [lateral[g].mean() for g in (order[:k], order[-k:])]
+    centre = camera_xy + 0.5 * sum(g_depth) * d + 0.5 * sum(g_lat) * perp
+    return 2 * centre - points_xy
 
 
 def _voxel_grid(points: np.ndarray, support_z: float, voxel: float, max_voxels: int):
@@ -77,29 +129,19 @@ def _voxel_grid(points: np.ndarray, support_z: float, voxel: float, max_voxels: 
     return xs, ys, zs, voxel
 
 
-def candidate_voxels(ev: ObjectEvidence, depth: np.ndarray, K: np.ndarray, T_wc: np.ndarray,
-                     cfg: CompletionConfig):
-    """Rules (1)-(3) for one object.
-
-    Returns:
-        occ: (nx, ny, nz) bool; origin (3,) of voxel (0, 0, 0)'s centre [m]; voxel [m].
-    """
-    xs, ys, zs, vox = _voxel_grid(ev.points, ev.support_z, cfg.voxel, cfg.max_voxels)
-    nx, ny, nz = len(xs), len(ys), len(zs)
-    # (1) footprint prism: rasterise the dilated convex hull of the visible xy
-    ij = (ev.points[:, :2] - [xs[0], ys[0]]) / vox
+def _hull_raster(xy: np.ndarray, xs: np.ndarray, ys: np.ndarray, vox: float) -> np.ndarray:
+    """(nx, ny) bool: grid cells inside the convex hull of (M, 2) points ``xy`` [m]."""
+    ij = (xy - [xs[0], ys[0]]) / vox
     hull = cv2.convexHull(np.round(ij * 16).astype(np.int32))
-    foot = np.zeros((ny, nx), np.uint8)  # OpenCV images are (rows=y, cols=x)
+    foot = np.zeros((len(ys), len(xs)), np.uint8)  # OpenCV images are (rows=y, cols=x)
     cv2.fillConvexPoly(foot, hull, 1, lineType=cv2.LINE_8, shift=4)
-    foot = foot.T.astype(bool)  # (nx, ny)
-    # (2) between support and top
-    top = ev.points[:, 2].max()
-    zmask = zs <= top - vox / 4  # the surface lands within a quarter voxel of the top
-    occ = foot[:, :, None] & zmask[None, None, :]
-    # (3) carve voxels the camera saw through
-    gi, gj, gk = np.nonzero(occ)
-    centres = np.stack([xs[gi], ys[gj], zs[gk]], axis=-1)
-    pc = transform_points(invert_rigid(T_wc), centres)
+    return foot.T.astype(bool)
+
+
+def _observed_depth(points: np.ndarray, depth: np.ndarray, K: np.ndarray, T_wc: np.ndarray):
+    """For (N, 3) world points: the observed depth at their pixel (0 = outside the image or
+    invalid) and their own depth along the camera axis, both (N,) [m]."""
+    pc = transform_points(invert_rigid(T_wc), points)
     h, w = depth.shape
     with np.errstate(divide="ignore", invalid="ignore"):
         u = np.round(K[0, 0] * pc[:, 0] / pc[:, 2] + K[0, 2]).astype(np.int64)
@@ -107,7 +149,41 @@ def candidate_voxels(ev: ObjectEvidence, depth: np.ndarray, K: np.ndarray, T_wc:
     inside = (pc[:, 2] > 0) & (u >= 0) & (u < w) & (v >= 0) & (v < h)
     d_obs = np.zeros(len(pc))
     d_obs[inside] = depth[v[inside], u[inside]]
-    seen_through = inside & (d_obs > 0) & (d_obs > pc[:, 2] + cfg.carve_margin)
+    return d_obs, pc[:, 2]
+
+
+def candidate_voxels(ev: ObjectEvidence, depth: np.ndarray, K: np.ndarray, T_wc: np.ndarray,
+                     cfg: CompletionConfig):
+    """Rules (1)-(3) for one object.
+
+    Returns:
+        occ: (nx, ny, nz) bool; origin (3,) of voxel (0, 0, 0)'s centre [m]; voxel [m].
+    """
+    vis_xy = ev.points[:, :2]
+    ref_xy = reflected_footprint(vis_xy, T_wc[:2, 3], cfg.grazing_fraction) if cfg.reflect \
+        else vis_xy[:0]
+    xy = np.concatenate([vis_xy, ref_xy])
+    grid_pts = np.column_stack([xy, np.full(len(xy), ev.points[:, 2].max())])
+    xs, ys, zs, vox = _voxel_grid(grid_pts, ev.support_z, cfg.voxel, cfg.max_voxels)
+    # (1) footprint prism: the convex hull of the visible xy; with its reflection where the
+    # base there is hidden from the camera (a column whose foot the camera sees is empty)
+    foot = _hull_raster(vis_xy, xs, ys, vox)
+    if len(ref_xy):
+        extra = _hull_raster(xy, xs, ys, vox) & ~foot
+        ei, ej = np.nonzero(extra)
+        base = np.stack([xs[ei], ys[ej], np.full(len(ei), zs[0])], axis=-1)
+        d_obs, d_vox = _observed_depth(base, depth, K, T_wc)
+        hidden = (d_obs > 0) & (d_obs < d_vox - cfg.carve_margin)
+        foot[ei[hidden], ej[hidden]] = True
+    # (2) between support and top
+    top = ev.points[:, 2].max()
+    zmask = zs <= top - vox / 4  # the surface lands within a quarter voxel of the top
+    occ = foot[:, :, None] & zmask[None, None, :]
+    # (3) carve voxels the camera saw through
+    gi, gj, gk = np.nonzero(occ)
+    centres = np.stack([xs[gi], ys[gj], zs[gk]], axis=-1)
+    d_obs, d_vox = _observed_depth(centres, depth, K, T_wc)
+    seen_through = (d_obs > 0) & (d_obs > d_vox + cfg.carve_margin)
     occ[gi[seen_through], gj[seen_through], gk[seen_through]] = False
     return occ, np.array([xs[0], ys[0], zs[0]]), vox
 
