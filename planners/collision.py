@@ -8,6 +8,11 @@ what differs is checked per sample, so K identical samples cost about as much as
 Modes: "free" (the target is an obstacle; the hand is open), "attached" (the target moves with
 the tool frame and is checked against everything else), "lift" (attached, but contacts between the
 target and what it rested on at the grasp are allowed: used for the first centimetres of lift).
+
+The held target is checked inflated by ``attached_padding``, except against the geometry that the
+inflated target already touches at the grasp (its support, a back wall or a neighbour closer than
+the padding): the grasp state cannot give it a margin it does not have, so against those the
+target is checked as it is (in "attached" mode; in "lift" mode not at all).
 """
 
 from __future__ import annotations
@@ -103,6 +108,9 @@ class CollisionChecker:
         self.mode = "free"
         self._attached: list[list] = []   # per sample: list of (CollisionObject, T_tcp_geom, radius)
         self._attached_mgrs: list = []
+        self._exact: list[list] = []      # per sample: the unpadded target, (CollisionObject, T_tcp_geom)
+        self._exact_mgrs: list = []
+        self._touch_mgrs: list = []       # per sample: manager of the geoms touched at the grasp
         self._touch: list[set] = [set() for _ in samples]
         self.n_checks = 0
         self._geom_poses = None
@@ -154,8 +162,9 @@ class CollisionChecker:
         T_w_tcp = self.robot.tcp_pose(q_grasp)
         inv = np.linalg.inv(T_w_tcp)
         self._attached, self._attached_mgrs, self._touch = [], [], []
+        self._exact, self._exact_mgrs, self._touch_mgrs = [], [], []
         for k, s in enumerate(self.samples):
-            items = []
+            items, exact = [], []
             for g in s.object_geoms(self.target):
                 geom = g.geometry
                 if self.config.attached_padding > 0 and len(g.vertices) >= 4:
@@ -163,21 +172,27 @@ class CollisionChecker:
                 o = fcl.CollisionObject(geom, _tf(g.pose))
                 rad = float(np.linalg.norm(g.vertices, axis=1).max()) + self.config.attached_padding
                 items.append((o, inv @ g.pose, rad))
+                exact.append((fcl.CollisionObject(g.geometry, _tf(g.pose)), inv @ g.pose))
             self._attached.append(items)
             self._attached_mgrs.append(_manager(o for o, _, _ in items))
-            touch = set()
+            self._exact.append(exact)
+            self._exact_mgrs.append(_manager(o for o, _ in exact))
+            touch, touched = set(), []
             for g in s.other_geoms(self.target):
                 for o, _, _ in items:  # inflated: what is within the padding counts as touching
                     d = fcl.distance(o, self._obj(g), fcl.DistanceRequest(), fcl.DistanceResult())
                     if d < self.config.touch_margin:
                         touch.add(g.name)
+                        touched.append(self._obj(g))
                         break
             self._touch.append(touch)
+            self._touch_mgrs.append(_manager(touched) if touched else None)
         log.debug("attached %s; touching at grasp: %s", self.target, self._touch)
         self.mode = "attached"
 
     def detach(self) -> None:
         self._attached, self._attached_mgrs, self.mode = [], [], "free"
+        self._exact, self._exact_mgrs, self._touch_mgrs = [], [], []
 
     def set_mode(self, mode: str) -> None:
         if mode not in MODES:
@@ -203,6 +218,13 @@ class CollisionChecker:
                     o.setRotation(T[:3, :3])
                     o.setTranslation(T[:3, 3])
                 mgr.update()
+            if self.mode == "attached":
+                for items, mgr in zip(self._exact, self._exact_mgrs):
+                    for o, T_rel in items:
+                        T = T_tcp @ T_rel
+                        o.setRotation(T[:3, :3])
+                        o.setTranslation(T[:3, 3])
+                    mgr.update()
             self._tcp = T_tcp
 
     def self_collision(self, q: np.ndarray | None = None) -> bool:
@@ -250,6 +272,8 @@ class CollisionChecker:
             return hit
         memo: dict[tuple[int, int], bool] = {}
         layers = self.layers(self.mode)
+        # the padded target is kept off everything but what it touched at the grasp
+        target_layers = self.layers("lift") if self.mode == "attached" else layers
         for k in range(self.K):
             for m in layers[k]:
                 key = (id(self.robot_mgr), id(m))
@@ -258,11 +282,11 @@ class CollisionChecker:
                 if memo[key]:
                     hit[k] = True
                     break
-                if self.mode != "free":
-                    am = self._attached_mgrs[k]
-                    if self._collides(am, m):
-                        hit[k] = True
-                        break
+            if not hit[k] and self.mode != "free":
+                am = self._attached_mgrs[k]
+                hit[k] = any(self._collides(am, m) for m in target_layers[k])
+                if not hit[k] and self.mode == "attached" and self._touch_mgrs[k] is not None:
+                    hit[k] = self._collides(self._exact_mgrs[k], self._touch_mgrs[k])
             if stop_after is not None and hit.sum() >= stop_after:
                 break
         return hit

@@ -57,6 +57,9 @@ class GeometricConfig:
             a part of that wall seen outside its rectangle (a side panel between boards) [m].
         min_thickness: completed meshes thinner than this are dropped [m].
         max_object_size: completed segments larger than this are fixed environment [m].
+        float_gap: a completed object whose base is this much above its support, and not on
+            another object, rests on something the camera did not see (a board seen edge-on,
+            merged into the object's segment): a support is inferred under it [m].
         sheet_min_height, sheet_flatness, sheet_thickness, sheet_edge: pieces of structure (a
             shelf's side or back panel seen between objects, a bin's wall) kept as fixed
             environment; see ``is_structure_piece`` [m].
@@ -70,6 +73,7 @@ class GeometricConfig:
     wall_sheet: float = 0.03
     min_thickness: float = 0.01
     max_object_size: float = 0.45
+    float_gap: float = 0.01
     sheet_min_height: float = 0.04
     sheet_flatness: float = 0.008
     sheet_thickness: float = 0.03
@@ -213,6 +217,19 @@ def _inferred_support(mesh, parts: list[EnvironmentPart], cfg: GeometricConfig) 
     box = trimesh.creation.box(extents=ext, transform=trimesh.transformations.translation_matrix(centre))
     return EnvironmentPart(name=f"env_{len(parts):02d}", mesh=box, kind="support",
                            rgba=np.array([0.6, 0.6, 0.6, 1.0]))
+
+
+def _stacked(obj: ReconstructedObject, objects: list[ReconstructedObject], gap: float) -> bool:
+    """Whether another object's top lies within ``gap`` [m] under ``obj``'s base, where their
+    footprints (bounding boxes) overlap: ``obj`` rests on it."""
+    lo, hi = obj.mesh.bounds
+    for o in objects:
+        if o is obj:
+            continue
+        olo, ohi = o.mesh.bounds
+        if (olo[:2] < hi[:2]).all() and (ohi[:2] > lo[:2]).all() and abs(ohi[2] - lo[2]) < gap:
+            return True
+    return False
 
 
 def _clear_of_environment(objects: list[ReconstructedObject],
@@ -359,7 +376,8 @@ def objects_from_masks(obs: Observation, env: EnvironmentModel, masks: list[np.n
     out, fixed = [], []
     unsupported: set[str] = set()
     resting: dict[int, list[np.ndarray]] = {}
-    for m, mesh, idx in zip(kept, meshes, support_idx):
+    support_z: list[float] = []
+    for m, mesh, idx, ev_z in zip(kept, meshes, support_idx, [e.support_z for e in evidence]):
         if mesh is None or len(mesh.faces) == 0:
             continue
         ext = mesh.extents
@@ -375,13 +393,16 @@ def objects_from_masks(obs: Observation, env: EnvironmentModel, masks: list[np.n
             continue
         out.append(ReconstructedObject(name=f"object_{len(out):02d}", mesh=mesh, rgba=rgba,
                                        pixel_mask=m))
+        support_z.append(ev_z)
         if idx is not None:
             resting.setdefault(idx, []).append(np.asarray(mesh.vertices))
         else:
             unsupported.add(out[-1].name)
     env.parts[:] = build_slabs(obs, env, cfg, resting)
+    base_of = {o.name: z for o, z in zip(out, support_z)}
     for o in out:  # no support was seen under it: infer one, so that it rests on something
-        if o.name in unsupported:
+        if o.name in unsupported or (o.mesh.bounds[0, 2] > base_of[o.name] + cfg.float_gap
+                                     and not _stacked(o, out, cfg.float_gap)):
             env.parts.append(_inferred_support(o.mesh, env.parts, cfg))
     for mesh, rgba, kind in fixed:
         env.parts.append(EnvironmentPart(name=f"env_{len(env.parts):02d}", mesh=mesh,
