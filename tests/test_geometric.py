@@ -161,3 +161,42 @@ def test_reflection_adds_no_volume_where_the_camera_sees_the_support():
     np.testing.assert_allclose(c1.min(0), c2.min(0), atol=v + 1e-9)
     np.testing.assert_allclose(c1.max(0), c2.max(0), atol=v + 1e-9)
     assert abs(len(c1) - len(c2)) < 0.03 * len(c2)
+
+
+def _board(half_x=0.15, half_y=0.33):
+    from real2sim.backends.geometric.environment import EnvPlane
+    from real2sim.geometry.plane import Plane
+
+    corners = np.array([[-half_x, -half_y, 0], [half_x, -half_y, 0], [half_x, half_y, 0],
+                        [-half_x, half_y, 0]], float)
+    return EnvPlane(Plane(np.array([0, 0, 1.0]), 0.0, np.zeros(0, bool)), "support", corners,
+                    np.zeros(0, int))
+
+
+def test_structure_pieces_are_told_from_objects():
+    """Panels seen in pieces (a flat vertical sheet; an L of a side panel's front edge and inner
+    face at the board's side) are structure; an object's front crescent at the board's front
+    edge and the same L in the middle of the board are not."""
+    from real2sim.backends.geometric import GeometricConfig, is_structure_piece
+
+    cfg, board, cam = GeometricConfig(), _board(), np.array([-0.9, 0.0])
+    rng = np.random.default_rng(0)
+    u, v = rng.uniform(size=(2, 600))
+    sheet = np.stack([np.full(600, 0.14), -0.05 + 0.1 * u, 0.15 * v], -1)
+    sheet += rng.normal(0, 0.001, sheet.shape)
+    assert is_structure_piece(sheet, board, cam, cfg)
+    assert is_structure_piece(sheet, None, cam, cfg)  # a sheet needs no support to be one
+    # L: front edge (2.5 cm, facing -x) and inner face (6 cm deep, facing -y) of a side panel
+    z = 0.2 * rng.uniform(size=400)
+    front = np.stack([np.full(400, -0.15), 0.305 + 0.025 * rng.uniform(size=400), z], -1)
+    inner = np.stack([-0.15 + 0.06 * rng.uniform(size=400), np.full(400, 0.305), z], -1)
+    post = np.concatenate([front, inner]) + rng.normal(0, 0.001, (800, 3))
+    assert is_structure_piece(post, board, cam, cfg)
+    assert not is_structure_piece(post - [0, 0.3, 0], board, cam, cfg)  # middle of the board
+    # a 6 cm cylinder's visible crescent at the front edge: thin in plan, but at the front
+    a = np.linspace(np.pi / 2, 3 * np.pi / 2, 200)
+    arc = np.stack([-0.11 + 0.03 * np.cos(a), 0.03 * np.sin(a)], -1)
+    crescent = np.concatenate([np.column_stack([arc, np.full(200, h)]) for h in np.linspace(0, 0.12, 10)])
+    assert not is_structure_piece(crescent, board, cam, cfg)
+    # too low to be a panel (a flat lid lying on the board seen edge-on)
+    assert not is_structure_piece(sheet * [1, 1, 0.2], board, cam, cfg)

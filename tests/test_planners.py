@@ -278,3 +278,36 @@ def test_generic_robot_from_urdf_and_srdf():
     assert len(a.self_pairs) == len(b.self_pairs)
     with pytest.raises(PlanningError, match="Available robots"):
         get_robot_spec("ur5")
+
+
+def _touch_scene(wall_gap: float) -> str:
+    """A 4 cm box target (object_00) 2 mm above a board, a wall ``wall_gap`` behind it, 3 m
+    away from the robot (so only the held target can collide)."""
+    x0 = 3.0
+    return f"""<mujoco><worldbody>
+      <body name="env_00"><geom name="env_00_c00" type="box" size="0.2 0.2 0.01" pos="{x0} 0 -0.01"/></body>
+      <body name="env_01"><geom name="env_01_c00" type="box" size="0.01 0.2 0.2"
+        pos="{x0 + 0.02 + wall_gap + 0.01} 0 0.2"/></body>
+      <body name="object_00" pos="{x0} 0 0.022"><freejoint/>
+        <geom name="object_00_c00" type="box" size="0.02 0.02 0.02"/></body>
+    </worldbody></mujoco>"""
+
+
+def test_held_target_margin_only_from_what_it_does_not_touch_at_the_grasp(robot):
+    """A padded target (1 cm) whose support and back wall are closer than the padding at the
+    grasp is checked exactly against them (the grasp state has no more margin to give), and a
+    real overlap is still a collision."""
+    free = scene_from_model(mujoco.MjModel.from_xml_string(_touch_scene(0.005)))
+    ck = CollisionChecker(robot, [free], "object_00", CheckerConfig(attached_padding=0.01))
+    q = robot.home
+    ck.attach(q)
+    assert ck._touch[0] == {"env_00_c00", "env_01_c00"}
+    ck.set_mode("attached")
+    assert not ck.sample_collisions(q)[0]
+    ck.set_mode("lift")
+    assert not ck.sample_collisions(q)[0]
+    overlap = scene_from_model(mujoco.MjModel.from_xml_string(_touch_scene(-0.002)))
+    ck = CollisionChecker(robot, [overlap], "object_00", CheckerConfig(attached_padding=0.01))
+    ck.attach(q)
+    ck.set_mode("attached")
+    assert ck.sample_collisions(q)[0]

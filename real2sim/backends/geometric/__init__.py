@@ -280,21 +280,21 @@ def plan_width(xy: np.ndarray, n_dirs: int = 90, q: float = 5.0) -> float:
 
 def _at_side_or_back_edge(support: EnvPlane, xy: np.ndarray, camera_xy: np.ndarray,
                           within: float) -> bool:
-    """Whether (2,) ``xy`` lies within ``within`` of an edge of ``support``'s rectangle other
-    than the edge facing the camera, or outside the rectangle."""
-    if not support.contains_xy(xy[None], margin=-within)[0]:
-        c = support.corners[:, :2]
-        edges = [(c[i], c[(i + 1) % 4]) for i in range(4)]
+    """Whether (2,) ``xy`` lies outside ``support``'s rectangle or within ``within`` [m] of one
+    of its edges other than the edge facing the camera (a front corner counts: side panels
+    start there)."""
+    if not support.contains_xy(xy[None], margin=0.0)[0]:
+        return True
+    c = support.corners[:, :2]
+    edges = [(c[i], c[(i + 1) % 4]) for i in range(4)]
 
-        def dist(p, e):
-            a, b = e
-            t = np.clip((p - a) @ (b - a) / max((b - a) @ (b - a), 1e-12), 0.0, 1.0)
-            return float(np.linalg.norm(p - (a + t * (b - a))))
+    def dist(p, e):
+        a, b = e
+        t = np.clip((p - a) @ (b - a) / max((b - a) @ (b - a), 1e-12), 0.0, 1.0)
+        return float(np.linalg.norm(p - (a + t * (b - a))))
 
-        nearest = min(range(4), key=lambda i: dist(xy, edges[i]))
-        front = min(range(4), key=lambda i: dist(camera_xy, edges[i]))
-        return nearest != front
-    return False
+    front = min(range(4), key=lambda i: dist(camera_xy, edges[i]))
+    return any(dist(xy, edges[i]) <= within for i in range(4) if i != front)
 
 
 def is_structure_piece(points: np.ndarray, support: EnvPlane | None, camera_xy: np.ndarray,
