@@ -9,13 +9,19 @@ ground-truth scene:
 * ``one``:     one completion sample;
 * ``k8``:      K = 8 completion samples (robust: valid in all 8).
 
-Completion samples: until CODA's sampler ships, a stand-in posterior over the hidden depth of
-each object: its observed points (clean depth, GT instance mask / segmentation render) extruded
-horizontally away from the camera (along the world axis nearest the viewing direction, +x into the
-shelf), by a depth drawn uniformly in
-[``--t-min``, ``--t-max``] per object per sample (``--posterior uniform``) or the true depth times
-U(0.7, 1.3) (``--posterior calibrated``), never into an observed surface (another object's visible
-points or an environment box in its footprint), then the convex hull.
+Completion samples: a stand-in posterior over the hidden depth of each object (the shipped CODA
+checkpoint is too coarse to plan against: complete F@5 0.09 on the fixed set). Each object is its
+observed points (clean depth, GT instance mask / segmentation render) completed horizontally away
+from the camera (along the world axis nearest the viewing direction, +x into the shelf) by their
+mirror image behind the silhouette's grazing points (the geometric backend's symmetry prior),
+scaled so the object's whole depth behind its nearest observed point is ``t`` (a flat back plane
+where the front is flat), with ``t`` drawn per object per
+sample uniformly in [``--t-min``, ``--t-max``] (``--posterior uniform``) or as the true depth
+times U(0.7, 1.3) (``--posterior calibrated``: a completion model with +-30 % depth error), never
+into an observed surface (another object's visible points or an environment box in its
+footprint), then the convex hull. (Before 2026-12-14 the observed points were shifted by ``t``,
+which made every sample deeper than ``t`` by the observed depth span, so the "calibrated"
+samples were 30-60 % too deep on average, not unbiased, and flat-backed.)
 It knows nothing of the true depth. Objects the camera does not see (< 30 visible pixels) are
 absent from every version but ``gt``. The environment (shelf boxes) is the GT one in all versions.
 
@@ -114,18 +120,48 @@ def write_versions(out: Path, env: list[dict], gt_objs: list, seen: dict, rng: n
 
     room = {n: _free_depth(n, seen, env) for n in seen}
 
-    def extruded(t_of):
+    def hulls(points_of):
         objs = []
-        for name, (p, r) in seen.items():
-            pts = np.vstack([p, p + min(t_of(name), room[name]) * _depth_axis(r)])
+        for name in seen:
             try:
-                v = trimesh.convex.convex_hull(pts).vertices
+                v = trimesh.convex.convex_hull(points_of(name)).vertices
             except Exception:  # degenerate (flat) hull
                 continue
             objs.append((name, np.asarray(v), dens[name], rgba[name]))
         return objs
 
-    (out / "visible.xml").write_text(scene_xml(env, extruded(lambda n: 0.004)))
+    def shell(name, t=0.004):  # the visible surface, ``t`` thick
+        p, r = seen[name]
+        return np.vstack([p, p + min(t, room[name]) * _depth_axis(r)])
+
+    def completed(name, t):
+        """The observed points and their mirror image behind the object, scaled in depth so the
+        object's whole depth along the extrusion axis is ``t`` (measured from its nearest
+        observed point), never into the observed surface behind it.
+
+        The mirror plane is the depth of the silhouette's grazing points (the observed points at
+        the smallest and largest lateral offset), as in the geometric backend's completion: a
+        cylinder seen from the front is restored as a cylinder when ``t`` is its true depth. A
+        flat front (no depth seen) is extruded to a flat back plane instead."""
+        p, r = seen[name]
+        d = _depth_axis(r)
+        depth = p @ d
+        lat_axis = np.cross([0.0, 0.0, 1.0], d)
+        lat = p @ lat_axis
+        k = max(3, len(p) // 50)
+        order = np.argsort(lat)
+        graze = 0.5 * (np.percentile(depth[order[:k]], 90) + np.percentile(depth[order[-k:]], 90))
+        near = depth.min()
+        back = float(np.clip(near + t, depth.max() + 0.004, depth.max() + room[name]))
+        if graze - near > 0.005:  # mirror the front behind the grazing plane, scaled to fit
+            alpha = (back - graze) / (graze - near)
+            mirrored = graze + alpha * np.maximum(graze - depth, 0.0)
+            target_depth = np.maximum(depth, mirrored)
+        else:
+            target_depth = np.full(len(p), back)
+        return np.vstack([p, p + (target_depth - depth)[:, None] * d])
+
+    (out / "visible.xml").write_text(scene_xml(env, hulls(shell)))
     gt_v = {o[0]: o[1] for o in gt_objs}
 
     def true_depth(name):  # GT extent behind the nearest observed point, along the extrusion
@@ -140,7 +176,7 @@ def write_versions(out: Path, env: list[dict], gt_objs: list, seen: dict, rng: n
         else:
             draws = {n: rng.uniform(*t_range) for n in seen}
         f = out / f"sample_{s:02d}.xml"
-        f.write_text(scene_xml(env, extruded(lambda n: draws[n])))
+        f.write_text(scene_xml(env, hulls(lambda n: completed(n, draws[n]))))
         samples.append(str(f))
     return {"gt": [str(out / "gt.xml")], "visible": [str(out / "visible.xml")], "one": samples[:1], "k8": samples}
 

@@ -105,6 +105,7 @@ class CollisionChecker:
         self._nonhand = np.array([i for i, g in enumerate(robot.geoms) if g.link not in hand], dtype=int)
         self._objs: dict[tuple, object] = {}
         self._layer_cache: dict[tuple, list] = {}
+        self._union_cache: dict[tuple, list] = {}
         self.mode = "free"
         self._attached: list[list] = []   # per sample: list of (CollisionObject, T_tcp_geom, radius)
         self._attached_mgrs: list = []
@@ -144,13 +145,27 @@ class CollisionChecker:
         common_mgr = _manager(self._obj(sets[0][c]) for c in sorted(common)) if common else None
         own_cache: dict[frozenset, object] = {}
         out = []
+        union: dict[tuple, SceneGeom] = {}
         for s in sets:
             own = frozenset(set(s) - common)
             if own and own not in own_cache:
                 own_cache[own] = _manager(self._obj(s[c]) for c in sorted(own))
             out.append([m for m in (common_mgr, own_cache.get(own)) if m is not None])
+            union.update({c: s[c] for c in own})
         self._layer_cache[key] = out
+        # robust mode: the robot is free in every sample iff it is free of the union of them
+        union_mgr = _manager(self._obj(union[c]) for c in sorted(union)) if union else None
+        self._union_cache[key] = [m for m in (common_mgr, union_mgr) if m is not None]
         return out
+
+    def union_layers(self, mode: str) -> list:
+        """The managers whose union is every sample's obstacles in ``mode`` (shared geometry
+        once, plus every sample's own geometry): the robot is collision-free in all K samples
+        iff it is free of these."""
+        key = (mode, tuple(sorted(map(frozenset, self._touch))) if mode == "lift" else ())
+        if key not in self._union_cache:
+            self.layers(mode)
+        return self._union_cache[key]
 
     # ------------------------------------------------------------------ attach / detach
     def attach(self, q_grasp: np.ndarray) -> None:
@@ -283,19 +298,41 @@ class CollisionChecker:
                     hit[k] = True
                     break
             if not hit[k] and self.mode != "free":
-                am = self._attached_mgrs[k]
-                hit[k] = any(self._collides(am, m) for m in target_layers[k])
-                if not hit[k] and self.mode == "attached" and self._touch_mgrs[k] is not None:
-                    hit[k] = self._collides(self._exact_mgrs[k], self._touch_mgrs[k])
+                hit[k] = self._target_collides(k, target_layers[k])
             if stop_after is not None and hit.sum() >= stop_after:
                 break
         return hit
 
+    def _target_collides(self, k: int, layers_k: list) -> bool:
+        """The held target of sample k (updated by ``_update``) against that sample's obstacles:
+        padded against ``layers_k``, exact against what it touched at the grasp."""
+        am = self._attached_mgrs[k]
+        if any(self._collides(am, m) for m in layers_k):
+            return True
+        if self.mode == "attached" and self._touch_mgrs[k] is not None:
+            return self._collides(self._exact_mgrs[k], self._touch_mgrs[k])
+        return False
+
     def state_valid(self, q: np.ndarray) -> bool:
-        """Valid when at most ``floor(delta K)`` samples collide (all K collision-free by default)."""
+        """Valid when at most ``floor(delta K)`` samples collide (all K collision-free by default).
+
+        Robust mode (``delta`` = 0) checks the robot once against the union of the samples'
+        obstacles (``union_layers``) instead of K times; the held target, whose shape differs
+        between samples, is still checked per sample against that sample's obstacles."""
         if not self.robot.within_limits(q):
             return False
-        return int(self.sample_collisions(q, stop_after=self.allowed + 1).sum()) <= self.allowed
+        if self.allowed > 0:
+            return int(self.sample_collisions(q, stop_after=self.allowed + 1).sum()) <= self.allowed
+        self.n_checks += 1
+        self._update(q)
+        if self.self_collision():
+            return False
+        if any(self._collides(self.robot_mgr, m) for m in self.union_layers(self.mode)):
+            return False
+        if self.mode != "free":
+            target_layers = self.layers("lift" if self.mode == "attached" else self.mode)
+            return not any(self._target_collides(k, target_layers[k]) for k in range(self.K))
+        return True
 
     def clearance(self, q: np.ndarray) -> np.ndarray:
         """(K,) minimum distance [m] of the robot (and the attached target) to everything in each

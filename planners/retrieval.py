@@ -152,9 +152,14 @@ def build_retrieval(robot: Robot, samples: list[SceneSample], target: str,
     check_target(samples, target)
     checker = CollisionChecker(robot, samples, target, config.checker)
     rng = np.random.default_rng(config.seed)
-    pts = np.vstack([g.world_vertices() for g in samples[0].object_geoms(target)])
-    if len(pts) < 4:
-        raise PlanningError(f"Target {target!r} has no collision geometry in {samples[0].path}.")
+    # grasps on the hull of the target's parts in every sample: the jaws open around its
+    # largest plausible extent, so a grasp is not tied to one sample's guess of the hidden side
+    per_sample = [np.vstack([g.world_vertices() for g in s.object_geoms(target)] or [np.zeros((0, 3))])
+                  for s in samples]
+    for s, v in zip(samples, per_sample):
+        if len(v) < 4:
+            raise PlanningError(f"Target {target!r} has no collision geometry in {s.path}.")
+    pts = np.vstack(per_sample)
     grasps = sample_grasps(pts, robot.base[:3, 3], config.grasp, rng)
     if not grasps:
         raise UnreachableError(

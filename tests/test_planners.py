@@ -311,3 +311,30 @@ def test_held_target_margin_only_from_what_it_does_not_touch_at_the_grasp(robot)
     ck.attach(q)
     ck.set_mode("attached")
     assert ck.sample_collisions(q)[0]
+
+
+def test_robust_union_check_agrees_with_per_sample_checks(robot, shelf):
+    """Robust mode checks the robot once against the union of the samples' obstacles; that must
+    give exactly what checking each sample does, free and with a held target."""
+    a = load_scene(shelf[0])
+    xml = open(shelf[0]).read()
+    rng = np.random.default_rng(5)
+    extra = "".join(f'<body name="env_9{i}"><geom name="env_9{i}_c00" type="box" size="0.05 0.05 0.05" '
+                    f'pos="{x:.3f} {y:.3f} {z:.3f}"/></body>'
+                    for i, (x, y, z) in enumerate(rng.uniform([0.2, -0.4, 0.1], [0.6, 0.4, 0.8], (4, 3))))
+    b = scene_from_model(mujoco.MjModel.from_xml_string(
+        xml.replace("</worldbody>", extra + "</worldbody>").replace('meshdir="assets"', "")), "B")
+    target = next(g.body for g in a.geoms if g.body.startswith("object_"))
+    ck = CollisionChecker(robot, [a, b], target)
+    n_hit = 0
+    for mode in ("free", "attached"):
+        if mode == "attached":
+            ck.attach(robot.home)
+            ck.set_mode("attached")
+        for _ in range(150):
+            q = robot.random_q(rng)
+            q[0] = rng.uniform(-0.9, 0.9)
+            per_sample = ck.sample_collisions(q)
+            n_hit += per_sample.any()
+            assert ck.state_valid(q) == (not per_sample.any())
+    assert n_hit > 20, "the test should see collisions"

@@ -73,7 +73,7 @@ class GeometricConfig:
     wall_sheet: float = 0.03
     min_thickness: float = 0.01
     max_object_size: float = 0.45
-    float_gap: float = 0.01
+    float_gap: float = 0.05
     sheet_min_height: float = 0.04
     sheet_flatness: float = 0.008
     sheet_thickness: float = 0.03
