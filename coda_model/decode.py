@@ -20,6 +20,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from real2sim.geometry.boxes import grid_boxes  # noqa: F401  (also part of this module's API)
 import trimesh
 from scipy import ndimage
 from skimage.measure import marching_cubes
@@ -238,35 +240,6 @@ def split_solids(field: np.ndarray, labels: np.ndarray, workspace) -> SceneSplit
                 objects.append(m)
                 obj_codes.append(int(j))
     return SceneSplit(np.zeros(0, np.int64), environment, objects, obj_codes, boxes)
-
-
-def grid_boxes(grid: np.ndarray) -> np.ndarray:
-    """Greedy cover of a (R, R, R) bool grid by disjoint axis-aligned boxes of cells.
-
-    Each still-uncovered cell (lexicographic order) starts a box that grows along the last
-    axis, then the middle, then the first, while every cell it adds is set and uncovered.
-
-    Returns:
-        (M, 2, 3) int64: [min index, max index + 1] per box.
-    """
-    g = np.asarray(grid, bool).copy()
-    n = g.shape
-    out = []
-    for i, j, k in np.argwhere(g):
-        if not g[i, j, k]:
-            continue
-        k2 = k + 1
-        while k2 < n[2] and g[i, j, k2]:
-            k2 += 1
-        j2 = j + 1
-        while j2 < n[1] and g[i, j2, k:k2].all():
-            j2 += 1
-        i2 = i + 1
-        while i2 < n[0] and g[i2, j:j2, k:k2].all():
-            i2 += 1
-        g[i:i2, j:j2, k:k2] = False
-        out.append(((i, j, k), (i2, j2, k2)))
-    return np.array(out, np.int64).reshape(-1, 2, 3)
 
 
 def environment_boxes(labels: np.ndarray, workspace, pool: int = 2) -> np.ndarray:

@@ -87,6 +87,8 @@ def build_manifest(obs: Observation, recons: list[Reconstruction], sims: list[Si
             "mass": float(so.mass.mass), "com": np.round(so.mass.com, 5).tolist(),
             "convex_parts": len(so.parts), "pixels": int(so.pixels),
             "rgba": np.round(so.rgba, 4).tolist(), "uncertainty": unc.get(so.name, so.uncertainty),
+            "separated_m": np.round(sim0.separated[so.name], 5).tolist()
+            if so.name in sim0.separated else None,
         })
     return {
         "format": MANIFEST_FORMAT, "format_version": FORMAT_VERSION,

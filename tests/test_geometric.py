@@ -174,29 +174,37 @@ def _board(half_x=0.15, half_y=0.33):
 
 
 def test_structure_pieces_are_told_from_objects():
-    """Panels seen in pieces (a flat vertical sheet; an L of a side panel's front edge and inner
-    face at the board's side) are structure; an object's front crescent at the board's front
-    edge and the same L in the middle of the board are not."""
+    """Panels seen in pieces (a sheet along the back edge; an L of a side panel's front edge and
+    inner face at the board's side; a long bin wall) are structure; a box face seen head-on in
+    the middle of the board or beside its side panel, an object's front crescent at the front
+    edge and the side panel's L moved to the middle of the board are not."""
     from real2sim.backends.geometric import GeometricConfig, is_structure_piece
 
     cfg, board, cam = GeometricConfig(), _board(), np.array([-0.9, 0.0])
     rng = np.random.default_rng(0)
-    u, v = rng.uniform(size=(2, 600))
-    sheet = np.stack([np.full(600, 0.14), -0.05 + 0.1 * u, 0.15 * v], -1)
-    sheet += rng.normal(0, 0.001, sheet.shape)
-    assert is_structure_piece(sheet, board, cam, cfg)
-    assert is_structure_piece(sheet, None, cam, cfg)  # a sheet needs no support to be one
+
+    def sheet(x, y0, width, height=0.15, n=600):
+        u, v = rng.uniform(size=(2, n))
+        pts = np.stack([np.full(n, x), y0 + width * u, height * v], -1)
+        return pts + rng.normal(0, 0.001, pts.shape)
+
+    back = sheet(0.14, -0.05, 0.1)  # back panel between two objects, facing the camera
+    assert is_structure_piece(back, board, cam, cfg)
+    assert not is_structure_piece(back - [0.2, 0, 0], board, cam, cfg)  # a box face mid-board
+    assert not is_structure_piece(sheet(-0.06, 0.25, 0.06), board, cam, cfg)  # box by the side
+    assert not is_structure_piece(back, None, cam, cfg)  # no support: only long sheets
+    assert is_structure_piece(sheet(0.0, -0.1, 0.25), None, cam, cfg)  # a bin's wall
     # L: front edge (2.5 cm, facing -x) and inner face (6 cm deep, facing -y) of a side panel
     z = 0.2 * rng.uniform(size=400)
     front = np.stack([np.full(400, -0.15), 0.305 + 0.025 * rng.uniform(size=400), z], -1)
     inner = np.stack([-0.15 + 0.06 * rng.uniform(size=400), np.full(400, 0.305), z], -1)
     post = np.concatenate([front, inner]) + rng.normal(0, 0.001, (800, 3))
     assert is_structure_piece(post, board, cam, cfg)
-    assert not is_structure_piece(post - [0, 0.3, 0], board, cam, cfg)  # middle of the board
+    assert not is_structure_piece(post - [-0.1, 0.3, 0], board, cam, cfg)  # middle of the board
     # a 6 cm cylinder's visible crescent at the front edge: thin in plan, but at the front
     a = np.linspace(np.pi / 2, 3 * np.pi / 2, 200)
     arc = np.stack([-0.11 + 0.03 * np.cos(a), 0.03 * np.sin(a)], -1)
     crescent = np.concatenate([np.column_stack([arc, np.full(200, h)]) for h in np.linspace(0, 0.12, 10)])
     assert not is_structure_piece(crescent, board, cam, cfg)
     # too low to be a panel (a flat lid lying on the board seen edge-on)
-    assert not is_structure_piece(sheet * [1, 1, 0.2], board, cam, cfg)
+    assert not is_structure_piece(back * [1, 1, 0.2], board, cam, cfg)

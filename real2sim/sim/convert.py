@@ -12,7 +12,7 @@ import os
 import shutil
 import tempfile
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +22,7 @@ from real2sim.backends.base import Reconstruction
 from real2sim.errors import ConversionError
 from real2sim.sim import mjcf
 from real2sim.sim.decompose import CoacdConfig, decompose_all
+from real2sim.sim.depenetrate import separation
 from real2sim.sim.mass import MassProperties, mass_properties
 from real2sim.sim.repair import repair_mesh
 
@@ -41,6 +42,9 @@ class SimConfig:
         coacd: convex decomposition options.
         contact: friction and timestep.
         workers: processes for decomposition (None = all cores).
+        separate_overlaps: push free bodies out of initial overlaps deeper than 2 mm (their
+            convex parts overlapping a neighbour's or the environment's) by translation before
+            the scene is written; see ``real2sim.sim.depenetrate``.
     """
 
     density: float = 500.0
@@ -50,6 +54,7 @@ class SimConfig:
     coacd: CoacdConfig = field(default_factory=CoacdConfig)
     contact: mjcf.ContactConfig = field(default_factory=mjcf.ContactConfig)
     workers: int | None = None
+    separate_overlaps: bool = True
 
 
 @dataclass
@@ -80,6 +85,8 @@ class SimScene:
         model: the compiled ``mujoco.MjModel`` of ``xml_path``.
         xml_path: the MJCF inside ``bundle_dir``; assets under ``bundle_dir/assets``.
         timings: seconds per stage {"repair", "decompose", "write"}.
+        separated: {object name: (3,) translation [m]} applied to push it out of an initial
+            overlap (``SimConfig.separate_overlaps``); empty when nothing overlapped.
     """
 
     objects: list[SimObject]
@@ -88,6 +95,7 @@ class SimScene:
     bundle_dir: Path
     xml_path: Path
     timings: dict
+    separated: dict = field(default_factory=dict)
 
     def body_names(self) -> list[str]:
         return [o.name for o in self.environment + self.objects]
@@ -160,16 +168,46 @@ def build_sim_scene(recon: Reconstruction, config: SimConfig | None = None,
         root = write_bodies(mjcf.new_mjcf("real2sim_scene", "assets", cfg.contact), env, objs,
                             assets)
         xml_path = bundle / xml_name
-        xml_path.write_text(mjcf.to_string(root))
-        try:
-            model = mujoco.MjModel.from_xml_path(str(xml_path))
-        except Exception as e:  # mujoco raises ValueError with the compiler's message
-            raise ConversionError(f"MuJoCo could not compile the generated MJCF: {e}") from None
+        model = _write_and_compile(root, xml_path)
+        moved = separation(model) if cfg.separate_overlaps else {}
+        if moved:
+            for o in objs:
+                if o.name in moved:
+                    _translate(o, moved[o.name])
+            log.info("pushed overlapping bodies apart: %s", ", ".join(
+                f"{n} {1000 * np.linalg.norm(d):.0f} mm" for n, d in sorted(moved.items())))
+            shutil.rmtree(assets)
+            assets.mkdir()
+            root = write_bodies(mjcf.new_mjcf("real2sim_scene", "assets", cfg.contact), env, objs,
+                                assets)
+            model = _write_and_compile(root, xml_path)
     except BaseException:
         shutil.rmtree(bundle, ignore_errors=True)
         raise
     timings["write"] = time.perf_counter() - t0
-    return SimScene(objs, env, model, bundle, xml_path, timings)
+    return SimScene(objs, env, model, bundle, xml_path, timings,
+                    {n: np.asarray(d) for n, d in moved.items()})
+
+
+def _write_and_compile(root, xml_path: Path):
+    import mujoco
+
+    xml_path.write_text(mjcf.to_string(root))
+    try:
+        return mujoco.MjModel.from_xml_path(str(xml_path))
+    except Exception as e:  # mujoco raises ValueError with the compiler's message
+        raise ConversionError(f"MuJoCo could not compile the generated MJCF: {e}") from None
+
+
+def _translate(o: SimObject, d: np.ndarray) -> None:
+    """Move a converted object by (3,) ``d`` [m], world frame, in place."""
+    T = np.eye(4)
+    T[:3, 3] = d
+    o.mesh = o.mesh.copy().apply_transform(T)
+    o.parts = [p.copy().apply_transform(T) for p in o.parts]
+    if o.full is not None:
+        o.full = o.full.copy().apply_transform(T)
+    o.mass = replace(o.mass, com=np.asarray(o.mass.com) + d)
 
 
 def write_bodies(root, env: list[SimObject], objs: list[SimObject], assets: Path):

@@ -40,6 +40,7 @@ from real2sim.backends.geometric.segmentation import (
     segment_instances,
 )
 from real2sim.errors import ReconstructionError
+from real2sim.geometry.boxes import mesh_boxes
 from real2sim.observation import Observation
 
 __all__ = ["GeometricBackend", "GeometricConfig", "environment_model", "objects_from_masks"]
@@ -57,12 +58,15 @@ class GeometricConfig:
             a part of that wall seen outside its rectangle (a side panel between boards) [m].
         min_thickness: completed meshes thinner than this are dropped [m].
         max_object_size: completed segments larger than this are fixed environment [m].
+        min_container_size: a completed segment at least this wide that holds another object's
+            centroid inside its bounding box is a container (a bin's walls and floor seen as
+            one segment) and is kept as fixed environment [m].
         float_gap: a completed object whose base is this much above its support, and not on
             another object, rests on something the camera did not see (a board seen edge-on,
             merged into the object's segment): a support is inferred under it [m].
-        sheet_min_height, sheet_flatness, sheet_thickness, sheet_edge: pieces of structure (a
-            shelf's side or back panel seen between objects, a bin's wall) kept as fixed
-            environment; see ``is_structure_piece`` [m].
+        sheet_min_height, sheet_flatness, sheet_thickness, sheet_edge, sheet_min_span: pieces
+            of structure (a shelf's side or back panel seen between objects, a bin's wall)
+            kept as fixed environment; see ``is_structure_piece`` [m].
     """
 
     environment: EnvironmentConfig = field(default_factory=EnvironmentConfig)
@@ -74,10 +78,12 @@ class GeometricConfig:
     min_thickness: float = 0.01
     max_object_size: float = 0.45
     float_gap: float = 0.05
+    min_container_size: float = 0.25
     sheet_min_height: float = 0.04
     sheet_flatness: float = 0.008
     sheet_thickness: float = 0.03
     sheet_edge: float = 0.04
+    sheet_min_span: float = 0.15
 
 
 @dataclass
@@ -232,11 +238,23 @@ def _stacked(obj: ReconstructedObject, objects: list[ReconstructedObject], gap: 
     return False
 
 
+def _holds_others(obj: ReconstructedObject, objects: list[ReconstructedObject],
+                  min_size: float) -> bool:
+    """Whether ``obj`` is a container: at least ``min_size`` [m] wide and the centroid of some
+    other object lies inside its bounding box (a bin whose walls and floor are one segment)."""
+    lo, hi = obj.mesh.bounds
+    if max(hi[:2] - lo[:2]) < min_size:
+        return False
+    return any(np.all((o.mesh.centroid > lo) & (o.mesh.centroid < hi))
+               for o in objects if o is not obj)
+
+
 def _clear_of_environment(objects: list[ReconstructedObject],
                           parts: list[EnvironmentPart]) -> None:
     """Remove from each object the volume environment parts occupy, so no object starts
     interpenetrating a board or wall (MuJoCo would eject it). In place; objects that lose more
-    than 80% of their volume are dropped, the rest renumbered."""
+    than 80% of their volume are dropped, of an object cut in pieces the largest piece is kept,
+    and the objects are renumbered."""
     from real2sim.errors import ConversionError
     from real2sim.sim.repair import from_manifold, to_manifold
 
@@ -261,7 +279,13 @@ def _clear_of_environment(objects: list[ReconstructedObject],
             continue
         if overlap > 0.8 * om.volume():
             continue
-        o.mesh = from_manifold(om - env)
+        # an environment part can cut an object in two (a board through a segment that
+        # straddles it): keep the largest piece, as two pieces would share convex parts
+        # spanning the cut (through the board)
+        pieces = sorted((m for m in (om - env).decompose()), key=lambda m: -m.volume())
+        if not pieces or pieces[0].volume() < 0.2 * om.volume():
+            continue
+        o.mesh = from_manifold(pieces[0])
         keep.append(o)
     for k, o in enumerate(keep):
         o.name = f"object_{k:02d}"
@@ -278,23 +302,41 @@ def plan_width(xy: np.ndarray, n_dirs: int = 90, q: float = 5.0) -> float:
     return float((hi - lo).min())
 
 
-def _at_side_or_back_edge(support: EnvPlane, xy: np.ndarray, camera_xy: np.ndarray,
-                          within: float) -> bool:
-    """Whether (2,) ``xy`` lies outside ``support``'s rectangle or within ``within`` [m] of one
-    of its edges other than the edge facing the camera (a front corner counts: side panels
-    start there)."""
-    if not support.contains_xy(xy[None], margin=0.0)[0]:
-        return True
+def _edges(support: EnvPlane) -> list[tuple[np.ndarray, np.ndarray]]:
     c = support.corners[:, :2]
-    edges = [(c[i], c[(i + 1) % 4]) for i in range(4)]
+    return [(c[i], c[(i + 1) % 4]) for i in range(4)]
 
-    def dist(p, e):
-        a, b = e
-        t = np.clip((p - a) @ (b - a) / max((b - a) @ (b - a), 1e-12), 0.0, 1.0)
-        return float(np.linalg.norm(p - (a + t * (b - a))))
 
-    front = min(range(4), key=lambda i: dist(camera_xy, edges[i]))
-    return any(dist(xy, edges[i]) <= within for i in range(4) if i != front)
+def _edge_distance(p: np.ndarray, edge) -> float:
+    a, b = edge
+    t = np.clip((p - a) @ (b - a) / max((b - a) @ (b - a), 1e-12), 0.0, 1.0)
+    return float(np.linalg.norm(p - (a + t * (b - a))))
+
+
+def _panel_position(support: EnvPlane, xy: np.ndarray, normal_xy: np.ndarray,
+                    camera_xy: np.ndarray, within: float, max_angle: float = np.deg2rad(25)) -> bool:
+    """Whether a vertical piece centred at (2,) ``xy`` [m] with horizontal plane normal
+    ``normal_xy`` stands where a panel of ``support``'s structure does: along a side or the back
+    edge (within ``within`` [m] of it or beyond it, its plane parallel to it, up to
+    ``max_angle``), or at a front corner (within ``within`` of the front edge and of a side edge: a side panel's front
+    face). The front edge is the one nearest the camera."""
+    edges = _edges(support)
+    front = min(range(4), key=lambda i: _edge_distance(camera_xy, edges[i]))
+    nrm = normal_xy / max(np.linalg.norm(normal_xy), 1e-12)
+    dist = [_edge_distance(xy, e) for e in edges]
+    outside = not support.contains_xy(xy[None])[0]
+    nearest = int(np.argmin(dist))
+    for i in range(4):
+        # near the edge, or beyond it (the board was seen only in part: the panel stands
+        # behind or beside the patch)
+        if i == front or (dist[i] > within and not (outside and i == nearest)):
+            continue
+        a, b = edges[i]
+        along = (b - a) / max(np.linalg.norm(b - a), 1e-12)
+        if abs(nrm @ np.array([-along[1], along[0]])) >= np.cos(max_angle):
+            return True  # parallel to a side or the back edge
+    sides = ((front + 1) % 4, (front + 3) % 4)
+    return dist[front] <= within and any(dist[i] <= within for i in sides)
 
 
 def is_structure_piece(points: np.ndarray, support: EnvPlane | None, camera_xy: np.ndarray,
@@ -305,43 +347,42 @@ def is_structure_piece(points: np.ndarray, support: EnvPlane | None, camera_xy: 
     small to be detected as walls, and each piece becomes a segment. As free bodies they are
     slabs a few millimetres to 3 cm thick standing on edge, which fall over; kept as fixed
     environment they are what they are. A segment is such a piece when its visible points rise
-    at least ``cfg.sheet_min_height`` and either
+    at least ``cfg.sheet_min_height`` and form a thin vertical piece (their best-fit plane within
+    0.2 (|n_z|) of vertical, and either 90 % of them within ``cfg.sheet_flatness`` of it or at
+    most ``cfg.sheet_thickness`` wide in plan (``plan_width``): a sheet, or a panel's edge and
+    inner face seen together), and either
 
-    * (a sheet) they lie on one vertical plane: its normal within 0.2 (|n_z|) of horizontal, 90 %
-      of the points within ``cfg.sheet_flatness`` of it, spanning at least 1 cm along it. A free
-      object whose whole visible surface is one vertical plane shows no top and no second face:
-      its depth is unknown and it cannot be completed as a body that stands; or
-    * (a panel seen edge-on, an L of edge and inner face) they are at most
-      ``cfg.sheet_thickness`` wide in plan (``plan_width``), at least twice as tall as wide, and
-      stand within ``cfg.sheet_edge`` of a side or the back edge of their support (or beyond
-      it). The front edge, the one facing the camera, is excluded: an object seen from the
-      front also looks thin in plan (its visible crescent), and objects stand at front edges.
+    * it stands where a panel of the support under it stands (``_panel_position``): along a
+      side or the back edge and parallel to it, or at a front corner. An object standing at a
+      side shows the camera its front, not a plane parallel to the side, and objects in the
+      middle of a board are never panels; or
+    * (a bin's wall on a table) it is a sheet spanning at least ``cfg.sheet_min_span`` along
+      its plane: longer than the objects we reconstruct, with no top and no second face seen.
 
     Args:
         points: (M, 3) float64 visible points, metres, world frame.
-        support: the support plane under it, or None.
+        support: the support plane under them, or None.
         camera_xy: (2,) the camera centre's horizontal position [m], world frame.
     """
     if len(points) < 20:
         return False
     z = points[:, 2]
-    height = float(np.percentile(z, 98) - np.percentile(z, 2))
-    if height < cfg.sheet_min_height:
+    if np.percentile(z, 98) - np.percentile(z, 2) < cfg.sheet_min_height:
         return False
     c = points - points.mean(axis=0)
     _, _, vt = np.linalg.svd(c, full_matrices=False)
     n = vt[2]
-    if abs(n[2]) <= 0.2 and np.percentile(np.abs(c @ n), 90) <= cfg.sheet_flatness:
-        along = np.cross(n, [0.0, 0.0, 1.0])
-        along /= max(np.linalg.norm(along), 1e-12)
-        if np.ptp(c @ along) >= 0.01:
-            return True
-    if support is None:
+    if abs(n[2]) > 0.2:
         return False
-    if not _at_side_or_back_edge(support, points[:, :2].mean(axis=0), camera_xy, cfg.sheet_edge):
+    flat = np.percentile(np.abs(c @ n), 90) <= cfg.sheet_flatness
+    if not flat and plan_width(points[:, :2]) > cfg.sheet_thickness:
         return False
-    w = plan_width(points[:, :2])
-    return w <= cfg.sheet_thickness and height >= 2 * w
+    if support is not None and _panel_position(support, points[:, :2].mean(axis=0), n[:2],
+                                               camera_xy, cfg.sheet_edge):
+        return True
+    along = np.cross(n, [0.0, 0.0, 1.0])
+    along /= max(np.linalg.norm(along), 1e-12)
+    return bool(flat and np.ptp(c @ along) >= cfg.sheet_min_span)
 
 
 def objects_from_masks(obs: Observation, env: EnvironmentModel, masks: list[np.ndarray],
@@ -398,15 +439,19 @@ def objects_from_masks(obs: Observation, env: EnvironmentModel, masks: list[np.n
             resting.setdefault(idx, []).append(np.asarray(mesh.vertices))
         else:
             unsupported.add(out[-1].name)
+    for o in [o for o in out if _holds_others(o, out, cfg.min_container_size)]:
+        fixed.append((o.mesh, o.rgba, "mesh"))  # a bin or tray seen as one segment
+        i = out.index(o)
+        del out[i], support_z[i]
     env.parts[:] = build_slabs(obs, env, cfg, resting)
     base_of = {o.name: z for o, z in zip(out, support_z)}
     for o in out:  # no support was seen under it: infer one, so that it rests on something
         if o.name in unsupported or (o.mesh.bounds[0, 2] > base_of[o.name] + cfg.float_gap
-                                     and not _stacked(o, out, cfg.float_gap)):
+                                     and not _stacked(o, out, 0.015)):
             env.parts.append(_inferred_support(o.mesh, env.parts, cfg))
-    for mesh, rgba, kind in fixed:
+    for mesh, rgba, kind in fixed:  # concave: boxes, not convex hulls that would bulge
         env.parts.append(EnvironmentPart(name=f"env_{len(env.parts):02d}", mesh=mesh,
-                                         kind=kind, rgba=rgba))
+                                         kind=kind, rgba=rgba, collision=mesh_boxes(mesh)))
     _clear_of_environment(out, env.parts)
     return out
 

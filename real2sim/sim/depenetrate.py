@@ -1,0 +1,92 @@
+"""Initial overlaps between bodies of a compiled scene, pushed apart before the scene is written.
+
+The convex parts of two neighbouring reconstructions can overlap although their meshes do not
+(a convex hull bulges over a concavity), and an object can overlap an environment part that was
+inferred or kept as structure. MuJoCo resolves an initial penetration of depth p within about one
+contact time constant (0.02 s), so a 3 cm overlap throws a light object at ~1.5 m/s out of the
+scene. This module moves free bodies out of such overlaps by translation only, as a scene import
+would, and reports how far each moved; MuJoCo has no such step of its own.
+
+``separation(model)`` iterates: compute the contacts (``mj_forward``), and for every contact
+deeper than ``tolerance`` move the free body (or both, by inverse-mass share) along the contact
+normal by the penetration depth (a body takes, per axis, the largest push any of its contacts
+asks for); stop when no contact is deeper than ``tolerance`` or after ``max_iter`` rounds.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+
+def free_body_ids(model) -> list[int]:
+    """Bodies with a free joint (the movable objects)."""
+    import mujoco
+
+    return [b for b in range(1, model.nbody) if model.body_jntnum[b] > 0
+            and model.jnt_type[model.body_jntadr[b]] == mujoco.mjtJoint.mjJNT_FREE]
+
+
+def separation(model, tolerance: float = 0.002, max_iter: int = 30,
+               max_move: float = 0.05) -> dict[str, np.ndarray]:
+    """Translations that push overlapping free bodies apart.
+
+    Args:
+        model: compiled ``mujoco.MjModel`` (not modified).
+        tolerance: penetration depth left alone [m] (MuJoCo resolves it gently).
+        max_iter: rounds at most.
+        max_move: no body moves farther than this in total [m]; deeper overlaps are a
+            reconstruction error that moving cannot repair (left as they are, and logged).
+
+    Returns:
+        {body name: (3,) float64 translation [m], world frame} for every body that moved.
+    """
+    import mujoco
+
+    free = free_body_ids(model)
+    if not free:
+        return {}
+    data = mujoco.MjData(model)
+    qadr = {b: model.jnt_qposadr[model.body_jntadr[b]] for b in free}
+    inv_mass = {b: 1.0 / max(model.body_mass[b], 1e-9) for b in free}
+    start = {b: data.qpos[qadr[b]:qadr[b] + 3].copy() for b in free}
+    for _ in range(max_iter):
+        mujoco.mj_forward(model, data)
+        push: dict[int, np.ndarray] = {}
+        deepest = 0.0
+        for c in data.contact[: data.ncon]:
+            depth = -float(c.dist)
+            if depth <= tolerance:
+                continue
+            b1, b2 = int(model.geom_bodyid[c.geom1]), int(model.geom_bodyid[c.geom2])
+            w1 = inv_mass.get(b1, 0.0)
+            w2 = inv_mass.get(b2, 0.0)
+            if w1 + w2 == 0.0:
+                continue
+            deepest = max(deepest, depth)
+            n = np.asarray(c.frame[:3], np.float64)  # from geom1 towards geom2
+            for b, sign, w in ((b1, -1.0, w1), (b2, 1.0, w2)):
+                if w == 0.0:
+                    continue
+                step = sign * n * depth * w / (w1 + w2)
+                cur = push.setdefault(b, np.zeros(3))
+                # per axis the largest push asked for (several contacts on one face agree)
+                bigger = np.abs(step) > np.abs(cur)
+                cur[bigger] = step[bigger]
+        if not push:
+            break
+        for b, dx in push.items():
+            p = data.qpos[qadr[b]:qadr[b] + 3]
+            total = p + dx - start[b]
+            if np.linalg.norm(total) > max_move:
+                continue
+            data.qpos[qadr[b]:qadr[b] + 3] = p + dx
+    moved = {}
+    for b in free:
+        dx = data.qpos[qadr[b]:qadr[b] + 3] - start[b]
+        if np.linalg.norm(dx) > 1e-6:
+            moved[mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b)] = dx.copy()
+    return moved
