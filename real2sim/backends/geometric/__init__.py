@@ -58,9 +58,6 @@ class GeometricConfig:
             a part of that wall seen outside its rectangle (a side panel between boards) [m].
         min_thickness: completed meshes thinner than this are dropped [m].
         max_object_size: completed segments larger than this are fixed environment [m].
-        min_container_size: a completed segment at least this wide that holds another object's
-            centroid inside its bounding box is a container (a bin's walls and floor seen as
-            one segment) and is kept as fixed environment [m].
         float_gap: a completed object whose base is this much above its support, and not on
             another object, rests on something the camera did not see (a board seen edge-on,
             merged into the object's segment): a support is inferred under it [m].
@@ -78,7 +75,6 @@ class GeometricConfig:
     min_thickness: float = 0.01
     max_object_size: float = 0.45
     float_gap: float = 0.05
-    min_container_size: float = 0.25
     sheet_min_height: float = 0.04
     sheet_flatness: float = 0.008
     sheet_thickness: float = 0.03
@@ -236,17 +232,6 @@ def _stacked(obj: ReconstructedObject, objects: list[ReconstructedObject], gap: 
         if (olo[:2] < hi[:2]).all() and (ohi[:2] > lo[:2]).all() and abs(ohi[2] - lo[2]) < gap:
             return True
     return False
-
-
-def _holds_others(obj: ReconstructedObject, objects: list[ReconstructedObject],
-                  min_size: float) -> bool:
-    """Whether ``obj`` is a container: at least ``min_size`` [m] wide and the centroid of some
-    other object lies inside its bounding box (a bin whose walls and floor are one segment)."""
-    lo, hi = obj.mesh.bounds
-    if max(hi[:2] - lo[:2]) < min_size:
-        return False
-    return any(np.all((o.mesh.centroid > lo) & (o.mesh.centroid < hi))
-               for o in objects if o is not obj)
 
 
 def _clear_of_environment(objects: list[ReconstructedObject],
@@ -439,10 +424,6 @@ def objects_from_masks(obs: Observation, env: EnvironmentModel, masks: list[np.n
             resting.setdefault(idx, []).append(np.asarray(mesh.vertices))
         else:
             unsupported.add(out[-1].name)
-    for o in [o for o in out if _holds_others(o, out, cfg.min_container_size)]:
-        fixed.append((o.mesh, o.rgba, "mesh"))  # a bin or tray seen as one segment
-        i = out.index(o)
-        del out[i], support_z[i]
     env.parts[:] = build_slabs(obs, env, cfg, resting)
     base_of = {o.name: z for o, z in zip(out, support_z)}
     for o in out:  # no support was seen under it: infer one, so that it rests on something
