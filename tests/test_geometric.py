@@ -208,3 +208,21 @@ def test_structure_pieces_are_told_from_objects():
     assert not is_structure_piece(crescent, board, cam, cfg)
     # too low to be a panel (a flat lid lying on the board seen edge-on)
     assert not is_structure_piece(back * [1, 1, 0.2], board, cam, cfg)
+
+
+def test_an_object_cut_by_a_board_keeps_its_larger_piece():
+    """A segment straddling a board (a board seen edge-on merged into an object) is cut by the
+    board's slab; the larger piece stays, as one watertight body (two pieces would get convex
+    parts spanning the board)."""
+    from real2sim.backends.base import EnvironmentPart, ReconstructedObject
+    from real2sim.backends.geometric import _clear_of_environment
+
+    T = trimesh.transformations.translation_matrix
+    board = trimesh.creation.box((0.3, 0.3, 0.02), transform=T((0, 0, 0.20)))
+    obj = trimesh.creation.box((0.05, 0.05, 0.12), transform=T((0, 0, 0.23)))  # 0.17 .. 0.29
+    objs = [ReconstructedObject("object_00", obj)]
+    _clear_of_environment(objs, [EnvironmentPart("env_00", board, "support")])
+    assert len(objs) == 1
+    m = objs[0].mesh
+    assert m.is_watertight and m.body_count == 1
+    np.testing.assert_allclose(m.bounds[:, 2], [0.21, 0.29], atol=1e-6)  # the part above the board

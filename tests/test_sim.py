@@ -136,3 +136,29 @@ def test_bundles_of_killed_processes_are_swept(tmp_path, monkeypatch):
     finally:
         sim.cleanup()
     assert not sim.bundle_dir.exists()
+
+
+def test_an_object_sunk_into_its_support_is_pushed_out_before_writing():
+    """A box 1.5 cm into the table would be thrown out by MuJoCo: the conversion lifts it out,
+    records the move, and the written scene holds still under gravity."""
+    import mujoco
+
+    sim = build_sim_scene(_table_and_box(z_offset=-0.015), SimConfig(workers=1))
+    try:
+        d = sim.separated["object_00"]
+        assert 0.012 < d[2] < 0.016 and np.abs(d[:2]).max() < 1e-3
+        model = mujoco.MjModel.from_xml_path(str(sim.xml_path))
+        data = mujoco.MjData(model)
+        mujoco.mj_forward(model, data)
+        p0 = data.xipos[model.body("object_00").id].copy()
+        for _ in range(500):
+            mujoco.mj_step(model, data)
+        assert np.linalg.norm(data.xipos[model.body("object_00").id] - p0) < 0.005
+        assert sim.objects[0].mesh.bounds[0, 2] > -0.003  # the written mesh moved with it
+    finally:
+        sim.cleanup()
+    sim = build_sim_scene(_table_and_box(z_offset=-0.015), SimConfig(workers=1, separate_overlaps=False))
+    try:
+        assert sim.separated == {}
+    finally:
+        sim.cleanup()

@@ -1,0 +1,78 @@
+"""Initial overlaps pushed apart (real2sim.sim.depenetrate) and box collision geometry for fixed
+concave parts (real2sim.geometry.boxes)."""
+
+import mujoco
+import numpy as np
+import trimesh
+
+from real2sim.geometry.boxes import grid_boxes, mesh_boxes
+from real2sim.sim.depenetrate import separation
+
+
+def _model(box_z: float, second: str = "") -> mujoco.MjModel:
+    return mujoco.MjModel.from_xml_string(f"""<mujoco><worldbody>
+      <body name="env_00"><geom name="env_00_c00" type="box" size="0.2 0.2 0.02" pos="0 0 -0.02"/></body>
+      <body name="object_00" pos="0 0 {box_z}"><freejoint/>
+        <geom name="object_00_c00" type="box" size="0.03 0.03 0.03" mass="0.2"/></body>
+      {second}
+    </worldbody></mujoco>""")
+
+
+def test_a_body_sunk_into_the_table_is_lifted_out():
+    moved = separation(_model(0.03 - 0.012))  # 12 mm into the table
+    assert set(moved) == {"object_00"}
+    d = moved["object_00"]
+    assert abs(d[0]) < 1e-4 and abs(d[1]) < 1e-4
+    assert 0.010 - 1e-4 <= d[2] <= 0.012 + 1e-4  # out to within the 2 mm tolerance
+
+
+def test_resting_and_slightly_overlapping_bodies_are_left_alone():
+    assert separation(_model(0.03)) == {}
+    assert separation(_model(0.03 - 0.001)) == {}  # 1 mm: MuJoCo resolves it gently
+
+
+def test_two_overlapping_free_bodies_share_the_push_by_mass_and_stop_overlapping():
+    other = ('<body name="object_01" pos="0.05 0 0.03"><freejoint/>'
+             '<geom name="object_01_c00" type="box" size="0.03 0.03 0.03" mass="0.6"/></body>')
+    m = _model(0.03, other)  # 1 cm overlap along x
+    moved = separation(m)
+    a, b = moved["object_00"][0], moved["object_01"][0]
+    assert a < 0 < b and abs(a) > 2 * abs(b)  # the lighter body moves more
+    for n, dx in moved.items():
+        j = m.jnt_qposadr[m.body_jntadr[m.body(n).id]]
+        m.qpos0[j:j + 3] += dx
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    assert min((c.dist for c in d.contact[: d.ncon]), default=0.0) > -0.0025
+
+
+def test_overlaps_deeper_than_max_move_are_not_moved():
+    assert separation(_model(0.03 - 0.012), max_move=0.005) == {}
+
+
+def test_grid_boxes_cover_exactly_the_cells():
+    rng = np.random.default_rng(0)
+    g = rng.uniform(size=(6, 7, 5)) > 0.4
+    boxes = grid_boxes(g)
+    cover = np.zeros_like(g, int)
+    for lo, hi in boxes:
+        cover[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]] += 1
+    np.testing.assert_array_equal(cover, g.astype(int))  # disjoint and complete
+
+
+def test_mesh_boxes_follow_a_concave_part_without_bulging():
+    """A U-shaped bin wall: boxes stay inside the solid (to half a cell) and fill its inside,
+    unlike its convex hull, which fills the U."""
+    parts = [trimesh.creation.box((0.3, 0.02, 0.15), transform=trimesh.transformations.translation_matrix(t))
+             for t in ((0, -0.14, 0.075), (0, 0.14, 0.075), (-0.14, 0, 0.075))]
+    side = trimesh.creation.box((0.02, 0.3, 0.15), transform=trimesh.transformations.translation_matrix((-0.14, 0, 0.075)))
+    u = trimesh.boolean.union(parts[:2] + [side], engine="manifold")
+    boxes = mesh_boxes(u, pitch=0.005)
+    pts = np.concatenate([b.sample(200, seed=1) for b in boxes])
+    d = trimesh.proximity.signed_distance(u, pts)  # > 0 inside
+    assert d.min() > -0.0026
+    vol = sum(b.volume for b in boxes)
+    assert 0.6 * u.volume < vol <= u.volume * 1.01
+    centre = np.array([[0.0, 0.0, 0.075]])  # inside the U, where the objects stand
+    assert u.convex_hull.contains(centre)[0]
+    assert not any(b.contains(centre)[0] for b in boxes)
