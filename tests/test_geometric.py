@@ -194,6 +194,7 @@ def test_structure_pieces_are_told_from_objects():
     assert not is_structure_piece(sheet(-0.06, 0.25, 0.06), board, cam, cfg)  # box by the side
     assert not is_structure_piece(back, None, cam, cfg)  # no support: only long sheets
     assert is_structure_piece(sheet(0.0, -0.1, 0.25), None, cam, cfg)  # a bin's wall
+    assert not is_structure_piece(sheet(0.0, -0.1, 0.16, height=0.24), None, cam, cfg)  # a cereal box
     # L: front edge (2.5 cm, facing -x) and inner face (6 cm deep, facing -y) of a side panel
     z = 0.2 * rng.uniform(size=400)
     front = np.stack([np.full(400, -0.15), 0.305 + 0.025 * rng.uniform(size=400), z], -1)

@@ -342,7 +342,8 @@ def is_structure_piece(points: np.ndarray, support: EnvPlane | None, camera_xy: 
       side shows the camera its front, not a plane parallel to the side, and objects in the
       middle of a board are never panels; or
     * (a bin's wall on a table) it is a sheet spanning at least ``cfg.sheet_min_span`` along
-      its plane: longer than the objects we reconstruct, with no top and no second face seen.
+      its plane and 1.5 times its height: a long, low wall, not the front of a box (a cereal
+      box seen head-on is taller than wide).
 
     Args:
         points: (M, 3) float64 visible points, metres, world frame.
@@ -367,7 +368,9 @@ def is_structure_piece(points: np.ndarray, support: EnvPlane | None, camera_xy: 
         return True
     along = np.cross(n, [0.0, 0.0, 1.0])
     along /= max(np.linalg.norm(along), 1e-12)
-    return bool(flat and np.ptp(c @ along) >= cfg.sheet_min_span)
+    span = np.ptp(c @ along)
+    height = np.percentile(z, 98) - np.percentile(z, 2)
+    return bool(flat and span >= cfg.sheet_min_span and span >= 1.5 * height)
 
 
 def objects_from_masks(obs: Observation, env: EnvironmentModel, masks: list[np.ndarray],
