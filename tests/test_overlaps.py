@@ -18,17 +18,15 @@ def _model(box_z: float, second: str = "") -> mujoco.MjModel:
     </worldbody></mujoco>""")
 
 
-def test_a_body_sunk_into_the_table_is_lifted_out():
-    moved = separation(_model(0.03 - 0.012))  # 12 mm into the table
-    assert set(moved) == {"object_00"}
-    d = moved["object_00"]
-    assert abs(d[0]) < 1e-4 and abs(d[1]) < 1e-4
-    assert 0.010 - 1e-4 <= d[2] <= 0.012 + 1e-4  # out to within the 2 mm tolerance
+def test_overlaps_with_the_fixed_environment_are_left_to_mujoco():
+    assert separation(_model(0.03 - 0.012)) == {}  # 12 mm into the table: not pushed
 
 
 def test_resting_and_slightly_overlapping_bodies_are_left_alone():
+    other = ('<body name="object_01" pos="0.059 0 0.03"><freejoint/>'
+             '<geom name="object_01_c00" type="box" size="0.03 0.03 0.03" mass="0.2"/></body>')
     assert separation(_model(0.03)) == {}
-    assert separation(_model(0.03 - 0.001)) == {}  # 1 mm: MuJoCo resolves it gently
+    assert separation(_model(0.03, other)) == {}  # 1 mm: MuJoCo resolves it gently
 
 
 def test_two_overlapping_free_bodies_share_the_push_by_mass_and_stop_overlapping():
@@ -47,7 +45,9 @@ def test_two_overlapping_free_bodies_share_the_push_by_mass_and_stop_overlapping
 
 
 def test_overlaps_deeper_than_max_move_are_not_moved():
-    assert separation(_model(0.03 - 0.012), max_move=0.005) == {}
+    other = ('<body name="object_01" pos="0.05 0 0.03"><freejoint/>'
+             '<geom name="object_01_c00" type="box" size="0.03 0.03 0.03" mass="0.6"/></body>')
+    assert separation(_model(0.03, other), max_move=0.002) == {}
 
 
 def test_grid_boxes_cover_exactly_the_cells():

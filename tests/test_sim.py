@@ -138,26 +138,35 @@ def test_bundles_of_killed_processes_are_swept(tmp_path, monkeypatch):
     assert not sim.bundle_dir.exists()
 
 
-def test_an_object_sunk_into_its_support_is_pushed_out_before_writing():
-    """A box 1.5 cm into the table would be thrown out by MuJoCo: the conversion lifts it out,
-    records the move, and the written scene holds still under gravity."""
+def test_overlapping_objects_are_pushed_apart_before_writing():
+    """Two boxes whose convex parts overlap by 1.5 cm would be thrown apart by MuJoCo: the
+    conversion separates them, records the moves, and the written scene holds still."""
     import mujoco
 
-    sim = build_sim_scene(_table_and_box(z_offset=-0.015), SimConfig(workers=1))
+    T = trimesh.transformations.translation_matrix
+    table = trimesh.creation.box((0.6, 0.6, 0.04), transform=T([0, 0, -0.02]))
+    a = trimesh.creation.box((0.05, 0.05, 0.08), transform=T([0, 0, 0.04]))
+    b = trimesh.creation.box((0.05, 0.05, 0.08), transform=T([0.035, 0, 0.04]))
+    rec = Reconstruction([EnvironmentPart("env_00", table, "support")],
+                         [ReconstructedObject("object_00", a), ReconstructedObject("object_01", b)],
+                         "test", 0)
+    sim = build_sim_scene(rec, SimConfig(workers=1))
     try:
-        d = sim.separated["object_00"]
-        assert 0.012 < d[2] < 0.016 and np.abs(d[:2]).max() < 1e-3
+        dx = sim.separated["object_01"][0] - sim.separated["object_00"][0]
+        assert 0.012 < dx < 0.016
         model = mujoco.MjModel.from_xml_path(str(sim.xml_path))
         data = mujoco.MjData(model)
         mujoco.mj_forward(model, data)
-        p0 = data.xipos[model.body("object_00").id].copy()
+        ids = [model.body(n).id for n in ("object_00", "object_01")]
+        p0 = data.xipos[ids].copy()
         for _ in range(500):
             mujoco.mj_step(model, data)
-        assert np.linalg.norm(data.xipos[model.body("object_00").id] - p0) < 0.005
-        assert sim.objects[0].mesh.bounds[0, 2] > -0.003  # the written mesh moved with it
+        assert np.linalg.norm(data.xipos[ids] - p0, axis=1).max() < 0.005
+        gap = sim.objects[1].mesh.bounds[0, 0] - sim.objects[0].mesh.bounds[1, 0]
+        assert gap > -0.0025  # the written meshes moved with the bodies
     finally:
         sim.cleanup()
-    sim = build_sim_scene(_table_and_box(z_offset=-0.015), SimConfig(workers=1, separate_overlaps=False))
+    sim = build_sim_scene(rec, SimConfig(workers=1, separate_overlaps=False))
     try:
         assert sim.separated == {}
     finally:

@@ -42,9 +42,9 @@ class SimConfig:
         coacd: convex decomposition options.
         contact: friction and timestep.
         workers: processes for decomposition (None = all cores).
-        separate_overlaps: push free bodies out of initial overlaps deeper than 2 mm (their
-            convex parts overlapping a neighbour's or the environment's) by translation before
-            the scene is written; see ``real2sim.sim.depenetrate``.
+        separate_overlaps: push free bodies out of initial overlaps with each other deeper than
+            2 mm (convex parts bulging into a neighbour's) by translation before the scene is
+            written; see ``real2sim.sim.depenetrate``.
     """
 
     density: float = 500.0

@@ -1,16 +1,23 @@
 """Initial overlaps between bodies of a compiled scene, pushed apart before the scene is written.
 
 The convex parts of two neighbouring reconstructions can overlap although their meshes do not
-(a convex hull bulges over a concavity), and an object can overlap an environment part that was
-inferred or kept as structure. MuJoCo resolves an initial penetration of depth p within about one
-contact time constant (0.02 s), so a 3 cm overlap throws a light object at ~1.5 m/s out of the
-scene. This module moves free bodies out of such overlaps by translation only, as a scene import
-would, and reports how far each moved; MuJoCo has no such step of its own.
+(a convex hull bulges over a concavity; the Voronoi gap between neighbours is 6 mm). MuJoCo
+resolves an initial penetration of depth p within about one contact time constant (0.02 s), so a
+3 cm overlap throws a light object at ~1.5 m/s out of the scene, and it hits its neighbours.
+This module moves free bodies out of such overlaps with each other by translation only, as a
+scene import would, and reports how far each moved; MuJoCo has no such step of its own.
 
-``separation(model)`` iterates: compute the contacts (``mj_forward``), and for every contact
-deeper than ``tolerance`` move the free body (or both, by inverse-mass share) along the contact
-normal by the penetration depth (a body takes, per axis, the largest push any of its contacts
-asks for); stop when no contact is deeper than ``tolerance`` or after ``max_iter`` rounds.
+Only overlaps between two free bodies are resolved. Objects overlapping the fixed environment are
+left to MuJoCo: there the push would follow the contact normals of the environment's parts, and
+for objects standing a voxel deep in a support made of boxes (CODA's environment) those point
+sideways as often as up; pushing them moved them off their supports (measured on the fixed
+evaluation set: CODA's pose retention fell from 0.67 to 0.49).
+
+``separation(model)`` iterates: compute the contacts (``mj_forward``), and for every free-free
+contact deeper than ``tolerance`` move both bodies apart along the contact normal by the
+penetration depth, shared by inverse mass (a body takes, per axis, the largest push any of its
+contacts asks for); stop when no contact is deeper than ``tolerance`` or after ``max_iter``
+rounds.
 """
 
 from __future__ import annotations
@@ -43,6 +50,7 @@ def separation(model, tolerance: float = 0.002, max_iter: int = 30,
 
     Returns:
         {body name: (3,) float64 translation [m], world frame} for every body that moved.
+        Overlaps with fixed bodies are ignored.
     """
     import mujoco
 
@@ -64,7 +72,7 @@ def separation(model, tolerance: float = 0.002, max_iter: int = 30,
             b1, b2 = int(model.geom_bodyid[c.geom1]), int(model.geom_bodyid[c.geom2])
             w1 = inv_mass.get(b1, 0.0)
             w2 = inv_mass.get(b2, 0.0)
-            if w1 + w2 == 0.0:
+            if w1 == 0.0 or w2 == 0.0:  # only free-free overlaps (see the module docstring)
                 continue
             deepest = max(deepest, depth)
             n = np.asarray(c.frame[:3], np.float64)  # from geom1 towards geom2
