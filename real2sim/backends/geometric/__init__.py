@@ -303,8 +303,8 @@ def _panel_position(support: EnvPlane, xy: np.ndarray, normal_xy: np.ndarray,
     """Whether a vertical piece centred at (2,) ``xy`` [m] with horizontal plane normal
     ``normal_xy`` stands where a panel of ``support``'s structure does: along a side or the back
     edge (within ``within`` [m] of it or beyond it, its plane parallel to it, up to
-    ``max_angle``), or at a front corner (within ``within`` of the front edge and of a side edge: a side panel's front
-    face). The front edge is the one nearest the camera."""
+    ``max_angle``), or at a front corner (within ``within`` of the front edge and of a side
+    edge: a side panel's front face). The front edge is the one nearest the camera."""
     edges = _edges(support)
     front = min(range(4), key=lambda i: _edge_distance(camera_xy, edges[i]))
     nrm = normal_xy / max(np.linalg.norm(normal_xy), 1e-12)
@@ -353,7 +353,8 @@ def is_structure_piece(points: np.ndarray, support: EnvPlane | None, camera_xy: 
     if len(points) < 20:
         return False
     z = points[:, 2]
-    if np.percentile(z, 98) - np.percentile(z, 2) < cfg.sheet_min_height:
+    height = np.percentile(z, 98) - np.percentile(z, 2)
+    if height < cfg.sheet_min_height:
         return False
     c = points - points.mean(axis=0)
     _, _, vt = np.linalg.svd(c, full_matrices=False)
@@ -369,7 +370,6 @@ def is_structure_piece(points: np.ndarray, support: EnvPlane | None, camera_xy: 
     along = np.cross(n, [0.0, 0.0, 1.0])
     along /= max(np.linalg.norm(along), 1e-12)
     span = np.ptp(c @ along)
-    height = np.percentile(z, 98) - np.percentile(z, 2)
     return bool(flat and span >= cfg.sheet_min_span and span >= 1.5 * height)
 
 
@@ -429,7 +429,9 @@ def objects_from_masks(obs: Observation, env: EnvironmentModel, masks: list[np.n
             unsupported.add(out[-1].name)
     env.parts[:] = build_slabs(obs, env, cfg, resting)
     base_of = {o.name: z for o, z in zip(out, support_z)}
-    for o in out:  # no support was seen under it: infer one, so that it rests on something
+    # no support was seen under it, or its base floats over the support it was given (a board
+    # seen edge-on merged into its segment): infer one, so that it rests on something
+    for o in out:
         if o.name in unsupported or (o.mesh.bounds[0, 2] > base_of[o.name] + cfg.float_gap
                                      and not _stacked(o, out, 0.015)):
             env.parts.append(_inferred_support(o.mesh, env.parts, cfg))
