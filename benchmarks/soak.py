@@ -22,16 +22,17 @@ through the same CLI entry point after importing the evaluation baselines
 (``real2sim.eval.cli.register_eval_backends``). ``oracle`` and ``object-first`` need ground truth
 in ``obs.extras`` that ``real2sim scene`` does not load, so they are not soaked here.
 
-Last run (2026-12-14, 2 CPU cores shared with two evaluation jobs, ``--n 100``, 320x240,
-geometric, final code): 300 scenes, 100 % exit 0 and compile, 0 NaN. Bodies moving > 0.5 m in
-2 s: table 0/100 (max 0.27 m, median 0.012 m), shelf 29/100 (median 0.12 m), container 5/100
-(median 0.08 m); every one of them has a body ending below every environment body (it fell off
-or through its support). Before the edge-on board inference the figures were 0 / 44 / 19. Peak
-RSS of ``real2sim scene`` (VmHWM): 258 / 297 / 407 MB (median 228 / 243 / 266 MB). Wall time
-per scene: median 7.0 / 6.7 / 9.8 s, p95 11.0 / 12.6 / 15.0 s. The earlier visible-only finding
-(no environment, every object falls 19.6 m) is fixed and kept as a test. The change after
-this run (every height peak is tried as a surface) was re-checked on the 34 failing scenes and
-18 passing ones only: 5 of the failures hold still now, no passing scene broke.
+Last run (2026-12-14, second session, final code, ``--n 100``, 320x240, geometric, 2 cores
+shared with the evaluation for part of it; 31 min): 300 scenes, 100 % exit 0 and compile, 0 NaN.
+Bodies moving > 0.5 m in 2 s: table 1/100, shelf 9/100, container 8/100 (median max displacement
+0.011 / 0.015 / 0.055 m). Peak RSS of ``real2sim scene`` (VmHWM): 273 / 523 / 912 MB (median
+233 / 249 / 281 MB). Wall time per scene: median 4.6 / 5.1 / 6.8 s, p95 8.4 / 10.3 / 11.5 s.
+The first session's run had 0 / 29 / 5 (front-half completions toppling, shelf panels seen in
+pieces as free slabs, boards seen edge-on merged into objects, convex parts overlapping); the
+fixes are described in the README. With overlaps against the environment also separated the
+figures were 1 / 7 / 4, but that pushed CODA's objects off their box supports, so only overlaps
+between free bodies are separated now; the container failures left are objects sunk into the
+table slab (a bin's floor not detected) and bins seen as one free segment holding the others.
 """
 
 from __future__ import annotations
