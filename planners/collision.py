@@ -135,9 +135,12 @@ class CollisionChecker:
             gs = [g for g in gs if g.name not in self._touch[k]]
         return gs
 
+    def _layer_key(self, mode: str) -> tuple:
+        return (mode, tuple(sorted(map(frozenset, self._touch))) if mode == "lift" else ())
+
     def layers(self, mode: str) -> list[list]:
         """Per sample, the broad-phase managers to check in ``mode`` ([common, own] or fewer)."""
-        key = (mode, tuple(sorted(map(frozenset, self._touch))) if mode == "lift" else ())
+        key = self._layer_key(mode)
         if key in self._layer_cache:
             return self._layer_cache[key]
         sets = [{_geom_key(g): g for g in self._obstacles(k, mode)} for k in range(self.K)]
@@ -162,7 +165,7 @@ class CollisionChecker:
         """The managers whose union is every sample's obstacles in ``mode`` (shared geometry
         once, plus every sample's own geometry): the robot is collision-free in all K samples
         iff it is free of these."""
-        key = (mode, tuple(sorted(map(frozenset, self._touch))) if mode == "lift" else ())
+        key = self._layer_key(mode)
         if key not in self._union_cache:
             self.layers(mode)
         return self._union_cache[key]
@@ -233,8 +236,10 @@ class CollisionChecker:
                     o.setRotation(T[:3, :3])
                     o.setTranslation(T[:3, 3])
                 mgr.update()
-            if self.mode == "attached":
-                for items, mgr in zip(self._exact, self._exact_mgrs):
+            if self.mode == "attached":  # the exact target only where it touched something
+                for items, mgr, touch in zip(self._exact, self._exact_mgrs, self._touch_mgrs):
+                    if touch is None:
+                        continue
                     for o, T_rel in items:
                         T = T_tcp @ T_rel
                         o.setRotation(T[:3, :3])
@@ -287,8 +292,7 @@ class CollisionChecker:
             return hit
         memo: dict[tuple[int, int], bool] = {}
         layers = self.layers(self.mode)
-        # the padded target is kept off everything but what it touched at the grasp
-        target_layers = self.layers("lift") if self.mode == "attached" else layers
+        target_layers = self._target_layers()
         for k in range(self.K):
             for m in layers[k]:
                 key = (id(self.robot_mgr), id(m))
@@ -302,6 +306,11 @@ class CollisionChecker:
             if stop_after is not None and hit.sum() >= stop_after:
                 break
         return hit
+
+    def _target_layers(self) -> list[list]:
+        """Per sample, what the padded held target is checked against in the current mode:
+        in "attached" mode everything but what it touched at the grasp (the "lift" layers)."""
+        return self.layers("lift" if self.mode == "attached" else self.mode)
 
     def _target_collides(self, k: int, layers_k: list) -> bool:
         """The held target of sample k (updated by ``_update``) against that sample's obstacles:
@@ -330,7 +339,7 @@ class CollisionChecker:
         if any(self._collides(self.robot_mgr, m) for m in self.union_layers(self.mode)):
             return False
         if self.mode != "free":
-            target_layers = self.layers("lift" if self.mode == "attached" else self.mode)
+            target_layers = self._target_layers()
             return not any(self._target_collides(k, target_layers[k]) for k in range(self.K))
         return True
 

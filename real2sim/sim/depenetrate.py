@@ -29,14 +29,6 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 
-def free_body_ids(model) -> list[int]:
-    """Bodies with a free joint (the movable objects)."""
-    import mujoco
-
-    return [b for b in range(1, model.nbody) if model.body_jntnum[b] > 0
-            and model.jnt_type[model.body_jntadr[b]] == mujoco.mjtJoint.mjJNT_FREE]
-
-
 def separation(model, tolerance: float = 0.002, max_iter: int = 30,
                max_move: float = 0.05) -> dict[str, np.ndarray]:
     """Translations that push overlapping free bodies apart.
@@ -54,7 +46,9 @@ def separation(model, tolerance: float = 0.002, max_iter: int = 30,
     """
     import mujoco
 
-    free = free_body_ids(model)
+    from real2sim.sim.settle import free_bodies
+
+    free = free_bodies(model)
     if not free:
         return {}
     data = mujoco.MjData(model)

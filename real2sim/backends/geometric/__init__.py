@@ -25,6 +25,7 @@ from real2sim.backends.geometric.completion import (
     CompletionConfig,
     ObjectEvidence,
     complete_objects,
+    observed_depth,
 )
 from real2sim.backends.geometric.environment import (
     EnvironmentConfig,
@@ -173,20 +174,10 @@ def build_slabs(obs: Observation, env: EnvironmentModel, cfg: GeometricConfig,
 
 def _free_space_test(obs: Observation, margin: float = 0.02):
     """``(M, 3) world points -> (M,) bool``: the camera observed a surface beyond the point."""
-    from real2sim.camera import invert_rigid, transform_points
-
-    T_cw = invert_rigid(obs.T_wc)
 
     def seen_through(points):
-        pc = transform_points(T_cw, points)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            u = np.round(obs.K[0, 0] * pc[:, 0] / pc[:, 2] + obs.K[0, 2])
-            v = np.round(obs.K[1, 1] * pc[:, 1] / pc[:, 2] + obs.K[1, 2])
-        ok = (pc[:, 2] > 0) & (u >= 0) & (u < obs.width) & (v >= 0) & (v < obs.height)
-        out = np.zeros(len(points), bool)
-        d = obs.depth[v[ok].astype(int), u[ok].astype(int)]
-        out[ok] = (d > 0) & (d > pc[ok, 2] + margin)
-        return out
+        d_obs, z = observed_depth(points, obs.depth, obs.K, obs.T_wc)
+        return (d_obs > 0) & (d_obs > z + margin)
 
     return seen_through
 

@@ -41,7 +41,7 @@ import trimesh
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from real2sim.camera import invert_rigid, transform_points
+from real2sim.camera import invert_rigid, project_points, transform_points
 
 
 @dataclass(frozen=True)
@@ -138,18 +138,17 @@ def _hull_raster(xy: np.ndarray, xs: np.ndarray, ys: np.ndarray, vox: float) -> 
     return foot.T.astype(bool)
 
 
-def _observed_depth(points: np.ndarray, depth: np.ndarray, K: np.ndarray, T_wc: np.ndarray):
+def observed_depth(points: np.ndarray, depth: np.ndarray, K: np.ndarray, T_wc: np.ndarray):
     """For (N, 3) world points: the observed depth at their pixel (0 = outside the image or
     invalid) and their own depth along the camera axis, both (N,) [m]."""
-    pc = transform_points(invert_rigid(T_wc), points)
+    uv, z = project_points(transform_points(invert_rigid(T_wc), points), K)
     h, w = depth.shape
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u = np.round(K[0, 0] * pc[:, 0] / pc[:, 2] + K[0, 2]).astype(np.int64)
-        v = np.round(K[1, 1] * pc[:, 1] / pc[:, 2] + K[1, 2]).astype(np.int64)
-    inside = (pc[:, 2] > 0) & (u >= 0) & (u < w) & (v >= 0) & (v < h)
-    d_obs = np.zeros(len(pc))
-    d_obs[inside] = depth[v[inside], u[inside]]
-    return d_obs, pc[:, 2]
+    inside = np.isfinite(uv).all(axis=1)
+    uv = np.round(np.where(inside[:, None], uv, -1.0))
+    inside &= (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
+    d_obs = np.zeros(len(z))
+    d_obs[inside] = depth[uv[inside, 1].astype(np.int64), uv[inside, 0].astype(np.int64)]
+    return d_obs, z
 
 
 def candidate_voxels(ev: ObjectEvidence, depth: np.ndarray, K: np.ndarray, T_wc: np.ndarray,
@@ -172,7 +171,7 @@ def candidate_voxels(ev: ObjectEvidence, depth: np.ndarray, K: np.ndarray, T_wc:
         extra = _hull_raster(xy, xs, ys, vox) & ~foot
         ei, ej = np.nonzero(extra)
         base = np.stack([xs[ei], ys[ej], np.full(len(ei), zs[0])], axis=-1)
-        d_obs, d_vox = _observed_depth(base, depth, K, T_wc)
+        d_obs, d_vox = observed_depth(base, depth, K, T_wc)
         hidden = (d_obs > 0) & (d_obs < d_vox - cfg.carve_margin)
         foot[ei[hidden], ej[hidden]] = True
     # (2) between support and top
@@ -182,7 +181,7 @@ def candidate_voxels(ev: ObjectEvidence, depth: np.ndarray, K: np.ndarray, T_wc:
     # (3) carve voxels the camera saw through
     gi, gj, gk = np.nonzero(occ)
     centres = np.stack([xs[gi], ys[gj], zs[gk]], axis=-1)
-    d_obs, d_vox = _observed_depth(centres, depth, K, T_wc)
+    d_obs, d_vox = observed_depth(centres, depth, K, T_wc)
     seen_through = (d_obs > 0) & (d_obs > d_vox + cfg.carve_margin)
     occ[gi[seen_through], gj[seen_through], gk[seen_through]] = False
     return occ, np.array([xs[0], ys[0], zs[0]]), vox
