@@ -227,3 +227,24 @@ def test_an_object_cut_by_a_board_keeps_its_larger_piece():
     m = objs[0].mesh
     assert m.is_watertight and m.body_count == 1
     np.testing.assert_allclose(m.bounds[:, 2], [0.21, 0.29], atol=1e-6)  # the part above the board
+
+
+def test_small_pieces_next_to_an_object_join_it_and_isolated_small_objects_stay():
+    from real2sim.backends.base import ReconstructedObject
+    from real2sim.backends.geometric import _join_fragments
+
+    def box(extents, centre, name):
+        mesh = trimesh.creation.box(extents, transform=trimesh.transformations.translation_matrix(centre))
+        mask = np.zeros((4, 4), bool)
+        mask[int(name[-1]), 0] = True
+        return ReconstructedObject(name, mesh, pixel_mask=mask)
+
+    big = box((0.1, 0.1, 0.1), (0, 0, 0.05), "object_0")
+    piece = box((0.015, 0.015, 0.015), (0.0625, 0, 0.05), "object_1")  # 5 mm off its face
+    alone = box((0.015, 0.015, 0.015), (0.3, 0, 0.0075), "object_2")  # 3.4 cm3, 24 cm away
+    bigger_piece = box((0.02, 0.02, 0.02), (-0.065, 0, 0.05), "object_3")  # 8 cm3: an object
+    out = _join_fragments([big, piece, alone, bigger_piece], volume=5e-6, gap=0.01)
+    assert [o.name for o in out] == ["object_0", "object_2", "object_3"]
+    assert out[0].mesh.is_watertight
+    assert out[0].mesh.volume == pytest.approx(0.1 ** 3 + 0.015 ** 3)
+    assert out[0].pixel_mask[1, 0] and out[0].pixel_mask[0, 0] and out[0].pixels == 2

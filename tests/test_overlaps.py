@@ -44,6 +44,20 @@ def test_two_overlapping_free_bodies_share_the_push_by_mass_and_stop_overlapping
     assert min((c.dist for c in d.contact[: d.ncon]), default=0.0) > -0.0025
 
 
+def test_a_push_never_drives_a_body_into_the_environment():
+    # a bin's floor (free, heavy) overlaps the top of a small object standing on the table:
+    # the small one is pushed neither down into the table (its shortest way out) nor at all;
+    # the bin's floor takes the whole push, up
+    floor = ('<body name="object_01" pos="0 0 0.06"><freejoint/>'
+             '<geom name="object_01_c00" type="box" size="0.1 0.1 0.01" mass="2.0"/></body>')
+    m = _model(0.0305, floor)  # small box z 0.0005..0.0605, floor z 0.05..0.07
+    moved = separation(m)
+    assert "object_00" not in moved or moved["object_00"][2] > -1e-6
+    assert moved["object_01"][2] > 0.008
+    m_free = _model(0.0305 + 0.01, floor)  # 1 cm clear of the table: free to go either way
+    assert separation(m_free)  # still resolved
+
+
 def test_overlaps_deeper_than_max_move_are_not_moved():
     other = ('<body name="object_01" pos="0.05 0 0.03"><freejoint/>'
              '<geom name="object_01_c00" type="box" size="0.03 0.03 0.03" mass="0.6"/></body>')

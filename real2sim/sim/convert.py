@@ -22,6 +22,7 @@ from real2sim.backends.base import Reconstruction
 from real2sim.errors import ConversionError
 from real2sim.sim import mjcf
 from real2sim.sim.decompose import CoacdConfig, decompose_all
+from real2sim.geometry.stability import foot_part, parts_supported
 from real2sim.sim.depenetrate import separation
 from real2sim.sim.mass import MassProperties, mass_properties
 from real2sim.sim.repair import repair_mesh
@@ -45,6 +46,10 @@ class SimConfig:
         separate_overlaps: push free bodies out of initial overlaps with each other deeper than
             2 mm (convex parts bulging into a neighbour's) by translation before the scene is
             written; see ``real2sim.sim.depenetrate``.
+        base_feet: an object whose convex parts, on a flat support, do not carry its centre of
+            mass (a rounded completed bottom, CoACD's slices ending in slivers) gets one more
+            convex part, the smallest flat foot that does
+            (``real2sim.geometry.stability.foot_part``).
     """
 
     density: float = 500.0
@@ -55,6 +60,7 @@ class SimConfig:
     contact: mjcf.ContactConfig = field(default_factory=mjcf.ContactConfig)
     workers: int | None = None
     separate_overlaps: bool = True
+    base_feet: bool = True
 
 
 @dataclass
@@ -135,8 +141,37 @@ def _convert_bodies(recon: Reconstruction, cfg: SimConfig, timings: dict):
     for b in env:
         if b.name in given:
             b.parts = given[b.name]
+    if cfg.base_feet:
+        supports = [b.full.bounds for b in env if b.kind == "support"]
+        for b in objs:
+            _add_foot(b, supports)
     timings["decompose"] = time.perf_counter() - t0
     return env, objs
+
+
+def _add_foot(b: SimObject, supports: list[np.ndarray], gap: float = 0.01) -> None:
+    """Give ``b`` a foot part where it stands on a flat support (one of ``supports``, (2, 3)
+    bounds [m]: its top within ``gap`` under ``b``'s lowest point, its extent under ``b``'s
+    centre of mass) but its convex parts do not carry its centre of mass
+    (``real2sim.geometry.stability``). Objects resting on other objects (in a bin, on a stack)
+    get none: what they stand on is not flat, and a foot would reach into it."""
+    if b.mass is None:
+        return
+    z0, xy = float(b.full.bounds[0, 2]), np.asarray(b.mass.com)[:2]
+    # a tall body tips over a smaller tilt: keep its centre of mass 5 % of its height inside
+    margin = max(0.004, 0.05 * (float(b.mass.com[2]) - z0))
+    if parts_supported(b.parts, b.mass.com, margin, band=0.001):
+        return
+    if not any(abs(hi[2] - z0) < gap and (lo[:2] <= xy).all() and (xy <= hi[:2]).all()
+               for lo, hi in supports):
+        return
+    found = foot_part(b.full, b.mass.com, margin)
+    if found is None:
+        log.info("%s: no flat base under 3 cm carries its centre of mass", b.name)
+        return
+    b.parts = [*b.parts, found[0]]
+    log.info("%s: convex parts touch the support off its centre of mass; added a foot "
+             "(%.1f cm)", b.name, 100 * found[1])
 
 
 def _new_bundle_dir() -> Path:

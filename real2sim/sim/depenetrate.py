@@ -13,15 +13,23 @@ for objects standing a voxel deep in a support made of boxes (CODA's environment
 sideways as often as up; pushing them moved them off their supports (measured on the fixed
 evaluation set: CODA's pose retention fell from 0.67 to 0.49).
 
+A push never drives a body into the environment: a body touching a fixed part (within
+``touch``) is blocked along that part's contact normal, and its share of the push goes to the
+other body; when both are blocked, each moves only along its free directions (the push's
+component into the environment removed). Without this, a small object overlapping the floor of a
+bin (a free body) was pushed 3-5 cm down into the table and fell through it (5 of the 8 container
+scenes that failed the soak).
+
 ``separation(model)`` iterates: compute the contacts (``mj_forward``), and for every free-free
 contact deeper than ``tolerance`` move both bodies apart along the contact normal by the
-penetration depth, shared by inverse mass (a body takes, per axis, the largest push any of its
-contacts asks for); stop when no contact is deeper than ``tolerance`` or after ``max_iter``
-rounds.
+penetration depth, shared by inverse mass among the bodies free to move that way (a body takes,
+per axis, the largest push any of its contacts asks for); stop when no contact is deeper than
+``tolerance`` or after ``max_iter`` rounds.
 """
 
 from __future__ import annotations
 
+import copy
 import logging
 
 import numpy as np
@@ -30,7 +38,7 @@ log = logging.getLogger(__name__)
 
 
 def separation(model, tolerance: float = 0.002, max_iter: int = 30,
-               max_move: float = 0.05) -> dict[str, np.ndarray]:
+               max_move: float = 0.05, touch: float = 0.005) -> dict[str, np.ndarray]:
     """Translations that push overlapping free bodies apart.
 
     Args:
@@ -39,6 +47,7 @@ def separation(model, tolerance: float = 0.002, max_iter: int = 30,
         max_iter: rounds at most.
         max_move: no body moves farther than this in total [m]; deeper overlaps are a
             reconstruction error that moving cannot repair (left as they are, and logged).
+        touch: a body within this distance of a fixed part [m] is not pushed towards it.
 
     Returns:
         {body name: (3,) float64 translation [m], world frame} for every body that moved.
@@ -51,29 +60,41 @@ def separation(model, tolerance: float = 0.002, max_iter: int = 30,
     free = free_bodies(model)
     if not free:
         return {}
+    model = copy.deepcopy(model)  # wider margins: report the environment within ``touch``
+    model.geom_margin[:] = np.maximum(model.geom_margin, touch)
     data = mujoco.MjData(model)
     qadr = {b: model.jnt_qposadr[model.body_jntadr[b]] for b in free}
     inv_mass = {b: 1.0 / max(model.body_mass[b], 1e-9) for b in free}
     start = {b: data.qpos[qadr[b]:qadr[b] + 3].copy() for b in free}
     for _ in range(max_iter):
         mujoco.mj_forward(model, data)
+        contacts = [(c, int(model.geom_bodyid[c.geom1]), int(model.geom_bodyid[c.geom2]))
+                    for c in data.contact[: data.ncon]]
+        # per free body, the normals (unit, pointing into the body) of fixed parts it touches
+        walls: dict[int, list[np.ndarray]] = {}
+        for c, b1, b2 in contacts:
+            if c.dist < touch and (b1 in inv_mass) != (b2 in inv_mass):
+                n = np.asarray(c.frame[:3], np.float64)  # from geom1 towards geom2
+                walls.setdefault(b2 if b2 in inv_mass else b1, []).append(
+                    n if b2 in inv_mass else -n)
         push: dict[int, np.ndarray] = {}
-        deepest = 0.0
-        for c in data.contact[: data.ncon]:
+        for c, b1, b2 in contacts:
             depth = -float(c.dist)
-            if depth <= tolerance:
-                continue
-            b1, b2 = int(model.geom_bodyid[c.geom1]), int(model.geom_bodyid[c.geom2])
-            w1 = inv_mass.get(b1, 0.0)
-            w2 = inv_mass.get(b2, 0.0)
-            if w1 == 0.0 or w2 == 0.0:  # only free-free overlaps (see the module docstring)
-                continue
-            deepest = max(deepest, depth)
-            n = np.asarray(c.frame[:3], np.float64)  # from geom1 towards geom2
-            for b, sign, w in ((b1, -1.0, w1), (b2, 1.0, w2)):
-                if w == 0.0:
+            if depth <= tolerance or b1 not in inv_mass or b2 not in inv_mass:
+                continue  # only free-free overlaps (see the module docstring)
+            n = np.asarray(c.frame[:3], np.float64)
+            dirs = {b1: -n, b2: n}
+            w = {b: 0.0 if _blocked(walls.get(b, ()), dirs[b]) else inv_mass[b] for b in dirs}
+            project = sum(w.values()) == 0.0
+            if project:  # both blocked: each moves along its free directions only
+                w = {b: inv_mass[b] for b in dirs}
+            total = sum(w.values())
+            for b in dirs:
+                if w[b] == 0.0:
                     continue
-                step = sign * n * depth * w / (w1 + w2)
+                step = dirs[b] * depth * w[b] / total
+                if project:
+                    step = _free_part(step, walls.get(b, ()))
                 cur = push.setdefault(b, np.zeros(3))
                 # per axis the largest push asked for (several contacts on one face agree)
                 bigger = np.abs(step) > np.abs(cur)
@@ -92,3 +113,19 @@ def separation(model, tolerance: float = 0.002, max_iter: int = 30,
         if np.linalg.norm(dx) > 1e-6:
             moved[mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b)] = dx.copy()
     return moved
+
+
+def _blocked(normals, direction: np.ndarray, cos: float = 0.2) -> bool:
+    """Whether moving along ``direction`` (unit) goes into a touched fixed part (``normals``:
+    unit, pointing out of the part)."""
+    return any(float(direction @ m) < -cos for m in normals)
+
+
+def _free_part(step: np.ndarray, normals) -> np.ndarray:
+    """``step`` without its components into the touched fixed parts."""
+    out = step.copy()
+    for m in normals:
+        into = float(out @ m)
+        if into < 0:
+            out -= into * m
+    return out

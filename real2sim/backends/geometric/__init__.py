@@ -58,6 +58,10 @@ class GeometricConfig:
         wall_sheet: a segment whose points (90 %) lie within this distance of a wall's plane is
             a part of that wall seen outside its rectangle (a side panel between boards) [m].
         min_thickness: completed meshes thinner than this are dropped [m].
+        fragment_volume, fragment_gap: a completed object smaller than ``fragment_volume``
+            [m^3] within ``fragment_gap`` [m] of a larger one is a piece of it split off by the
+            segmentation (a handle, a rim seen apart) and joins its body: a free body of a few
+            grams wedged against a neighbour is thrown out of the scene by the contact solver.
         max_object_size: completed segments larger than this are fixed environment [m].
         float_gap: a completed object whose base is this much above its support, and not on
             another object, rests on something the camera did not see (a board seen edge-on,
@@ -74,6 +78,8 @@ class GeometricConfig:
     min_height: float = 0.012
     wall_sheet: float = 0.03
     min_thickness: float = 0.01
+    fragment_volume: float = 5e-6
+    fragment_gap: float = 0.01
     max_object_size: float = 0.45
     float_gap: float = 0.05
     sheet_min_height: float = 0.04
@@ -420,6 +426,7 @@ def objects_from_masks(obs: Observation, env: EnvironmentModel, masks: list[np.n
             unsupported.add(out[-1].name)
     env.parts[:] = build_slabs(obs, env, cfg, resting)
     base_of = {o.name: z for o, z in zip(out, support_z)}
+    out = _join_fragments(out, cfg.fragment_volume, cfg.fragment_gap)
     # no support was seen under it, or its base floats over the support it was given (a board
     # seen edge-on merged into its segment): infer one, so that it rests on something
     for o in out:
@@ -430,7 +437,44 @@ def objects_from_masks(obs: Observation, env: EnvironmentModel, masks: list[np.n
         env.parts.append(EnvironmentPart(name=f"env_{len(env.parts):02d}", mesh=mesh,
                                          kind=kind, rgba=rgba, collision=mesh_boxes(mesh)))
     _clear_of_environment(out, env.parts)
+    for i, o in enumerate(out):
+        o.name = f"object_{i:02d}"
     return out
+
+
+def _join_fragments(objects: list[ReconstructedObject], volume: float,
+                    gap: float) -> list[ReconstructedObject]:
+    """Join each object smaller than ``volume`` [m^3] to the nearest larger object within
+    ``gap`` [m] (its mesh added as a second component, its pixels to the mask); returns the
+    objects left, in their order (names unchanged)."""
+    import trimesh
+
+    def vol(o):
+        return abs(o.mesh.volume) if o.mesh.is_watertight else float(np.prod(o.mesh.extents))
+
+    big = [o for o in objects if vol(o) >= volume]
+    if len(big) == len(objects) or not big:
+        return objects
+    keep = list(big)
+    for o in objects:
+        if vol(o) >= volume:
+            continue
+        lo, hi = o.mesh.bounds
+        d = [np.inf] * len(big)
+        for k, b in enumerate(big):  # surface distance, for the hosts whose box is near
+            blo, bhi = b.mesh.bounds
+            if (blo - gap <= hi).all() and (lo <= bhi + gap).all():
+                d[k] = float(trimesh.proximity.closest_point(b.mesh, o.mesh.vertices)[1].min())
+        k = int(np.argmin(d))
+        if d[k] > gap:
+            keep.append(o)  # on its own: a small object, not a piece
+            continue
+        host = big[k]
+        host.mesh = trimesh.util.concatenate([host.mesh, o.mesh])
+        if host.pixel_mask is not None and o.pixel_mask is not None:
+            host.pixel_mask = host.pixel_mask | o.pixel_mask
+    keep.sort(key=lambda o: objects.index(o))
+    return keep
 
 
 def read_instance_masks(path, shape: tuple[int, int]) -> np.ndarray:
