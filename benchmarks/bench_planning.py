@@ -205,22 +205,14 @@ def make_versions(view: Path, out: Path, rng: np.random.Generator, t_range=(0.01
 
 
 def make_generated(index: int, out: Path, rng: np.random.Generator, t_range=(0.01, 0.12), K: int = 8,
-                   posterior: str = "uniform", rows: str = "front") -> dict:
-    """Versions of a built-in task (``shelf_tasks.make_task``: synth shelf layout, graspable objects).
-
-    rows: which objects are targets: "front" (the front row), "back" (the back row of a shelf
-        whose back row stands in the front row's gaps: reached between two front objects, beside
-        their hidden backs) or "all"."""
+                   posterior: str = "uniform") -> dict:
+    """Versions of a built-in task (``shelf_tasks.make_task``: synth shelf layout, graspable objects)."""
     from planners.shelf_tasks import make_task
 
-    task = make_task(rng, back_row="gaps" if rows == "back" else "behind")
+    task = make_task(rng)
     gt_objs = [(o["name"], o["vertices"], o["density"], o["rgba"]) for o in task["objects"]]
     ver = write_versions(out, task["env"], gt_objs, task["observed"], rng, t_range, K, posterior)
-    front = set(task["front"])
-    names = [o["name"] for o in task["objects"] if o["name"] in task["observed"]]
-    targets = {"front": [n for n in names if n in front], "back": [n for n in names if n not in front],
-               "all": names}[rows]
-    return {**ver, "targets": targets, "view": f"generated_{index:03d}"}
+    return {**ver, "targets": [n for n in task["front"] if n in task["observed"]], "view": f"generated_{index:03d}"}
 
 
 def judge(plan, gt_xml: str, robot, composed_xml: str) -> dict:
@@ -270,7 +262,7 @@ def run(args) -> dict:
     else:
         jobs = [(f"generated_{i:03d}", lambda i=i: make_generated(
                     i, work / f"generated_{i:03d}", np.random.default_rng([args.seed, i]), (args.t_min, args.t_max),
-                    posterior=args.posterior, rows=args.targets))
+                    posterior=args.posterior))
                 for i in range(args.first_scene, args.first_scene + args.n_scenes)]
     for name, make in jobs:
         ver = make()
@@ -347,8 +339,6 @@ def main(argv=None) -> int:
     p.add_argument("--first-scene", type=int, default=0, help="index of the first scene (to split a run)")
     p.add_argument("--merge", nargs="+", default=None, help="only merge these result JSONs and print the table")
     p.add_argument("--targets-per-scene", type=int, default=2)
-    p.add_argument("--targets", choices=["front", "back", "all"], default="front",
-                   help="built-in tasks: which row the targets come from (back: reached past the front row)")
     p.add_argument("--time-limit", type=float, default=10.0)
     p.add_argument("--t-min", type=float, default=0.01)
     p.add_argument("--t-max", type=float, default=0.12)

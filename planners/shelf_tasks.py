@@ -57,18 +57,9 @@ def _prism(shape: str, size, center, yaw: float) -> np.ndarray:
     return v + np.asarray(center)
 
 
-def make_task(rng: np.random.Generator, width: int = 320, height: int = 240, fx: float = 280.0,
-              back_row: str = "behind"):
+def make_task(rng: np.random.Generator, width: int = 320, height: int = 240, fx: float = 280.0):
     """One shelf scene: dict(env, objects, front (names in the front row), observed, K, T_wc, rgb,
-    depth [m], workspace).
-
-    back_row: "behind": each back-row object stands behind a front one (+-4 cm), mostly hidden;
-        "gaps": the front row is spaced 20-26 cm apart and the back row stands in its gaps, so
-        that reaching a back-row object passes between two front objects, beside their hidden
-        backs (the case robust planning over sampled completions is for).
-    """
-    if back_row not in ("behind", "gaps"):
-        raise ValueError(f"back_row must be 'behind' or 'gaps', got {back_row!r}")
+    depth [m], workspace)."""
     from real2sim.synth.layouts import make_shelf
 
     for _ in range(50):
@@ -81,12 +72,10 @@ def make_task(rng: np.random.Generator, width: int = 320, height: int = 240, fx:
     objects, front = [], []
     for r in regions:
         (x0, y0), (x1, y1) = r.lo, r.hi
-        gaps = back_row == "gaps"
-        spacing = rng.uniform(0.20, 0.26) if gaps else rng.uniform(0.13, 0.17)
-        ys = np.arange(y0 + 0.06, y1 - 0.05, spacing)
+        ys = np.arange(y0 + 0.06, y1 - 0.05, rng.uniform(0.13, 0.17))
         for y in ys:
             for row in ("front", "back"):
-                if row == "back" and (rng.random() < 0.4 if not gaps else y + spacing > y1 - 0.05):
+                if row == "back" and rng.random() < 0.4:
                     continue
                 shape = "cylinder" if rng.random() < 0.4 else "box"
                 w = rng.uniform(0.035, 0.065)
@@ -95,9 +84,7 @@ def make_task(rng: np.random.Generator, width: int = 320, height: int = 240, fx:
                 xc = x0 + 0.005 + d / 2 + (0.0 if row == "front" else rng.uniform(0.12, 0.16))
                 if xc + d / 2 > x1:
                     continue
-                yc = y + rng.uniform(-0.02, 0.02)
-                if row == "back":
-                    yc += spacing / 2 if gaps else rng.uniform(-0.04, 0.04)
+                yc = y + rng.uniform(-0.02, 0.02) + (rng.uniform(-0.04, 0.04) if row == "back" else 0)
                 name = f"object_{len(objects):02d}"
                 v = _prism(shape, (d, w, h), (xc, yc, r.z + h / 2 + 1e-4), rng.uniform(-0.15, 0.15))
                 objects.append({"name": name, "vertices": v, "density": 400.0,
