@@ -182,7 +182,7 @@ def write_versions(out: Path, env: list[dict], gt_objs: list, seen: dict, rng: n
 
 
 def make_versions(view: Path, out: Path, rng: np.random.Generator, t_range=(0.01, 0.12), K: int = 8,
-                  posterior: str = "uniform") -> dict:
+                  posterior: str = "uniform", rel_err: float = 0.3) -> dict:
     """Versions of a ``real2sim synth`` view (GT meshes, clean depth, GT instance masks)."""
     from planners.grasps import sample_grasps
     from real2sim.synth.ground_truth import load_ground_truth
@@ -197,7 +197,7 @@ def make_versions(view: Path, out: Path, rng: np.random.Generator, t_range=(0.01
         p, r = visible_points(gt, k)
         if len(p) >= 30:
             seen[o.name] = (p, r)
-    ver = write_versions(out, sj["environment"], gt_objs, seen, rng, t_range, K, posterior)
+    ver = write_versions(out, sj["environment"], gt_objs, seen, rng, t_range, K, posterior, rel_err)
     targets = [o.name for o in gt.objects  # mostly visible, and some side grasp fits the jaws
                if o.name in seen and o.visible_fraction > 0.5 and sample_grasps(
                    np.asarray(o.mesh.convex_hull.vertices), gt.panda_base_pose[:3, 3], rng=np.random.default_rng(0))]
@@ -205,13 +205,13 @@ def make_versions(view: Path, out: Path, rng: np.random.Generator, t_range=(0.01
 
 
 def make_generated(index: int, out: Path, rng: np.random.Generator, t_range=(0.01, 0.12), K: int = 8,
-                   posterior: str = "uniform") -> dict:
+                   posterior: str = "uniform", rel_err: float = 0.3) -> dict:
     """Versions of a built-in task (``shelf_tasks.make_task``: synth shelf layout, graspable objects)."""
     from planners.shelf_tasks import make_task
 
     task = make_task(rng)
     gt_objs = [(o["name"], o["vertices"], o["density"], o["rgba"]) for o in task["objects"]]
-    ver = write_versions(out, task["env"], gt_objs, task["observed"], rng, t_range, K, posterior)
+    ver = write_versions(out, task["env"], gt_objs, task["observed"], rng, t_range, K, posterior, rel_err)
     return {**ver, "targets": [n for n in task["front"] if n in task["observed"]], "view": f"generated_{index:03d}"}
 
 
@@ -257,12 +257,13 @@ def run(args) -> dict:
     work = Path(args.work)
     if args.synth:
         jobs = [(v.name, lambda i=i, v=v: make_versions(v, work / v.name, np.random.default_rng([args.seed, i]),
-                                                        (args.t_min, args.t_max), posterior=args.posterior))
+                                                        (args.t_min, args.t_max), posterior=args.posterior,
+                                                        rel_err=args.rel_err))
                 for i, v in enumerate(view_dirs(args.synth)) if args.first_scene <= i < args.first_scene + args.n_scenes]
     else:
         jobs = [(f"generated_{i:03d}", lambda i=i: make_generated(
                     i, work / f"generated_{i:03d}", np.random.default_rng([args.seed, i]), (args.t_min, args.t_max),
-                    posterior=args.posterior))
+                    posterior=args.posterior, rel_err=args.rel_err))
                 for i in range(args.first_scene, args.first_scene + args.n_scenes)]
     for name, make in jobs:
         ver = make()
@@ -344,6 +345,8 @@ def main(argv=None) -> int:
     p.add_argument("--t-max", type=float, default=0.12)
     p.add_argument("--posterior", choices=["uniform", "calibrated"], default="uniform",
                    help="stand-in completion posterior (see the module docstring)")
+    p.add_argument("--rel-err", type=float, default=0.3,
+                   help="calibrated posterior: relative depth error of the stand-in completion model")
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")

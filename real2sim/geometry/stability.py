@@ -16,7 +16,8 @@ smallest flat base that carries it: the prism from the lowest point up to height
 convex hull of the mesh's cross-section at ``h`` (and of its lowest vertices), for the smallest
 ``h`` at which that polygon holds the centre of mass's projection with a margin. The visual mesh
 and the mass properties are left as they are; the foot stays within the mesh's footprint at
-height ``h`` <= 3 cm and fills only what lies under it (a rounded or slanted bottom). ``parts_supported`` says whether a body needs one.
+height ``h`` (at most 5 cm and 30 % of the body's height) and fills only what lies under it (a
+rounded or slanted bottom). ``parts_supported`` says whether a body needs one.
 
 Pure functions on numpy arrays and trimesh meshes; world frame, metres, z up. Convex hulls with
 scipy (qhull).
@@ -28,7 +29,7 @@ import numpy as np
 import trimesh
 from scipy.spatial import ConvexHull, QhullError
 
-FOOT_HEIGHTS = (0.0, 0.0025, 0.005, 0.0075, 0.01, 0.015, 0.02, 0.025, 0.03)  # [m] candidate h
+FOOT_HEIGHTS = (0.0, 0.0025, 0.005, 0.0075, 0.01, 0.015, 0.02, 0.025, 0.03, 0.04, 0.05)  # [m] h
 
 
 def section_points(mesh: trimesh.Trimesh, z: float) -> np.ndarray:
@@ -90,7 +91,7 @@ def foot_part(mesh: trimesh.Trimesh, com: np.ndarray, margin: float = 0.004,
         margin: the centre of mass must lie this far inside the foot's polygon [m].
         band: vertices this close above the lowest point are the mesh's own base [m].
         thickness: height of a foot under a base that already carries the body (h = 0) [m].
-        max_fraction: ``h`` is at most this share of the body's height (and at most 3 cm).
+        max_fraction: ``h`` is at most this share of the body's height (and at most 5 cm).
 
     Returns:
         (foot, h): a convex prism from the lowest point to ``max(h, thickness)`` above it, and

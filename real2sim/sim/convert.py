@@ -160,14 +160,14 @@ def _add_foot(b: SimObject, supports: list[np.ndarray], gap: float = 0.01) -> No
     z0, xy = float(b.full.bounds[0, 2]), np.asarray(b.mass.com)[:2]
     # a tall body tips over a smaller tilt: keep its centre of mass 5 % of its height inside
     margin = max(0.004, 0.05 * (float(b.mass.com[2]) - z0))
-    if parts_supported(b.parts, b.mass.com, margin, band=0.001):
+    if parts_supported(b.parts, b.mass.com, margin, band=0.0005):
         return
     if not any(abs(hi[2] - z0) < gap and (lo[:2] <= xy).all() and (xy <= hi[:2]).all()
                for lo, hi in supports):
         return
     found = foot_part(b.full, b.mass.com, margin)
     if found is None:
-        log.info("%s: no flat base under 3 cm carries its centre of mass", b.name)
+        log.info("%s: no flat base under 5 cm carries its centre of mass", b.name)
         return
     b.parts = [*b.parts, found[0]]
     log.info("%s: convex parts touch the support off its centre of mass; added a foot "
