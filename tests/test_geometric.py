@@ -248,3 +248,33 @@ def test_small_pieces_next_to_an_object_join_it_and_isolated_small_objects_stay(
     assert out[0].mesh.is_watertight
     assert out[0].mesh.volume == pytest.approx(0.1 ** 3 + 0.015 ** 3)
     assert out[0].pixel_mask[1, 0] and out[0].pixel_mask[0, 0] and out[0].pixels == 2
+
+
+def _bin_points(rng, lo=(0.0, 0.0), size=(0.3, 0.24), height=0.12, yaw=0.4):
+    """Visible points of a bin seen from above: its four walls and its floor (z 0), yawed."""
+    pts = []
+    w, d = size
+    for _ in range(1500):
+        u, z = rng.uniform(0, 1), rng.uniform(0, height)
+        edge = rng.integers(4)
+        p = [(u * w, 0.0), (u * w, d), (0.0, u * d), (w, u * d)][edge]
+        pts.append((*p, z))
+    for _ in range(500):
+        pts.append((rng.uniform(0, w), rng.uniform(0, d), rng.uniform(0, 0.01)))
+    p = np.array(pts)
+    c, s = np.cos(yaw), np.sin(yaw)
+    p[:, :2] = (p[:, :2] - [w / 2, d / 2]) @ np.array([[c, s], [-s, c]]) + lo
+    return p
+
+
+def test_a_bin_segment_is_a_container_and_a_heap_of_objects_is_not():
+    from real2sim.backends.geometric import GeometricConfig, is_container
+
+    cfg = GeometricConfig()
+    rng = np.random.default_rng(0)
+    assert is_container(_bin_points(rng), 0.0, cfg)
+    # a small box (walls 12 cm apart) is too small to be a bin
+    assert not is_container(_bin_points(rng, size=(0.12, 0.2)), 0.0, cfg)
+    # a heap: the tops and faces of objects spread over a 30 x 24 cm footprint
+    heap = np.c_[rng.uniform(0, 0.3, 2000), rng.uniform(0, 0.24, 2000), rng.uniform(0.05, 0.15, 2000)]
+    assert not is_container(heap, 0.0, cfg)

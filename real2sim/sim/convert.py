@@ -20,9 +20,9 @@ import trimesh
 
 from real2sim.backends.base import Reconstruction
 from real2sim.errors import ConversionError
+from real2sim.geometry.stability import foot_part, parts_supported
 from real2sim.sim import mjcf
 from real2sim.sim.decompose import CoacdConfig, decompose_all
-from real2sim.geometry.stability import foot_part, parts_supported
 from real2sim.sim.depenetrate import separation
 from real2sim.sim.mass import MassProperties, mass_properties
 from real2sim.sim.repair import repair_mesh

@@ -58,6 +58,9 @@ class GeometricConfig:
         wall_sheet: a segment whose points (90 %) lie within this distance of a wall's plane is
             a part of that wall seen outside its rectangle (a side panel between boards) [m].
         min_thickness: completed meshes thinner than this are dropped [m].
+        container_min_side, container_wall, container_floor, container_fraction: a segment
+            whose points lie on the walls and floor of a box at least this large is a bin,
+            fixed environment; see ``is_container`` [m, m, m, share of points].
         fragment_volume, fragment_gap: a completed object smaller than ``fragment_volume``
             [m^3] within ``fragment_gap`` [m] of a larger one is a piece of it split off by the
             segmentation (a handle, a rim seen apart) and joins its body: a free body of a few
@@ -78,6 +81,10 @@ class GeometricConfig:
     min_height: float = 0.012
     wall_sheet: float = 0.03
     min_thickness: float = 0.01
+    container_min_side: float = 0.2
+    container_wall: float = 0.03
+    container_floor: float = 0.025
+    container_fraction: float = 0.8
     fragment_volume: float = 5e-6
     fragment_gap: float = 0.01
     max_object_size: float = 0.45
@@ -370,6 +377,36 @@ def is_structure_piece(points: np.ndarray, support: EnvPlane | None, camera_xy: 
     return bool(flat and span >= cfg.sheet_min_span and span >= 1.5 * height)
 
 
+def is_container(points: np.ndarray, base_z: float, cfg: GeometricConfig) -> bool:
+    """Whether a segment is a bin or tray (fixed environment) rather than one free object.
+
+    A bin standing on a table is often segmented as one piece, walls and floor together; as a
+    free body it is a 3-5 kg box of convex hulls that holds the other objects and falls apart
+    with them (the container scenes of the soak). Seen from above, a bin's points lie on its
+    walls, along the boundary of its footprint, and on its floor, while a heap of objects merged
+    into one segment shows tops and faces all over its footprint. A segment is a container when
+    the minimum-area rectangle of its points is at least ``cfg.container_min_side`` on both sides
+    and at least ``cfg.container_fraction`` of its points lie within ``cfg.container_wall`` of
+    the rectangle's boundary or within ``cfg.container_floor`` above ``base_z``.
+
+    Args:
+        points: (M, 3) float64 visible points, metres, world frame.
+        base_z: height of the completed segment's bottom [m].
+    """
+    import cv2
+
+    if len(points) < 50:
+        return False
+    (cx, cy), (w, h), angle = cv2.minAreaRect(points[:, :2].astype(np.float32))
+    if min(w, h) < cfg.container_min_side:
+        return False
+    a = np.deg2rad(angle)
+    local = (points[:, :2] - [cx, cy]) @ np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    to_edge = np.minimum(w / 2 - np.abs(local[:, 0]), h / 2 - np.abs(local[:, 1]))
+    on_shell = (to_edge < cfg.container_wall) | (points[:, 2] < base_z + cfg.container_floor)
+    return bool(on_shell.mean() >= cfg.container_fraction)
+
+
 def objects_from_masks(obs: Observation, env: EnvironmentModel, masks: list[np.ndarray],
                        cfg: GeometricConfig = GeometricConfig()) -> list[ReconstructedObject]:
     """Complete one object per 2D mask with the geometric rule (shared by the scene-first
@@ -414,6 +451,9 @@ def objects_from_masks(obs: Observation, env: EnvironmentModel, masks: list[np.n
         support = env.planes[idx] if idx is not None else None
         if is_structure_piece(env.points_world[m], support, obs.T_wc[:2, 3], cfg):
             fixed.append((mesh, rgba, "wall"))  # before the thickness test: an obstacle
+            continue
+        if is_container(env.points_world[m], float(mesh.bounds[0, 2]), cfg):
+            fixed.append((mesh, rgba, "container"))
             continue
         if ext.min() < cfg.min_thickness:
             continue
