@@ -205,24 +205,54 @@ def make_versions(view: Path, out: Path, rng: np.random.Generator, t_range=(0.01
 
 
 def make_generated(index: int, out: Path, rng: np.random.Generator, t_range=(0.01, 0.12), K: int = 8,
-                   posterior: str = "uniform", rel_err: float = 0.3) -> dict:
-    """Versions of a built-in task (``shelf_tasks.make_task``: synth shelf layout, graspable objects)."""
+                   posterior: str = "uniform", rel_err: float = 0.3, backend: str | None = None) -> dict:
+    """Versions of a built-in task (``shelf_tasks.make_task``: synth shelf layout, graspable objects).
+
+    backend: also reconstruct the task's rendered capture with this backend (``make_scene``, K
+        samples) for the conditions ``<backend>1`` (sample 0) and ``<backend>K`` (all K)."""
     from planners.shelf_tasks import make_task
 
     task = make_task(rng)
     gt_objs = [(o["name"], o["vertices"], o["density"], o["rgba"]) for o in task["objects"]]
     ver = write_versions(out, task["env"], gt_objs, task["observed"], rng, t_range, K, posterior, rel_err)
+    if backend:
+        ver.update(reconstructed_versions(task, out / backend, backend, K))
     return {**ver, "targets": [n for n in task["front"] if n in task["observed"]], "view": f"generated_{index:03d}"}
 
 
-def judge(plan, gt_xml: str, robot, composed_xml: str) -> dict:
-    """Dense re-check in the GT scene + MuJoCo execution; returns the verdict fields."""
+def reconstructed_versions(task: dict, out: Path, backend: str, K: int, match_m: float = 0.04) -> dict:
+    """Reconstruct the task's capture with ``backend`` (K samples, its own environment and
+    segmentation): file lists for ``<backend>1`` / ``<backend>K`` and ``name_map`` (GT name ->
+    reconstructed name: the object whose box centre is nearest the GT object's, within
+    ``match_m`` [m]; GT objects with none are missing from the reconstruction)."""
+    from planners.shelf_tasks import write_capture
+    from real2sim.io import load_observation
+    from real2sim.scene import make_scene
+
+    write_capture(task, out / "capture")
+    res = make_scene(load_observation(out / "capture"), out / "scene.xml", backend=backend, samples=K)
+    files = [str(p) for p in res.samples]
+    rec = {o["name"]: (np.asarray(o["bbox"]["min"]) + o["bbox"]["max"]) / 2 for o in res.manifest["objects"]}
+    name_map = {}
+    for o in task["objects"]:
+        c = (o["vertices"].min(axis=0) + o["vertices"].max(axis=0)) / 2
+        best = min(rec, key=lambda n: np.linalg.norm(rec[n] - c), default=None)
+        if best is not None and np.linalg.norm(rec[best] - c) < match_m and best not in name_map.values():
+            name_map[o["name"]] = best
+    return {f"{backend}1": files[:1], f"{backend}{K}": files, "name_map": name_map}
+
+
+def judge(plan, gt_xml: str, robot, composed_xml: str, gt_target: str | None = None) -> dict:
+    """Dense re-check in the GT scene + MuJoCo execution; returns the verdict fields.
+
+    gt_target: the target's name in the GT scene (default: the plan's target name)."""
     from planners.collision import CheckerConfig, CollisionChecker
     from planners.execute import execute_plan
     from planners.world import load_scene
 
     gt = load_scene(gt_xml)
-    ck = CollisionChecker(robot, [gt], plan.target, CheckerConfig(attached_padding=0.0))  # the true shape
+    gt_target = gt_target or plan.target
+    ck = CollisionChecker(robot, [gt], gt_target, CheckerConfig(attached_padding=0.0))  # the true shape
     ck.attach(plan.phases[2].path[0])
     spans = plan.phase_times
     mode_of = {"transit": "free", "approach": "free", "grasp": "lift", "lift": "lift"}
@@ -236,7 +266,7 @@ def judge(plan, gt_xml: str, robot, composed_xml: str) -> dict:
         if any(ck.sample_collisions(a + (b - a) * k / n)[0] for k in range(1, n + 1)):
             collide_phase = name
             break
-    ex = execute_plan(composed_xml, plan.to_dict())
+    ex = execute_plan(composed_xml, {**plan.to_dict(), "target": gt_target})
     ok = collide_phase is None and ex.extracted and ex.max_other_vs_idle < 0.01
     return {"gt_collision_phase": collide_phase, "extracted": ex.extracted, "in_hand": ex.target_in_hand,
             "max_other_motion": ex.max_other_motion, "success": bool(ok)}
@@ -255,6 +285,9 @@ def run(args) -> dict:
     cfg = RetrievalConfig(motion=MotionConfig(time_limit=args.time_limit, seed=args.seed + 1), seed=args.seed)
     rows, infeasible = [], []
     work = Path(args.work)
+    if args.backend and args.synth:
+        raise SystemExit("--backend needs the built-in tasks (no --synth)")
+    conditions = CONDITIONS + ((f"{args.backend}1", f"{args.backend}8") if args.backend else ())
     if args.synth:
         jobs = [(v.name, lambda i=i, v=v: make_versions(v, work / v.name, np.random.default_rng([args.seed, i]),
                                                         (args.t_min, args.t_max), posterior=args.posterior,
@@ -263,7 +296,7 @@ def run(args) -> dict:
     else:
         jobs = [(f"generated_{i:03d}", lambda i=i: make_generated(
                     i, work / f"generated_{i:03d}", np.random.default_rng([args.seed, i]), (args.t_min, args.t_max),
-                    posterior=args.posterior, rel_err=args.rel_err))
+                    posterior=args.posterior, rel_err=args.rel_err, backend=args.backend))
                 for i in range(args.first_scene, args.first_scene + args.n_scenes)]
     for name, make in jobs:
         ver = make()
@@ -273,17 +306,20 @@ def run(args) -> dict:
         for target in ver["targets"]:
             if n_feasible >= args.targets_per_scene:
                 break
-            for cond in CONDITIONS:
+            for cond in conditions:
                 samples = [load_scene(f) for f in ver[cond]]
                 row = {"scene": view.name, "target": target, "condition": cond}
                 t0 = time.perf_counter()
+                name = target if cond in CONDITIONS else ver["name_map"].get(target)
                 try:
-                    plan = solve_retrieval(build_retrieval(robot, samples, target, cfg))
+                    if name is None:
+                        raise PlanningError(f"target {target} was not reconstructed as an object")
+                    plan = solve_retrieval(build_retrieval(robot, samples, name, cfg))
                     row.update(planned=True, planning_time_s=plan.stats["planning_time_s"],
                                planning_cpu_s=plan.stats["planning_cpu_s"], checks_per_s=plan.stats["checks_per_s"],
                                checks_per_cpu_s=plan.stats["checks_per_cpu_s"], total_time_s=time.perf_counter() - t0,
                                min_clearance=float(plan.clearance.min()))
-                    row.update(judge(plan, ver["gt"][0], robot, str(composed)))
+                    row.update(judge(plan, ver["gt"][0], robot, str(composed), gt_target=target))
                 except PlanningError as e:
                     row.update(planned=False, success=False, planning_time_s=time.perf_counter() - t0,
                                reason=str(e)[:200])
@@ -301,7 +337,7 @@ def run(args) -> dict:
 
 def summarize(rows: list[dict]) -> dict:
     out = {}
-    for c in CONDITIONS:
+    for c in dict.fromkeys(r["condition"] for r in rows):
         r = [x for x in rows if x["condition"] == c]
         if not r:
             continue
@@ -347,6 +383,9 @@ def main(argv=None) -> int:
                    help="stand-in completion posterior (see the module docstring)")
     p.add_argument("--rel-err", type=float, default=0.3,
                    help="calibrated posterior: relative depth error of the stand-in completion model")
+    p.add_argument("--backend", default=None,
+                   help="built-in tasks: also plan against this backend's reconstruction of the rendered capture "
+                        "(its own environment and segmentation): sample 0 and K = 8 samples")
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")

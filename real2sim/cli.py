@@ -43,7 +43,8 @@ def _add_scene(sub) -> None:
     p.add_argument("--depth-scale", type=float, help="metres per depth.png unit (loose files; default 0.001)")
     p.add_argument("--backend", default="geometric", help="reconstruction backend (default: geometric)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--samples", type=int, default=1, help="K scene samples (stochastic backends)")
+    p.add_argument("--samples", type=int, default=1,
+                   help="K scene samples of the hidden geometry (geometric, coda); sample 0 is scene.xml")
     p.add_argument("--preview", type=Path, help="write a PNG: input | render | overlay")
     p.add_argument("--density", type=float, default=500.0, help="object density kg/m^3 (default 500)")
     p.add_argument("--density-override", action="append", default=[], metavar="NAME=KG_M3",

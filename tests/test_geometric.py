@@ -103,12 +103,47 @@ def test_voronoi_split_between_touching_objects():
     assert meshes[0].bounds[1, 0] < meshes[1].bounds[0, 0] + 0.011
 
 
-def test_samples_are_identical_for_the_deterministic_backend(recon):
+def test_samples_vary_only_the_hidden_geometry(recon):
+    from scipy.spatial import cKDTree
+
     obs, rec = recon
-    recs = get_backend("geometric").reconstruct(obs, seed=0, samples=2)
-    assert len(recs) == 2
-    for o1, o2 in zip(recs[0].objects, recs[1].objects):
+    recs = get_backend("geometric").reconstruct(obs, seed=0, samples=4)
+    assert len(recs) == 4 and recs[0].info.get("hidden_scales") is None
+    for o1, o2 in zip(rec.objects, recs[0].objects):  # sample 0 is the point estimate
         np.testing.assert_array_equal(o1.mesh.vertices, o2.mesh.vertices)
+    volumes = {o.name: [] for o in rec.objects}
+    for r in recs[1:]:
+        assert len(r.info["hidden_scales"]) == len(rec.objects)
+        assert r.environment is recs[0].environment  # the environment is shared
+        assert [o.name for o in r.objects] == [o.name for o in rec.objects]
+        for o, o0 in zip(r.objects, rec.objects):
+            volumes[o.name].append(o.mesh.volume)
+            # the visible surface is kept: every visible point lies on or in the sample's mesh
+            seen = np.asarray(o0.mesh.vertices)
+            top = seen[seen[:, 2] > seen[:, 2].max() - 0.005]  # the (visible) top face
+            d, _ = cKDTree(o.mesh.vertices).query(top)
+            assert np.percentile(d, 90) < 0.01
+    assert any(np.ptp(v) > 1e-6 for v in volumes.values())  # some hidden extent varies
+    again = get_backend("geometric").reconstruct(obs, seed=0, samples=4)  # same seed, same samples
+    for r1, r2 in zip(recs, again):
+        for o1, o2 in zip(r1.objects, r2.objects):
+            np.testing.assert_array_equal(o1.mesh.vertices, o2.mesh.vertices)
+
+
+def test_hidden_scales_follow_the_measured_quantiles():
+    from real2sim.backends.geometric.completion import reflected_footprint
+    from real2sim.backends.geometric.posterior import HIDDEN_SCALE_QUANTILES, draw_hidden_scales
+
+    s = draw_hidden_scales(np.random.default_rng(0), 20000)
+    lo, hi = HIDDEN_SCALE_QUANTILES[0][0], HIDDEN_SCALE_QUANTILES[-1][0]  # drawn within 5-95 %
+    for level, value in HIDDEN_SCALE_QUANTILES[1:-1]:
+        assert abs(np.mean(s <= value) - (level - lo) / (hi - lo)) < 0.02
+    # the scale stretches the reflection about the centre: 1 is the point reflection
+    xy = np.array([[1.0, -0.1], [0.95, 0.0], [1.0, 0.1]])
+    r1 = reflected_footprint(xy, np.zeros(2), grazing_fraction=0.34)
+    r2 = reflected_footprint(xy, np.zeros(2), grazing_fraction=0.34, scale=2.0)
+    centre = (xy + r1) / 2
+    np.testing.assert_allclose(r2 - centre, 2 * (r1 - centre))
 
 
 def test_same_seed_same_output(recon):

@@ -16,8 +16,9 @@ smallest flat base that carries it: the prism from the lowest point up to height
 convex hull of the mesh's cross-section at ``h`` (and of its lowest vertices), for the smallest
 ``h`` at which that polygon holds the centre of mass's projection with a margin. The visual mesh
 and the mass properties are left as they are; the foot stays within the mesh's footprint at
-height ``h`` (at most 5 cm and 30 % of the body's height) and fills only what lies under it (a
-rounded or slanted bottom). ``parts_supported`` says whether a body needs one.
+height ``h`` (at most 5 cm and half the body's height) and fills only what lies under it (a
+rounded or slanted bottom). A body at rest in the photograph stands on a base that carries it, so
+the only limit on ``h`` is that the foot must not replace the body's top. ``parts_supported`` says whether a body needs one.
 
 Pure functions on numpy arrays and trimesh meshes; world frame, metres, z up. Convex hulls with
 scipy (qhull).
@@ -82,7 +83,7 @@ def parts_supported(parts: list[trimesh.Trimesh], com: np.ndarray, margin: float
 
 def foot_part(mesh: trimesh.Trimesh, com: np.ndarray, margin: float = 0.004,
               band: float = 0.002, thickness: float = 0.005,
-              max_fraction: float = 0.3) -> tuple[trimesh.Trimesh, float] | None:
+              max_fraction: float = 0.5) -> tuple[trimesh.Trimesh, float] | None:
     """The convex foot that carries the centre of mass (see the module docstring).
 
     Args:
@@ -91,7 +92,8 @@ def foot_part(mesh: trimesh.Trimesh, com: np.ndarray, margin: float = 0.004,
         margin: the centre of mass must lie this far inside the foot's polygon [m].
         band: vertices this close above the lowest point are the mesh's own base [m].
         thickness: height of a foot under a base that already carries the body (h = 0) [m].
-        max_fraction: ``h`` is at most this share of the body's height (and at most 5 cm).
+        max_fraction: ``h`` is at most this share of the body's height (and at most 5 cm): the
+            foot may replace the lower half of a body, never its top.
 
     Returns:
         (foot, h): a convex prism from the lowest point to ``max(h, thickness)`` above it, and

@@ -144,17 +144,21 @@ def _convert_bodies(recon: Reconstruction, cfg: SimConfig, timings: dict):
     if cfg.base_feet:
         supports = [b.full.bounds for b in env if b.kind == "support"]
         for b in objs:
-            _add_foot(b, supports)
+            others = [p for o in env + objs if o is not b for p in o.parts]
+            _add_foot(b, supports, others)
     timings["decompose"] = time.perf_counter() - t0
     return env, objs
 
 
-def _add_foot(b: SimObject, supports: list[np.ndarray], gap: float = 0.01) -> None:
+def _add_foot(b: SimObject, supports: list[np.ndarray], others: list[trimesh.Trimesh],
+              gap: float = 0.01) -> None:
     """Give ``b`` a foot part where it stands on a flat support (one of ``supports``, (2, 3)
     bounds [m]: its top within ``gap`` under ``b``'s lowest point, its extent under ``b``'s
     centre of mass) but its convex parts do not carry its centre of mass
     (``real2sim.geometry.stability``). Objects resting on other objects (in a bin, on a stack)
-    get none: what they stand on is not flat, and a foot would reach into it."""
+    get none: what they stand on is not flat, and a foot would reach into it. Nor does an object
+    whose foot would reach into another body's convex parts (``others``): MuJoCo would throw
+    them apart."""
     if b.mass is None:
         return
     z0, xy = float(b.full.bounds[0, 2]), np.asarray(b.mass.com)[:2]
@@ -169,9 +173,33 @@ def _add_foot(b: SimObject, supports: list[np.ndarray], gap: float = 0.01) -> No
     if found is None:
         log.info("%s: no flat base under 5 cm carries its centre of mass", b.name)
         return
+    if not _clear_of(found[0], others):
+        log.info("%s: a foot would overlap its neighbours; none added", b.name)
+        return
     b.parts = [*b.parts, found[0]]
     log.info("%s: convex parts touch the support off its centre of mass; added a foot "
              "(%.1f cm)", b.name, 100 * found[1])
+
+
+def _clear_of(part: trimesh.Trimesh, others: list[trimesh.Trimesh], inset: float = 0.002,
+              tolerance: float = 5e-7) -> bool:
+    """Whether the convex ``part``, shrunk by ``inset`` [m] (so that resting on or touching a
+    neighbour does not count), overlaps none of ``others`` by more than ``tolerance`` [m^3]."""
+    lo, hi = part.bounds + [[inset] * 3, [-inset] * 3]
+    if (hi <= lo).any():
+        return True
+    core = trimesh.Trimesh(np.clip(part.vertices, lo, hi)).convex_hull  # the part, inset
+    for o in others:
+        olo, ohi = o.bounds
+        if (olo >= hi).any() or (ohi <= lo).any():
+            continue
+        try:
+            inter = trimesh.boolean.intersection([core, o], engine="manifold")
+        except Exception:  # noqa: BLE001 - an undecidable overlap counts as one
+            return False
+        if len(inter.faces) and inter.volume > tolerance:
+            return False
+    return True
 
 
 def _new_bundle_dir() -> Path:

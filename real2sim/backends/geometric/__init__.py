@@ -3,9 +3,11 @@
     points in B -> environment planes -> slabs        (environment.py)
                 -> remaining points -> instances       (segmentation.py)
                 -> free-space carving to the support   (completion.py)
+                -> hidden-depth samples, K > 1          (posterior.py)
 
-It is the baseline every learned backend must beat. Deterministic: ``seed`` only drives RANSAC,
-and ``samples > 1`` returns identical copies (there is no posterior to sample).
+It is the baseline every learned backend must beat. Sample 0 is deterministic (``seed`` only
+drives RANSAC); samples 1..K-1 redraw each object's hidden extent from the prior's measured
+error (``posterior.py``), keeping names, environment and visible surfaces.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ from real2sim.backends.geometric.environment import (
     slab_mesh,
     surface_residual,
 )
+from real2sim.backends.geometric.posterior import draw_hidden_scales
 from real2sim.backends.geometric.segmentation import (
     SegmentationConfig,
     flying_pixels,
@@ -44,7 +47,8 @@ from real2sim.errors import ReconstructionError
 from real2sim.geometry.boxes import mesh_boxes
 from real2sim.observation import Observation
 
-__all__ = ["GeometricBackend", "GeometricConfig", "environment_model", "objects_from_masks"]
+__all__ = ["GeometricBackend", "GeometricConfig", "environment_model", "objects_from_masks",
+           "resample_objects"]
 
 
 @dataclass(frozen=True)
@@ -517,6 +521,32 @@ def _join_fragments(objects: list[ReconstructedObject], volume: float,
     return keep
 
 
+def resample_objects(obs: Observation, env: EnvironmentModel,
+                     objects: list[ReconstructedObject], scales: np.ndarray,
+                     cfg: GeometricConfig = GeometricConfig()) -> list[ReconstructedObject]:
+    """The objects of a reconstruction completed again with their hidden parts scaled.
+
+    Args:
+        env: the environment model ``objects`` were reconstructed with (its parts included).
+        objects: the point-estimate objects (their ``pixel_mask`` is their evidence).
+        scales: (len(objects),) scale of each object's reflected hidden part (rule 1).
+
+    Returns:
+        New objects with the same names, colours and masks; an object whose completion comes
+        out empty keeps its point-estimate mesh.
+    """
+    evidence = []
+    for o, s in zip(objects, scales):
+        pts = env.points_world[o.pixel_mask]
+        evidence.append(ObjectEvidence(pts, env.support_below(pts, cfg.surface_clearance)[0],
+                                       float(s)))
+    meshes = complete_objects(evidence, obs.depth, obs.K, obs.T_wc, cfg.completion)
+    out = [ReconstructedObject(o.name, m if m is not None and len(m.faces) else o.mesh.copy(),
+                               o.rgba, o.pixel_mask) for o, m in zip(objects, meshes)]
+    _clear_of_environment(out, env.parts)
+    return out
+
+
 def read_instance_masks(path, shape: tuple[int, int]) -> np.ndarray:
     """Instance-label image -> (H, W) int32 labels (0 = none). Raises InputError if unusable."""
     import cv2
@@ -578,5 +608,11 @@ class GeometricBackend:
                 "segments": int(labels.max())}
         rec = Reconstruction(environment=env.parts, objects=objects, backend=self.name,
                              seed=seed, info=info)
-        return [rec] + [Reconstruction(rec.environment, rec.objects, rec.backend, seed + k,
-                                       rec.info) for k in range(1, samples)]
+        out = [rec]
+        for k in range(1, samples):  # posterior samples of the hidden geometry (posterior.py)
+            scales = draw_hidden_scales(np.random.default_rng([seed, k]), len(objects))
+            out.append(Reconstruction(env.parts, resample_objects(obs, env, objects, scales, cfg),
+                                      self.name, seed + k, {**info, "hidden_scales": np.round(
+                                          scales, 3).tolist()}))
+        return out
+

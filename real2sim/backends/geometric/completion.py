@@ -72,25 +72,29 @@ class ObjectEvidence:
     Attributes:
         points: (M, 3) float64 visible points, metres, world frame.
         support_z: top surface height of the support under it [m], world frame.
+        hidden_scale: the reflected (hidden) part of the footprint is scaled by this about the
+            centre (rule 1); 1 is the point estimate, others are posterior samples.
     """
 
     points: np.ndarray
     support_z: float
+    hidden_scale: float = 1.0
 
 
 def reflected_footprint(points_xy: np.ndarray, camera_xy: np.ndarray,
-                        grazing_fraction: float = 0.02) -> np.ndarray:
+                        grazing_fraction: float = 0.02, scale: float = 1.0) -> np.ndarray:
     """The visible footprint reflected through its estimated centre (the prior of rule 1).
 
     Args:
         points_xy: (M, 2) float64 visible points projected on the support [m], world frame.
         camera_xy: (2,) the camera centre's horizontal position [m], world frame.
         grazing_fraction: share of the points at each bearing extreme that locate the centre.
+        scale: the reflection is scaled by this about the centre (1: a point reflection).
 
     Returns:
-        (M, 2) float64: ``2 c - points_xy``, with ``c`` the midpoint of the points seen at the
-        smallest and at the largest bearing from the camera (the two grazing points of the
-        silhouette; each located by its group's mean lateral offset and far depth).
+        (M, 2) float64: ``c + scale (c - points_xy)``, with ``c`` the midpoint of the points
+        seen at the smallest and at the largest bearing from the camera (the two grazing points
+        of the silhouette; each located by its group's mean lateral offset and far depth).
     """
     if len(points_xy) < 3:
         return points_xy.copy()
@@ -109,7 +113,7 @@ def reflected_footprint(points_xy: np.ndarray, camera_xy: np.ndarray,
     g_depth = [np.percentile(depth[g], 90) for g in (order[:k], order[-k:])]
     g_lat = [lateral[g].mean() for g in (order[:k], order[-k:])]
     centre = camera_xy + 0.5 * sum(g_depth) * d + 0.5 * sum(g_lat) * perp
-    return 2 * centre - points_xy
+    return centre + scale * (centre - points_xy)
 
 
 def _voxel_grid(points: np.ndarray, support_z: float, voxel: float, max_voxels: int):
@@ -159,8 +163,8 @@ def candidate_voxels(ev: ObjectEvidence, depth: np.ndarray, K: np.ndarray, T_wc:
         occ: (nx, ny, nz) bool; origin (3,) of voxel (0, 0, 0)'s centre [m]; voxel [m].
     """
     vis_xy = ev.points[:, :2]
-    ref_xy = reflected_footprint(vis_xy, T_wc[:2, 3], cfg.grazing_fraction) if cfg.reflect \
-        else vis_xy[:0]
+    ref_xy = reflected_footprint(vis_xy, T_wc[:2, 3], cfg.grazing_fraction, ev.hidden_scale) \
+        if cfg.reflect else vis_xy[:0]
     xy = np.concatenate([vis_xy, ref_xy])
     grid_pts = np.column_stack([xy, np.full(len(xy), ev.points[:, 2].max())])
     xs, ys, zs, vox = _voxel_grid(grid_pts, ev.support_z, cfg.voxel, cfg.max_voxels)

@@ -1,0 +1,32 @@
+"""Posterior samples of the hidden geometry for the geometric backend.
+
+Completion rule (1) reflects an object's visible footprint through the midpoint of its two
+grazing points: a point estimate of how far the object reaches behind what the camera saw. How
+far it really reaches varies with the object. Measured on the fixed evaluation set
+(``python benchmarks/calibrate_hidden_depth.py --data fixed-small``: 203 objects at least half
+visible, clean depth and ground-truth masks), the ratio of an object's true extent behind the
+centre to the reflected extent, along the viewing direction, has the quantiles in
+``HIDDEN_SCALE_QUANTILES`` (median 0.94: the prior is nearly unbiased; interquartile range
+0.47-1.22: it is not precise).
+
+Sample 0 of the backend is the point estimate (scale 1), so ``scene.xml`` is the same with or
+without ``--samples``. Each further sample draws one scale per object from these quantiles
+(inverse CDF, linear between the tabulated levels, levels 5 %-95 %) and completes the object
+again with its reflected part scaled by it about the centre. Names, the split into objects and
+environment, and the environment itself are those of sample 0: only hidden geometry varies, so
+the planner can match objects across samples by name.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+# (level, ratio of true to reflected hidden extent), fixed-small, see the module docstring
+HIDDEN_SCALE_QUANTILES = ((0.05, 0.12), (0.10, 0.26), (0.25, 0.47), (0.50, 0.94),
+                          (0.75, 1.22), (0.90, 1.58), (0.95, 2.28))
+
+
+def draw_hidden_scales(rng: np.random.Generator, n: int) -> np.ndarray:
+    """(n,) float64 scales of the reflected hidden part, drawn from the measured quantiles."""
+    levels, values = (np.array(v) for v in zip(*HIDDEN_SCALE_QUANTILES))
+    return np.interp(rng.uniform(levels[0], levels[-1], n), levels, values)
