@@ -7,7 +7,11 @@ ground-truth scene:
 * ``gt``:      the ground-truth objects (convex hull of each GT mesh);
 * ``visible``: the visible surface only (each object's observed points, 4 mm thick);
 * ``one``:     one completion sample;
-* ``k8``:      K = 8 completion samples (robust: valid in all 8).
+* ``k8``:      K = 8 completion samples (robust: valid in all 8);
+* with ``--backend NAME`` (built-in tasks): ``NAME1`` and ``NAME8``, sample 0 and all 8 samples
+  of ``real2sim scene --backend NAME --samples 8`` on the task's rendered capture: its own
+  environment, segmentation and hidden-geometry posterior, so this is the whole pipeline (the
+  target is the reconstructed object whose box centre is within 4 cm of the GT target's).
 
 Completion samples: a stand-in posterior over the hidden depth of each object (the shipped CODA
 checkpoint is too coarse to plan against: complete F@5 0.09 on the fixed set). Each object is its
