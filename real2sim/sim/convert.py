@@ -143,22 +143,25 @@ def _convert_bodies(recon: Reconstruction, cfg: SimConfig, timings: dict):
             b.parts = given[b.name]
     if cfg.base_feet:
         supports = [b.full.bounds for b in env if b.kind == "support"]
+        fixed = [p for o in env for p in o.parts]
         for b in objs:
-            others = [p for o in env + objs if o is not b for p in o.parts]
-            _add_foot(b, supports, others)
+            free = [p for o in objs if o is not b for p in o.parts]
+            _add_foot(b, supports, fixed, free)
     timings["decompose"] = time.perf_counter() - t0
     return env, objs
 
 
-def _add_foot(b: SimObject, supports: list[np.ndarray], others: list[trimesh.Trimesh],
-              gap: float = 0.01) -> None:
+def _add_foot(b: SimObject, supports: list[np.ndarray], fixed: list[trimesh.Trimesh],
+              free: list[trimesh.Trimesh], gap: float = 0.01) -> None:
     """Give ``b`` a foot part where it stands on a flat support (one of ``supports``, (2, 3)
     bounds [m]: its top within ``gap`` under ``b``'s lowest point, its extent under ``b``'s
     centre of mass) but its convex parts do not carry its centre of mass
     (``real2sim.geometry.stability``). Objects resting on other objects (in a bin, on a stack)
     get none: what they stand on is not flat, and a foot would reach into it. Nor does an object
-    whose foot would reach into another body's convex parts (``others``): MuJoCo would throw
-    them apart."""
+    whose foot would reach into the ``fixed`` environment's convex parts (MuJoCo would throw it
+    out), or lie mostly (over half its volume) inside a ``free`` neighbour's (then it stands on
+    that neighbour, not on the support). A foot reaching a little into a free neighbour is
+    kept: the separation step (``real2sim.sim.depenetrate``) pushes the two apart."""
     if b.mass is None:
         return
     z0, xy = float(b.full.bounds[0, 2]), np.asarray(b.mass.com)[:2]
@@ -173,8 +176,11 @@ def _add_foot(b: SimObject, supports: list[np.ndarray], others: list[trimesh.Tri
     if found is None:
         log.info("%s: no flat base under 5 cm carries its centre of mass", b.name)
         return
-    if not _clear_of(found[0], others):
-        log.info("%s: a foot would overlap its neighbours; none added", b.name)
+    if not _clear_of(found[0], fixed):
+        log.info("%s: a foot would reach into the environment; none added", b.name)
+        return
+    if not _clear_of(found[0], free, tolerance=0.5 * found[0].volume):
+        log.info("%s: a foot would lie inside a neighbour; none added", b.name)
         return
     b.parts = [*b.parts, found[0]]
     log.info("%s: convex parts touch the support off its centre of mass; added a foot "
