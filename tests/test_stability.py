@@ -114,6 +114,6 @@ def test_a_foot_that_would_reach_into_a_neighbour_is_refused():
     assert _clear_of(foot, [table, beside])
     assert not _clear_of(foot, [table, inside])
     # against free neighbours (pushed apart later) only a foot mostly inside one is refused
-    assert _clear_of(foot, [inside], tolerance=0.5 * foot.volume)
+    assert _clear_of(foot, [inside], fraction=0.5)
     mostly = _box([0.01, 0.0, 0.0], [0.07, 0.04, 0.05])  # 3 of its 4 cm
-    assert not _clear_of(foot, [mostly], tolerance=0.5 * foot.volume)
+    assert not _clear_of(foot, [mostly], fraction=0.5)

@@ -179,7 +179,7 @@ def _add_foot(b: SimObject, supports: list[np.ndarray], fixed: list[trimesh.Trim
     if not _clear_of(found[0], fixed):
         log.info("%s: a foot would reach into the environment; none added", b.name)
         return
-    if not _clear_of(found[0], free, tolerance=0.5 * found[0].volume):
+    if not _clear_of(found[0], free, fraction=0.5):
         log.info("%s: a foot would lie inside a neighbour; none added", b.name)
         return
     b.parts = [*b.parts, found[0]]
@@ -188,13 +188,15 @@ def _add_foot(b: SimObject, supports: list[np.ndarray], fixed: list[trimesh.Trim
 
 
 def _clear_of(part: trimesh.Trimesh, others: list[trimesh.Trimesh], inset: float = 0.002,
-              tolerance: float = 5e-7) -> bool:
+              tolerance: float = 5e-7, fraction: float | None = None) -> bool:
     """Whether the convex ``part``, shrunk by ``inset`` [m] (so that resting on or touching a
-    neighbour does not count), overlaps none of ``others`` by more than ``tolerance`` [m^3]."""
+    neighbour does not count), overlaps each of ``others`` by at most ``tolerance`` [m^3], or,
+    with ``fraction``, by at most that share of the shrunk part's volume."""
     lo, hi = part.bounds + [[inset] * 3, [-inset] * 3]
     if (hi <= lo).any():
         return True
     core = trimesh.Trimesh(np.clip(part.vertices, lo, hi)).convex_hull  # the part, inset
+    limit = tolerance if fraction is None else fraction * core.volume
     for o in others:
         olo, ohi = o.bounds
         if (olo >= hi).any() or (ohi <= lo).any():
@@ -203,7 +205,7 @@ def _clear_of(part: trimesh.Trimesh, others: list[trimesh.Trimesh], inset: float
             inter = trimesh.boolean.intersection([core, o], engine="manifold")
         except Exception:  # noqa: BLE001 - an undecidable overlap counts as one
             return False
-        if len(inter.faces) and inter.volume > tolerance:
+        if len(inter.faces) and inter.volume > limit:
             return False
     return True
 
