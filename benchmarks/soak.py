@@ -22,17 +22,17 @@ through the same CLI entry point after importing the evaluation baselines
 (``real2sim.eval.cli.register_eval_backends``). ``oracle`` and ``object-first`` need ground truth
 in ``obs.extras`` that ``real2sim scene`` does not load, so they are not soaked here.
 
-Last run (2026-12-14, second session, final code, ``--n 100``, 320x240, geometric, 2 cores
-shared with the evaluation for part of it; 31 min): 300 scenes, 100 % exit 0 and compile, 0 NaN.
-Bodies moving > 0.5 m in 2 s: table 1/100, shelf 9/100, container 8/100 (median max displacement
-0.011 / 0.015 / 0.055 m). Peak RSS of ``real2sim scene`` (VmHWM): 273 / 523 / 912 MB (median
-233 / 249 / 281 MB). Wall time per scene: median 4.6 / 5.1 / 6.8 s, p95 8.4 / 10.3 / 11.5 s.
-The first session's run had 0 / 29 / 5 (front-half completions toppling, shelf panels seen in
-pieces as free slabs, boards seen edge-on merged into objects, convex parts overlapping); the
-fixes are described in the README. With overlaps against the environment also separated the
-figures were 1 / 7 / 4, but that pushed CODA's objects off their box supports, so only overlaps
-between free bodies are separated now; the container failures left are objects sunk into the
-table slab (a bin's floor not detected) and bins seen as one free segment holding the others.
+Last run (2026-12-14, third session, final code 7a3911e, ``--n 100``, 320x240, geometric, 2
+cores shared with the fixed-set evaluation for its first 20 min; 30 min): 300 scenes, 100 % exit 0
+and compile, 0 NaN. Bodies moving > 0.5 m in 2 s: table 0/100, shelf 0/100, container 1/100
+(median max displacement 0.004 / 0.003 / 0.032 m). Peak RSS of ``real2sim scene`` (VmHWM): 278 /
+543 / 896 MB (median 241 / 257 / 393 MB). Wall time per scene: median 4.4 / 4.9 / 6.6 s, p95
+8.7 / 9.6 / 10.6 s. Before: 1 / 9 / 8 (second session), 0 / 29 / 5 (first). The fixes of the
+third session: overlap separation never pushes a body into the environment; a foot part under
+bodies whose convex parts do not carry their centre of mass; bins seen whole kept as fixed
+environment; tiny pieces joined to their neighbour (README, "How the geometric backend works").
+The failure left (container scene 87): with the bin fixed, an object beside it, on a support
+inferred under it, is pushed 5 cm off that support by the separation and falls.
 """
 
 from __future__ import annotations
