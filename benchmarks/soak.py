@@ -6,6 +6,11 @@ Per (layout, scene, backend) it runs the installed CLI in a child process, then 
 * ``ok`` (exit 0 and the MJCF compiles), the exit code and the last stderr line otherwise;
 * ``max_disp_m``: the largest centre-of-mass displacement of any free body at any time during the
   2 s (checked every 10 steps), ``nan``: any non-finite state, ``explode``: max_disp > 0.5 m;
+* ``anchored``: objects the conversion held by a weld because they left their place in its own
+  2 s check (``real2sim.sim.anchor``; the scene is simulated as written, anchors active), and
+  ``anchored_max_moved_m``, the largest displacement one had before it was anchored; the
+  summary's ``exploded_without_anchors`` counts the scenes that would fail the criterion
+  without them;
 * ``rss_mb``: the peak resident memory (``VmHWM``) of the ``real2sim scene`` process (its CoACD
   worker processes are not included), ``seconds``: its wall time.
 
@@ -155,6 +160,17 @@ def simulate(xml: Path, duration: float = 2.0) -> dict:
     return row
 
 
+def anchors(manifest: Path) -> dict:
+    """From the scene's ``scene.json``: how many objects the conversion anchored
+    (``real2sim.sim.anchor``) and the largest displacement one had unanchored [m]."""
+    try:
+        objs = json.loads(manifest.read_text())["objects"]
+    except (OSError, ValueError, KeyError):
+        return {}
+    held = [o["anchored"]["moved_unanchored_m"] for o in objs if o.get("anchored")]
+    return {"anchored": len(held), "anchored_max_moved_m": max(held, default=None)}
+
+
 def summarize(rows: list[dict]) -> dict:
     out = {}
     for key in sorted({(r["layout"], r["backend"]) for r in rows}):
@@ -170,6 +186,13 @@ def summarize(rows: list[dict]) -> dict:
             "scenes_with_body_below_environment": sum(bool(r.get("fell_below_environment"))
                                                       for r in ok),
             "scenes_without_environment": sum(r.get("environment_bodies") == 0 for r in ok),
+            "objects": sum(r.get("objects", 0) for r in ok),
+            "anchored_objects": sum(r.get("anchored", 0) for r in ok),
+            "scenes_with_anchor": sum(bool(r.get("anchored")) for r in ok),
+            # what the soak criterion would have found without anchors (the conversion's own
+            # check: each anchored object's displacement before it was anchored)
+            "exploded_without_anchors": sum(bool(r.get("explode")) or (r.get("anchored_max_moved_m")
+                                            or 0) > EXPLODE_M for r in ok),
             "max_disp_m": max(disp, default=None),
             "median_max_disp_m": float(np.median(disp)) if disp else None,
             "peak_rss_mb": max(rss, default=None),
@@ -232,6 +255,7 @@ def main(argv=None) -> int:
                     row = {"layout": L, "scene": v.name, "backend": b, **r}
                     if r["rc"] == 0:
                         row.update(simulate(out_xml))
+                        row.update(anchors(out_xml.with_suffix(".json")))
                     else:
                         row["compiles"] = False
                     fres.write(json.dumps(row) + "\n")
@@ -250,10 +274,12 @@ def report(rows: list[dict], out: Path) -> int:
     summary = summarize(rows)
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     print(f"{'layout/backend':<26}{'scenes':>7}{'compile':>9}{'nan':>5}{'expl':>6}"
-          f"{'max disp m':>12}{'peak MB':>9}{'mean s':>8}{'p95 s':>7}")
+          f"{'max disp m':>12}{'anchored':>10}{'expl w/o':>9}{'peak MB':>9}{'mean s':>8}"
+          f"{'p95 s':>7}")
     for k, s in summary.items():
         print(f"{k:<26}{s['scenes']:>7}{s['compile_rate']:>9.1%}{s['nan']:>5}{s['exploded']:>6}"
               f"{s['max_disp_m'] if s['max_disp_m'] is not None else float('nan'):>12.4f}"
+              f"{s['anchored_objects']:>5}/{s['objects']:<4}{s['exploded_without_anchors']:>9}"
               f"{s['peak_rss_mb'] or 0:>9.0f}{s['mean_s']:>8.2f}{s['p95_s']:>7.2f}")
     bad = sum(s["scenes"] - s["compiled"] + s["exploded"] for s in summary.values())
     return 1 if bad else 0

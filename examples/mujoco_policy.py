@@ -7,8 +7,10 @@ A policy is any callable ``policy(obs: dict) -> dict`` with
 
 * ``obs``: ``t`` [s], ``q`` (7,) arm joint positions [rad], ``qd`` (7,) [rad/s], ``gripper`` [m per
   finger], ``objects`` {name: (7,) position [m] + quaternion (w, x, y, z), world frame};
-* action: ``q_target`` (7,) arm position targets [rad] for the position actuators and
-  ``gripper`` target [m per finger] (0 closed, 0.04 open).
+* action: ``q_target`` (7,) arm position targets [rad] for the position actuators,
+  ``gripper`` target [m per finger] (0 closed, 0.04 open) and, optionally, ``release``: names of
+  objects whose anchor weld to switch off (objects the conversion held in place because they did
+  not stay by themselves, ``scene.json`` "anchored"; a policy releases one once it holds it).
 
 Two policies ship here: ``HoldPolicy`` (keep the start pose: a smoke test of the scene's
 stability) and ``PlanPolicy`` (replay a ``real2sim plan`` trajectory).
@@ -51,10 +53,13 @@ class PlanPolicy:
         self.t = np.asarray(plan["times"])
         self.Q = np.asarray(plan["positions"])
         self.t_grasp = next(p["t_start"] for p in plan["phases"] if p["name"] == "grasp")
+        self.t_held = next(p["t_end"] for p in plan["phases"] if p["name"] == "grasp")
+        self.target = plan["target"]
 
     def __call__(self, obs: dict) -> dict:
         q = np.array([np.interp(obs["t"], self.t, self.Q[:, j]) for j in range(self.Q.shape[1])])
-        return {"q_target": q, "gripper": 0.04 if obs["t"] < self.t_grasp else 0.0}
+        return {"q_target": q, "gripper": 0.04 if obs["t"] < self.t_grasp else 0.0,
+                "release": [self.target] if obs["t"] >= self.t_held else []}
 
 
 def load_with_robot(xml: Path):
@@ -87,6 +92,7 @@ def run_policy(model, policy, duration: float, frame_every: float = 0.0):
     for j in range(model.njnt):
         if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE:
             free[model.body(model.jnt_bodyid[j]).name] = model.jnt_qposadr[j]
+    anchors = {mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_EQUALITY, i): i for i in range(model.neq)}
     renderer = mujoco.Renderer(model, 240, 320) if frame_every > 0 else None
     cam = mujoco.MjvCamera()
     cam.lookat[:], cam.distance, cam.azimuth, cam.elevation = [-0.25, 0, 0.3], 1.9, -40.0, -22.0
@@ -102,6 +108,9 @@ def run_policy(model, policy, duration: float, frame_every: float = 0.0):
         action = policy(observe())
         data.ctrl[act] = action["q_target"]
         data.ctrl[grip] = action["gripper"]
+        for name in action.get("release", ()):
+            if f"{name}_anchor" in anchors:
+                data.eq_active[anchors[f"{name}_anchor"]] = 0
         mujoco.mj_step(model, data)
         if renderer is not None and data.time >= next_frame:
             renderer.update_scene(data, cam, opt)

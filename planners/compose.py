@@ -78,7 +78,9 @@ def robot_spec_mjcf(robot: str | RobotSpec = "panda", gains: ActuatorGains = Act
             if "finger" in body.name:  # soft, high-friction pads so a squeezed object does not slip
                 g.condim, g.friction = 4, [2.0, 0.05, 0.001]
                 g.solref, g.solimp = [0.004, 1.0], [0.95, 0.99, 0.001, 0.5, 2.0]
-                g.solmix = 100.0  # the pads' stiff contact parameters dominate the mix
+                # the pads' stiff contact parameters win over the object's (MuJoCo 4.1 dropped
+                # solmix, which did this by weight; priority does it in every version)
+                g.priority = 1
             v = body.add_geom()
             v.name = f"{body.name}_visual_{n:02d}"
             v.type, v.size, v.pos, v.quat = g.type, g.size, g.pos, g.quat

@@ -76,6 +76,9 @@ def execute_plan(composed_xml: str, plan: dict, settle_time: float = 0.5, hold_t
         settle_time: simulated time before the plan starts [s] (objects settle, arm holds start).
         hold_time: simulated time after the plan ends [s].
         frame_cb: optional callable(model, data, t) called every 20 ms of simulated time.
+
+    A target the conversion anchored (weld ``<target>_anchor``, scene.json ``anchored``) is
+    released at the end of the grasp phase, when the fingers hold it; other anchors stay.
     """
     import mujoco
 
@@ -91,6 +94,7 @@ def execute_plan(composed_xml: str, plan: dict, settle_time: float = 0.5, hold_t
     times = np.asarray(plan["times"])
     Q = np.asarray(plan["positions"])
     t_grasp = next(p["t_start"] for p in plan["phases"] if p["name"] == "grasp")
+    t_held = next(p["t_end"] for p in plan["phases"] if p["name"] == "grasp")
     key = model.key("home").id if model.nkey else None
     if key is not None:
         mujoco.mj_resetDataKeyframe(model, data, key)
@@ -102,6 +106,10 @@ def execute_plan(composed_xml: str, plan: dict, settle_time: float = 0.5, hold_t
     target = plan["target"]
     if target not in bodies:
         raise PlanningError(f"Target {target!r} is not a free body of {composed_xml}: {sorted(bodies)}")
+    # a target the conversion anchored (real2sim.sim.anchor) is released once the fingers hold it
+    anchor = next((i for i in range(model.neq)
+                   if mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_EQUALITY, i) == f"{target}_anchor"),
+                  None)
     dt = model.opt.timestep
     for _ in range(int(settle_time / dt)):
         mujoco.mj_step(model, data)
@@ -117,6 +125,8 @@ def execute_plan(composed_xml: str, plan: dict, settle_time: float = 0.5, hold_t
         qd = np.array([np.interp(t, times, Qd[:, j]) for j in range(Q.shape[1])]) if t < times[-1] else 0 * q_cmd
         data.ctrl[act] = q_cmd + lead * qd
         data.ctrl[grip] = plan.get("gripper", [0.04])[0] if t < t_grasp else gripper_closed
+        if anchor is not None and t >= t_held:
+            data.eq_active[anchor] = 0
         mujoco.mj_step(model, data)
         t += dt
         err = max(err, float(np.abs(q_cmd - data.qpos[qadr]).max())) if t < times[-1] else err

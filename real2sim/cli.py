@@ -56,6 +56,9 @@ def _add_scene(sub) -> None:
     p.add_argument("--coacd-preprocess", choices=["off", "on", "auto"], help="CoACD preprocess mode")
     p.add_argument("--face-budget", type=int, default=2000, help="max faces per mesh (default 2000)")
     p.add_argument("--masks", type=Path, help="instance masks PNG (object-first backends)")
+    p.add_argument("--no-anchor", action="store_true",
+                   help="do not hold objects that fall or slide off in a 2 s check by a weld "
+                        "(scene.json 'anchored'); write every object free")
     p.add_argument("--robot", help="also write <stem>_<robot>.xml with this robot (e.g. panda)")
     p.set_defaults(func=_cmd_scene)
 
@@ -96,6 +99,7 @@ def _check_scene_flags(args) -> dict:
 def _sim_config(args):
     from dataclasses import replace
 
+    from real2sim.sim.anchor import AnchorConfig
     from real2sim.sim.convert import SimConfig
     from real2sim.sim.decompose import CoacdConfig
     from real2sim.sim.mjcf import ContactConfig
@@ -107,7 +111,8 @@ def _sim_config(args):
                             "preprocess_mode": args.coacd_preprocess}.items() if v is not None}
     co = replace(co, **kw)
     return SimConfig(density=args.density, densities=dens, face_budget=args.face_budget, coacd=co,
-                     contact=ContactConfig(friction=(args.friction, 0.005, 0.0001)))
+                     contact=ContactConfig(friction=(args.friction, 0.005, 0.0001)),
+                     anchor=AnchorConfig(enabled=not args.no_anchor))
 
 
 def _cmd_scene(args) -> int:
@@ -130,6 +135,10 @@ def _cmd_scene(args) -> int:
           f"objects (T_wc {m['input']['T_wc_source']}, backend {args.backend})")
     for s in res.samples:
         print(f"  sample {s}")
+    held = [o["name"] for o in m["objects"] if o.get("anchored")]
+    if held:
+        print(f"  held in place by a weld (they fell or slid when free; scene.json 'anchored'): "
+              f"{', '.join(held)}")
     print("timings [s]: " + ", ".join(f"{k} {v:.2f}" for k, v in res.timings.items()))
     return 0
 
@@ -151,12 +160,12 @@ def _cmd_settle(args) -> int:
     if args.json:
         print(json.dumps({"retention": res.retention, "finite": res.finite, "objects": [
             {"name": o.name, "translation_m": o.translation, "rotation_deg": float(np.degrees(o.rotation)),
-             "retained": o.retained} for o in res.objects]}, indent=1))
+             "retained": o.retained, "anchored": o.anchored} for o in res.objects]}, indent=1))
     else:
         print(f"{'object':<14}{'moved [mm]':>12}{'rotated [deg]':>15}  retained")
         for o in res.objects:
             print(f"{o.name:<14}{o.translation * 1000:>12.1f}{np.degrees(o.rotation):>15.1f}  "
-                  f"{'yes' if o.retained else 'no'}")
+                  f"{'yes' if o.retained else 'no (held by its anchor weld)' if o.anchored else 'no'}")
         print(f"pose retention {res.retention:.3f} ({sum(o.retained for o in res.objects)}/"
               f"{len(res.objects)}) after {res.duration:g} s")
     return 0 if res.finite else 1

@@ -24,6 +24,7 @@ from real2sim.observation import Observation
 from real2sim.output import (MANIFEST_FORMAT, check_output_dir, commit, new_staging_dir,
                              output_lock)
 from real2sim.sim.convert import SimConfig, SimScene, build_sim_scene
+from real2sim.sim.mjcf import anchor_name
 
 log = logging.getLogger(__name__)
 FORMAT_VERSION = 1
@@ -89,6 +90,9 @@ def build_manifest(obs: Observation, recons: list[Reconstruction], sims: list[Si
             "rgba": np.round(so.rgba, 4).tolist(), "uncertainty": unc.get(so.name, so.uncertainty),
             "separated_m": np.round(sim0.separated[so.name], 5).tolist()
             if so.name in sim0.separated else None,
+            "anchored": {"weld": anchor_name(so.name),
+                         "moved_unanchored_m": round(float(sim0.anchored[so.name]), 4)}
+            if so.name in sim0.anchored else None,
         })
     return {
         "format": MANIFEST_FORMAT, "format_version": FORMAT_VERSION,
@@ -148,8 +152,9 @@ def make_scene(obs: Observation, out_xml, backend: str = "geometric", seed: int 
     try:
         for r in recons:
             sims.append(build_sim_scene(r, sim_config))
-        for k in ("repair", "decompose", "write"):
-            timings[k] = sum(s.timings[k] for s in sims)
+        for k in ("repair", "decompose", "write", "anchor"):
+            if any(k in s.timings for s in sims):
+                timings[k] = sum(s.timings.get(k, 0.0) for s in sims)
         if sims[0].objects and not sims[0].environment:
             log.warning("%s: backend %s found no environment (support, walls); the %d objects "
                         "of %s have nothing to rest on and fall under gravity. Check T_wc and the "

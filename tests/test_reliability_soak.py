@@ -47,6 +47,9 @@ def test_soak_simulation_measures_motion(tmp_path):
     r = simulate(out)
     assert r["compiles"] and not r["nan"] and r["objects"] == 3
     assert r["max_disp_m"] < 0.01 and not r["explode"]
+    from soak import anchors
+
+    assert anchors(out.with_suffix(".json")) == {"anchored": 0, "anchored_max_moved_m": None}
     bad = tmp_path / "bad.xml"
     bad.write_text("<mujoco><worldbody><body><freejoint/><geom type='box' size='.1 .1 .1'/>"
                    "</body></worldbody></mujoco>")  # nothing under it: falls 19.6 m in 2 s

@@ -7,6 +7,7 @@ import trimesh
 
 from real2sim.backends.base import EnvironmentPart, ReconstructedObject, Reconstruction
 from real2sim.geometry.stability import foot_part, parts_supported, section_points
+from real2sim.sim.anchor import AnchorConfig
 from real2sim.sim.convert import SimConfig, build_sim_scene
 from real2sim.sim.settle import settle
 
@@ -96,7 +97,8 @@ def test_conversion_gives_a_tipping_object_a_foot_and_it_stays_put():
     rec = Reconstruction([EnvironmentPart("env_00", table, "support")],
                          [ReconstructedObject("object_00", _tipped_base())], "test", 0)
     for feet, stays in ((True, True), (False, False)):
-        sim = build_sim_scene(rec, SimConfig(workers=1, base_feet=feet))
+        sim = build_sim_scene(rec, SimConfig(workers=1, base_feet=feet,
+                                             anchor=AnchorConfig(enabled=False)))
         try:
             res = settle(sim.model, 1.0)
             assert res.retention == (1.0 if stays else 0.0), feet

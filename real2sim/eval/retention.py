@@ -90,7 +90,8 @@ def settle_reconstruction(recon, duration: float = 2.0, sim_config=None,
 
     Uses ``real2sim.sim.convert.build_sim_scene`` (repair, convex decomposition, environment
     fixed, objects free; body names are the reconstruction's object names; default
-    ``SimConfig(workers=1)``, decomposition in this process) and
+    ``SimConfig(workers=1, anchor=AnchorConfig(enabled=False))``, decomposition in this process,
+    no object held by an anchor weld) and
     ``real2sim.sim.settle.settle``. The conversion's temporary bundle is removed afterwards.
 
     Args:
@@ -106,11 +107,13 @@ def settle_reconstruction(recon, duration: float = 2.0, sim_config=None,
             f"Pose retention needs real2sim.sim.convert.build_sim_scene, which could not be "
             f"imported ({e}); install the full package.") from e
     if sim_config is None:
+        from real2sim.sim.anchor import AnchorConfig
         from real2sim.sim.convert import SimConfig
 
         # One process: forking a decomposition pool from a process that already runs threads
         # (progress bar, BLAS, GL) deadlocked in our runs; CoACD's output does not depend on it.
-        sim_config = SimConfig(workers=1)
+        # No anchors: they hold in place exactly the objects this metric finds not retained.
+        sim_config = SimConfig(workers=1, anchor=AnchorConfig(enabled=False))
     scene = build_sim_scene(recon, sim_config)
     try:
         if timings is not None:

@@ -22,6 +22,7 @@ from real2sim.backends.base import Reconstruction
 from real2sim.errors import ConversionError
 from real2sim.geometry.stability import foot_part, parts_supported
 from real2sim.sim import mjcf
+from real2sim.sim.anchor import AnchorConfig, lost_objects, next_anchors
 from real2sim.sim.decompose import CoacdConfig, decompose_all
 from real2sim.sim.depenetrate import separation
 from real2sim.sim.mass import MassProperties, mass_properties
@@ -50,6 +51,8 @@ class SimConfig:
             mass (a rounded completed bottom, CoACD's slices ending in slivers) gets one more
             convex part, the smallest flat foot that does
             (``real2sim.geometry.stability.foot_part``).
+        anchor: simulate the written scene and hold every object that leaves its place (falls
+            off its support, is thrown out) by a weld to the world (``real2sim.sim.anchor``).
     """
 
     density: float = 500.0
@@ -61,6 +64,7 @@ class SimConfig:
     workers: int | None = None
     separate_overlaps: bool = True
     base_feet: bool = True
+    anchor: AnchorConfig = field(default_factory=AnchorConfig)
 
 
 @dataclass
@@ -93,6 +97,8 @@ class SimScene:
         timings: seconds per stage {"repair", "decompose", "write"}.
         separated: {object name: (3,) translation [m]} applied to push it out of an initial
             overlap (``SimConfig.separate_overlaps``); empty when nothing overlapped.
+        anchored: {object name: largest centre-of-mass displacement [m] it had in the check
+            before it was anchored} (``SimConfig.anchor``); empty when every object stayed.
     """
 
     objects: list[SimObject]
@@ -102,6 +108,7 @@ class SimScene:
     xml_path: Path
     timings: dict
     separated: dict = field(default_factory=dict)
+    anchored: dict = field(default_factory=dict)
 
     def body_names(self) -> list[str]:
         return [o.name for o in self.environment + self.objects]
@@ -252,12 +259,41 @@ def build_sim_scene(recon: Reconstruction, config: SimConfig | None = None,
             root = write_bodies(mjcf.new_mjcf("real2sim_scene", "assets", cfg.contact), env, objs,
                                 assets)
             model = _write_and_compile(root, xml_path)
+        timings["write"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        anchored = {}
+        if cfg.anchor.enabled and objs:
+            model, anchored = _anchor_lost(root, xml_path, model, cfg.anchor)
+            timings["anchor"] = time.perf_counter() - t0
     except BaseException:
         shutil.rmtree(bundle, ignore_errors=True)
         raise
-    timings["write"] = time.perf_counter() - t0
     return SimScene(objs, env, model, bundle, xml_path, timings,
-                    {n: np.asarray(d) for n, d in moved.items()})
+                    {n: np.asarray(d) for n, d in moved.items()}, anchored)
+
+
+def _anchor_lost(root, xml_path: Path, model, cfg: AnchorConfig):
+    """Simulate ``model`` and anchor the objects that leave their place, in rounds
+    (``real2sim.sim.anchor``); rewrites ``xml_path`` from ``root`` (not modified) with the
+    anchors. Returns the compiled model and {name: displacement [m] before anchoring}."""
+    import copy
+
+    anchored: dict[str, float] = {}
+    for r in range(cfg.max_rounds):
+        lost = lost_objects(model, cfg.duration, cfg.threshold, frozenset(anchored))
+        pick = next_anchors(lost, cfg.window, last_round=r == cfg.max_rounds - 1)
+        if not pick:
+            break
+        anchored.update(pick)
+        tree = copy.deepcopy(root)
+        for name in sorted(anchored):
+            mjcf.add_anchor(tree, name)
+        model = _write_and_compile(tree, xml_path)
+    if anchored:
+        log.warning("held in place by a weld (they do not stay where they were seen; release "
+                    "with data.eq_active): %s", ", ".join(
+                        f"{n} (moved {100 * d:.0f} cm)" for n, d in sorted(anchored.items())))
+    return model, anchored
 
 
 def _write_and_compile(root, xml_path: Path):

@@ -80,6 +80,22 @@ def add_body(root: ET.Element, name: str, pos, collision_meshes: list[str],
     return body
 
 
+def add_anchor(root: ET.Element, body: str) -> None:
+    """Hold free ``body`` at the pose it is written in: a weld equality ``<body>_anchor`` to the
+    world (no ``relpose``: MuJoCo takes the offset of the reference configuration, qpos0),
+    stiff (``solref`` time constant 2 steps of the default 2 ms step, instead of MuJoCo's 20 ms,
+    under which a body pressed by a neighbour drifted 5-8 cm in 2 s). Released at run time by ``data.eq_active[model.equality("<body>_anchor").id] = 0``."""
+    eq = root.find("equality")
+    if eq is None:
+        eq = ET.SubElement(root, "equality")
+    ET.SubElement(eq, "weld", name=anchor_name(body), body1=body, solref="0.004 1")
+
+
+def anchor_name(body: str) -> str:
+    """Name of the weld equality that anchors ``body`` (:func:`add_anchor`)."""
+    return f"{body}_anchor"
+
+
 def to_string(root: ET.Element) -> str:
     ET.indent(root)
     return ET.tostring(root, encoding="unicode")

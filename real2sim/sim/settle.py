@@ -17,13 +17,16 @@ RETAIN_ROTATION = np.deg2rad(10.0)  # [rad] (the paper's 10 degrees)
 class ObjectMotion:
     """Attributes:
         name: body name.  translation: centre-of-mass displacement [m].
-        rotation: rotation angle [rad].  retained: within 10 mm and 10 degrees.
+        rotation: rotation angle [rad].  retained: within 10 mm and 10 degrees, and not held by
+        an anchor.  anchored: held in place by an active anchor weld (``real2sim.sim.anchor``):
+        it did not stay by itself, so it does not count as retained.
     """
 
     name: str
     translation: float
     rotation: float
     retained: bool
+    anchored: bool = False
 
 
 @dataclass(frozen=True)
@@ -73,7 +76,9 @@ def settle(model_or_xml, duration: float = 2.0) -> SettleResult:
     """Simulate ``duration`` seconds of gravity from the initial state; per-object motion.
 
     Translation is of the body's centre of mass (``xipos``); rotation is the angle of the
-    relative rotation between the initial and final body orientation.
+    relative rotation between the initial and final body orientation. Objects held by an active
+    anchor weld (``<body>_anchor``, see ``real2sim.sim.anchor``) are simulated held and reported
+    ``anchored``, not retained.
     """
     import mujoco
 
@@ -83,6 +88,8 @@ def settle(model_or_xml, duration: float = 2.0) -> SettleResult:
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
     ids = free_bodies(model)
+    held = {mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_EQUALITY, i) for i in range(model.neq)
+            if model.eq_active0[i]}
     p0 = data.xipos[ids].copy()
     R0 = data.xmat[ids].reshape(-1, 3, 3).copy()
     steps = int(round(duration / model.opt.timestep))
@@ -99,5 +106,7 @@ def settle(model_or_xml, duration: float = 2.0) -> SettleResult:
         dt = float(np.linalg.norm(p1[k] - p0[k])) if finite else float("inf")
         Rrel = R0[k].T @ R1[k]
         ang = float(np.arccos(np.clip((np.trace(Rrel) - 1) / 2, -1, 1))) if finite else float("inf")
-        out.append(ObjectMotion(name, dt, ang, bool(dt <= RETAIN_TRANSLATION and ang <= RETAIN_ROTATION)))
+        anchored = f"{name}_anchor" in held
+        out.append(ObjectMotion(name, dt, ang, bool(dt <= RETAIN_TRANSLATION and not anchored
+                                                     and ang <= RETAIN_ROTATION), anchored))
     return SettleResult(out, duration, finite)
