@@ -141,3 +141,27 @@ def test_settle_counts_an_anchored_object_as_not_retained():
         assert res["object_00"].retained and not res["object_00"].anchored
     finally:
         sim.cleanup()
+
+
+@pytest.mark.parametrize("mass, inertia", [(1.0, "1e-2 1e-2 1e-2"), (0.004, "1.7e-5 1.7e-5 6.4e-8")])
+def test_an_anchor_holds_a_light_body_far_from_the_origin(mass, inertia):
+    """A 4 g visible-surface shell 0.65 m from the world origin, no contact: the weld holds it
+    within 2 mm for 2 s (with the world as body2 it swung 0.3 m away on that lever)."""
+    import xml.etree.ElementTree as ET
+
+    from real2sim.sim.mjcf import add_anchor
+
+    root = ET.fromstring(
+        f'<mujoco><option timestep="0.002" integrator="implicitfast" cone="elliptic" '
+        f'impratio="10"/><worldbody><body name="object_00" pos="0.1 0.2 0.6"><freejoint/>'
+        f'<inertial pos="0 0 0" mass="{mass}" diaginertia="{inertia}"/><geom type="box" '
+        f'size=".01 .01 .1" contype="0" conaffinity="0"/></body></worldbody></mujoco>')
+    add_anchor(root, "object_00")
+    model = mujoco.MjModel.from_xml_string(ET.tostring(root, encoding="unicode"))
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    p0, worst = data.xipos[1].copy(), 0.0
+    for _ in range(1000):
+        mujoco.mj_step(model, data)
+        worst = max(worst, float(np.linalg.norm(data.xipos[1] - p0)))
+    assert worst < 0.002

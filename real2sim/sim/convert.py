@@ -94,7 +94,7 @@ class SimScene:
         objects, environment: converted bodies.
         model: the compiled ``mujoco.MjModel`` of ``xml_path``.
         xml_path: the MJCF inside ``bundle_dir``; assets under ``bundle_dir/assets``.
-        timings: seconds per stage {"repair", "decompose", "write"}.
+        timings: seconds per stage {"repair", "decompose", "write", "anchor" (with anchors on)}.
         separated: {object name: (3,) translation [m]} applied to push it out of an initial
             overlap (``SimConfig.separate_overlaps``); empty when nothing overlapped.
         anchored: {object name: largest centre-of-mass displacement [m] it had in the check
@@ -280,8 +280,13 @@ def _anchor_lost(root, xml_path: Path, model, cfg: AnchorConfig):
 
     anchored: dict[str, float] = {}
     for r in range(cfg.max_rounds):
-        lost = lost_objects(model, cfg.duration, cfg.threshold, frozenset(anchored))
-        pick = next_anchors(lost, cfg.window, last_round=r == cfg.max_rounds - 1)
+        lost = lost_objects(model, cfg.duration, cfg.threshold)
+        slipped = sorted(n for n in lost if n in anchored)
+        if slipped:  # not expected (tests/test_anchor.py); say so rather than hide it
+            log.warning("anchored objects still moved more than %.0f cm: %s",
+                        100 * cfg.threshold, ", ".join(slipped))
+        pick = next_anchors({n: v for n, v in lost.items() if n not in anchored}, cfg.window,
+                            last_round=r == cfg.max_rounds - 1)
         if not pick:
             break
         anchored.update(pick)

@@ -81,14 +81,19 @@ def add_body(root: ET.Element, name: str, pos, collision_meshes: list[str],
 
 
 def add_anchor(root: ET.Element, body: str) -> None:
-    """Hold free ``body`` at the pose it is written in: a weld equality ``<body>_anchor`` to the
-    world (no ``relpose``: MuJoCo takes the offset of the reference configuration, qpos0),
-    stiff (``solref`` time constant 2 steps of the default 2 ms step, instead of MuJoCo's 20 ms,
-    under which a body pressed by a neighbour drifted 5-8 cm in 2 s). Released at run time by ``data.eq_active[model.equality("<body>_anchor").id] = 0``."""
+    """Hold free ``body`` at the pose it is written in: a weld equality ``<body>_anchor`` from
+    the world to it (no ``relpose``: MuJoCo takes the offset of the reference configuration,
+    qpos0). The body is ``body2``, so the weld point (``anchor``, in body2's frame) is its own
+    origin, its centre of mass; with the world as body2 the point would be the world origin, and
+    a light body a metre from it swung away on that lever (a 4 g shell 30 cm in 2 s). Stiff
+    (``solref`` time constant two 2 ms steps instead of MuJoCo's 20 ms, under which a body
+    pressed by a neighbour drifted 5-8 cm in 2 s). Released at run time by
+    ``data.eq_active[model.equality("<body>_anchor").id] = 0``."""
     eq = root.find("equality")
     if eq is None:
         eq = ET.SubElement(root, "equality")
-    ET.SubElement(eq, "weld", name=anchor_name(body), body1=body, solref="0.004 1")
+    ET.SubElement(eq, "weld", name=anchor_name(body), body1="world", body2=body,
+                  solref="0.004 1")
 
 
 def anchor_name(body: str) -> str:
