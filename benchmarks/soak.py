@@ -27,17 +27,24 @@ through the same CLI entry point after importing the evaluation baselines
 (``real2sim.eval.cli.register_eval_backends``). ``oracle`` and ``object-first`` need ground truth
 in ``obs.extras`` that ``real2sim scene`` does not load, so they are not soaked here.
 
-Last run (2026-12-14, third session, final code 7a3911e, ``--n 100``, 320x240, geometric, 2
-cores shared with the fixed-set evaluation for its first 20 min; 30 min): 300 scenes, 100 % exit 0
-and compile, 0 NaN. Bodies moving > 0.5 m in 2 s: table 0/100, shelf 0/100, container 1/100
-(median max displacement 0.004 / 0.003 / 0.032 m). Peak RSS of ``real2sim scene`` (VmHWM): 278 /
-543 / 896 MB (median 241 / 257 / 393 MB). Wall time per scene: median 4.4 / 4.9 / 6.6 s, p95
-8.7 / 9.6 / 10.6 s. Before: 1 / 9 / 8 (second session), 0 / 29 / 5 (first). The fixes of the
-third session: overlap separation never pushes a body into the environment; a foot part under
-bodies whose convex parts do not carry their centre of mass; bins seen whole kept as fixed
-environment; tiny pieces joined to their neighbour (README, "How the geometric backend works").
-The failure left (container scene 87): with the bin fixed, an object beside it, on a support
-inferred under it, is pushed 5 cm off that support by the separation and falls.
+Last run (2026-12-18, fourth session, code 8f501eb, MuJoCo 4.1.0, manifold3d 4.0.0, ``--n 100``,
+320x240; the 2 cores shared with the coda soak, the CI run or the visible-only soak throughout, so
+times are upper bounds): geometric 300/300 exit 0 and compile, 0 NaN, no body moving > 0.5 m
+in 2 s (largest 0.098 m; median 0.003 / 0.002 / 0.031 m table / shelf / container). Anchored:
+6 / 10 / 16 of 703 / 686 / 640 objects, in 6 / 9 / 11 scenes; without anchors 0 / 3 / 3 scenes
+would fail (shelf 39, 52, 83; container 10, 14, 80: objects sliding off a board or over a bin's
+wall, a bin taken for a free object lifted by supports inferred inside it). Peak RSS 274 / 527 /
+899 MB (median 238 / 253 / 365), median 10.5 / 12.2 / 16.1 s per scene. visible-only
+(``--backends visible-only``): 300/300 compile, 0 NaN, none over 0.5 m (largest 0.100 m), but
+its 4 mm visible-surface shells need anchors: 73 / 281 / 272 of 700 / 880 / 694 objects, in 46 /
+92 / 81 scenes, and without them 2 / 78 / 23 scenes would fail; peak RSS 214 / 209 / 247 MB,
+median 5.9 / 6.1 / 6.4 s. coda (``--backends coda``, stopped for time after 39 / 38 / 38 scenes):
+all compile, 0 NaN, none over 0.5 m (largest 0.057 m), 4 of 574 objects anchored (one would have
+fallen 19.6 m), median 29 / 47 / 32 s per scene, peak RSS 662 / 846 / 666 MB.
+
+Before anchors, on the same stack (code a82aec5, 103 scenes, stopped): 0 / 1 / 2 scenes over
+0.5 m; last session's stack (MuJoCo 4.0.1) gave 0 / 0 / 1 on 300, and its one failure passes on
+4.1 while others fail: the scenes sit near the stability edge, hence the anchors.
 """
 
 from __future__ import annotations
