@@ -6,8 +6,8 @@ completed bottom that rolls, a thin visible-surface shell that topples, a convex
 an inferred support. Such an object slides off its board or falls to the floor in the first second
 of simulation and is, for a policy or a planner, gone. The conversion therefore simulates the
 written scene (:func:`lost_objects`) and holds each object that leaves its place by a weld
-equality to the world (``<weld name="object_NN_anchor" body1="object_NN"/>``, satisfied at the
-pose it was written in). The object keeps its free joint, mass and collision geometry; a policy
+equality from the world (``<weld name="object_NN_anchor" body1="world" body2="object_NN"/>``,
+see ``real2sim.sim.mjcf.add_anchor``), satisfied at the pose it was written in. The object keeps its free joint, mass and collision geometry; a policy
 releases it with ``data.eq_active[model.equality("object_NN_anchor").id] = 0`` (e.g. once the
 gripper holds it). ``scene.json`` lists the anchored objects and how far each moved unanchored.
 
