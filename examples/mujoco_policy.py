@@ -92,6 +92,8 @@ def run_policy(model, policy, duration: float, frame_every: float = 0.0):
     for j in range(model.njnt):
         if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE:
             free[model.body(model.jnt_bodyid[j]).name] = model.jnt_qposadr[j]
+    from real2sim.sim.mjcf import anchor_name
+
     anchors = {mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_EQUALITY, i): i for i in range(model.neq)}
     renderer = mujoco.Renderer(model, 240, 320) if frame_every > 0 else None
     cam = mujoco.MjvCamera()
@@ -109,8 +111,8 @@ def run_policy(model, policy, duration: float, frame_every: float = 0.0):
         data.ctrl[act] = action["q_target"]
         data.ctrl[grip] = action["gripper"]
         for name in action.get("release", ()):
-            if f"{name}_anchor" in anchors:
-                data.eq_active[anchors[f"{name}_anchor"]] = 0
+            if anchor_name(name) in anchors:
+                data.eq_active[anchors[anchor_name(name)]] = 0
         mujoco.mj_step(model, data)
         if renderer is not None and data.time >= next_frame:
             renderer.update_scene(data, cam, opt)

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from planners.errors import PlanningError
+from real2sim.sim.mjcf import anchor_name
 
 log = logging.getLogger(__name__)
 
@@ -108,7 +109,7 @@ def execute_plan(composed_xml: str, plan: dict, settle_time: float = 0.5, hold_t
         raise PlanningError(f"Target {target!r} is not a free body of {composed_xml}: {sorted(bodies)}")
     # a target the conversion anchored (real2sim.sim.anchor) is released once the fingers hold it
     anchor = next((i for i in range(model.neq)
-                   if mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_EQUALITY, i) == f"{target}_anchor"),
+                   if mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_EQUALITY, i) == anchor_name(target)),
                   None)
     dt = model.opt.timestep
     for _ in range(int(settle_time / dt)):

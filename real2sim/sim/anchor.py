@@ -7,9 +7,9 @@ an inferred support. Such an object slides off its board or falls to the floor i
 of simulation and is, for a policy or a planner, gone. The conversion therefore simulates the
 written scene (:func:`lost_objects`) and holds each object that leaves its place by a weld
 equality from the world (``<weld name="object_NN_anchor" body1="world" body2="object_NN"/>``,
-see ``real2sim.sim.mjcf.add_anchor``), satisfied at the pose it was written in. The object keeps its free joint, mass and collision geometry; a policy
-releases it with ``data.eq_active[model.equality("object_NN_anchor").id] = 0`` (e.g. once the
-gripper holds it). ``scene.json`` lists the anchored objects and how far each moved unanchored.
+see ``real2sim.sim.mjcf.add_anchor``), satisfied at the pose it was written in. The object keeps
+its free joint, mass and collision geometry; a policy releases it with
+``data.eq_active[model.equality("object_NN_anchor").id] = 0`` (e.g. once the gripper holds it). ``scene.json`` lists the anchored objects and how far each moved unanchored.
 
 Anchors are chosen in rounds: a body set in motion by a falling neighbour is not itself at fault,
 so each round anchors only the objects that left first (within ``AnchorConfig.window`` of the
@@ -43,14 +43,6 @@ class AnchorConfig:
     max_rounds: int = 5
 
 
-def free_body_ids(model) -> list[int]:
-    """Ids of the bodies of ``model`` that have a free joint."""
-    import mujoco
-
-    return [int(model.jnt_bodyid[j]) for j in range(model.njnt)
-            if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE]
-
-
 def lost_objects(model, duration: float = 2.0, threshold: float = 0.10,
                  skip: frozenset = frozenset()) -> dict[str, tuple[float, float]]:
     """Simulate ``model`` from its initial state for ``duration`` [s] under gravity.
@@ -63,9 +55,11 @@ def lost_objects(model, duration: float = 2.0, threshold: float = 0.10,
     """
     import mujoco
 
+    from real2sim.sim.settle import free_bodies
+
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
-    ids = [b for b in free_body_ids(model)
+    ids = [b for b in free_bodies(model)
            if mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) not in skip]
     if not ids:
         return {}

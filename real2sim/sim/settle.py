@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from real2sim.errors import InputError
+from real2sim.sim.mjcf import anchor_name
 
 RETAIN_TRANSLATION = 0.010          # [m]   (the paper's 10 mm)
 RETAIN_ROTATION = np.deg2rad(10.0)  # [rad] (the paper's 10 degrees)
@@ -106,7 +107,7 @@ def settle(model_or_xml, duration: float = 2.0) -> SettleResult:
         dt = float(np.linalg.norm(p1[k] - p0[k])) if finite else float("inf")
         Rrel = R0[k].T @ R1[k]
         ang = float(np.arccos(np.clip((np.trace(Rrel) - 1) / 2, -1, 1))) if finite else float("inf")
-        anchored = f"{name}_anchor" in held
+        anchored = anchor_name(name) in held
         out.append(ObjectMotion(name, dt, ang, bool(dt <= RETAIN_TRANSLATION and not anchored
                                                      and ang <= RETAIN_ROTATION), anchored))
     return SettleResult(out, duration, finite)
