@@ -9,7 +9,8 @@ written scene (:func:`lost_objects`) and holds each object that leaves its place
 equality from the world (``<weld name="object_NN_anchor" body1="world" body2="object_NN"/>``,
 see ``real2sim.sim.mjcf.add_anchor``), satisfied at the pose it was written in. The object keeps
 its free joint, mass and collision geometry; a policy releases it with
-``data.eq_active[model.equality("object_NN_anchor").id] = 0`` (e.g. once the gripper holds it). ``scene.json`` lists the anchored objects and how far each moved unanchored.
+``data.eq_active[model.equality("object_NN_anchor").id] = 0`` (e.g. once the gripper holds it).
+``scene.json`` lists the anchored objects and how far each moved unanchored.
 
 Anchors are chosen in rounds: a body set in motion by a falling neighbour is not itself at fault,
 so each round anchors only the objects that left first (within ``AnchorConfig.window`` of the
