@@ -11,6 +11,10 @@ Per (layout, scene, backend) it runs the installed CLI in a child process, then 
   ``anchored_max_moved_m``, the largest displacement one had before it was anchored; the
   summary's ``exploded_without_anchors`` counts the scenes that would fail the criterion
   without them;
+* ``penetration_env_mm`` / ``penetration_objects_mm``: the deepest contact of a free body in
+  the scene as written with the fixed environment (an object inside a support is pushed out at
+  once; the summary counts scenes over 5 mm) and with another free body (overlapping convex
+  parts of neighbours) [mm];
 * ``rss_mb``: the peak resident memory (``VmHWM``) of the ``real2sim scene`` process (its CoACD
   worker processes are not included), ``seconds``: its wall time.
 
@@ -140,6 +144,15 @@ def simulate(xml: Path, duration: float = 2.0) -> dict:
     mujoco.mj_forward(model, data)
     ids = free_bodies(model)
     p0 = data.xipos[ids].copy()
+    # deepest contact of a free body as written, with the fixed environment (a support inside an
+    # object) and with another free body (convex parts of neighbours overlapping)
+    free = set(ids)
+    depth = {1: [0.0], 2: [0.0]}
+    for c in data.contact[:data.ncon]:
+        n_free = (model.geom_bodyid[c.geom1] in free) + (model.geom_bodyid[c.geom2] in free)
+        if n_free:
+            depth[n_free].append(-c.dist)
+    pen_env, pen_obj = (round(1000 * max(depth[k]), 1) for k in (1, 2))
     max_disp, nan = 0.0, False
     steps = int(round(duration / model.opt.timestep))
     for k in range(steps):
@@ -151,7 +164,8 @@ def simulate(xml: Path, duration: float = 2.0) -> dict:
             if ids:
                 max_disp = max(max_disp, float(np.linalg.norm(data.xipos[ids] - p0, axis=1).max()))
     row = {"compiles": True, "objects": len(ids), "max_disp_m": None if nan else round(max_disp, 5),
-           "nan": nan, "explode": bool(nan or max_disp > EXPLODE_M)}
+           "nan": nan, "explode": bool(nan or max_disp > EXPLODE_M),
+           "penetration_env_mm": pen_env, "penetration_objects_mm": pen_obj}
     if ids and not nan:
         # diagnosis: a body that ends below every environment body fell off or through its support
         disp = np.linalg.norm(data.xipos[ids] - p0, axis=1)
@@ -200,6 +214,10 @@ def summarize(rows: list[dict]) -> dict:
             # check: each anchored object's displacement before it was anchored)
             "exploded_without_anchors": sum(bool(r.get("explode")) or (r.get("anchored_max_moved_m")
                                             or 0) > EXPLODE_M for r in ok),
+            "max_penetration_env_mm": max((r.get("penetration_env_mm", 0) for r in ok), default=None),
+            "scenes_env_penetration_over_5mm": sum(r.get("penetration_env_mm", 0) > 5 for r in ok),
+            "max_penetration_objects_mm": max((r.get("penetration_objects_mm", 0) for r in ok),
+                                              default=None),
             "max_disp_m": max(disp, default=None),
             "median_max_disp_m": float(np.median(disp)) if disp else None,
             "peak_rss_mb": max(rss, default=None),
@@ -282,12 +300,13 @@ def report(rows: list[dict], out: Path) -> int:
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     print(f"{'layout/backend':<26}{'scenes':>7}{'compile':>9}{'nan':>5}{'expl':>6}"
           f"{'max disp m':>12}{'anchored':>10}{'expl w/o':>9}{'peak MB':>9}{'mean s':>8}"
-          f"{'p95 s':>7}")
+          f"{'p95 s':>7}{'env pen':>8}{'obj pen':>8}")
     for k, s in summary.items():
         print(f"{k:<26}{s['scenes']:>7}{s['compile_rate']:>9.1%}{s['nan']:>5}{s['exploded']:>6}"
               f"{s['max_disp_m'] if s['max_disp_m'] is not None else float('nan'):>12.4f}"
               f"{s['anchored_objects']:>5}/{s['objects']:<4}{s['exploded_without_anchors']:>9}"
-              f"{s['peak_rss_mb'] or 0:>9.0f}{s['mean_s']:>8.2f}{s['p95_s']:>7.2f}")
+              f"{s['peak_rss_mb'] or 0:>9.0f}{s['mean_s']:>8.2f}{s['p95_s']:>7.2f}"
+              f"{s['max_penetration_env_mm'] or 0:>8.1f}{s['max_penetration_objects_mm'] or 0:>8.1f}")
     bad = sum(s["scenes"] - s["compiled"] + s["exploded"] for s in summary.values())
     return 1 if bad else 0
 

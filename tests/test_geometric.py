@@ -313,3 +313,92 @@ def test_a_bin_segment_is_a_container_and_a_heap_of_objects_is_not():
     # a heap: the tops and faces of objects spread over a 30 x 24 cm footprint
     heap = np.c_[rng.uniform(0, 0.3, 2000), rng.uniform(0, 0.24, 2000), rng.uniform(0.05, 0.15, 2000)]
     assert not is_container(heap, 0.0, cfg)
+
+
+def _open_bin(size=(0.3, 0.24, 0.12), wall=0.01, floor=0.01):
+    """A free bin as one watertight mesh (walls and floor), standing on z = 0."""
+    from real2sim.sim.repair import from_manifold, to_manifold
+
+    T = trimesh.transformations.translation_matrix
+    w, d, h = size
+    outer = trimesh.creation.box((w, d, h), transform=T((0, 0, h / 2)))
+    inner = trimesh.creation.box((w - 2 * wall, d - 2 * wall, h), transform=T((0, 0, floor + h / 2)))
+    return from_manifold(to_manifold(outer) - to_manifold(inner))
+
+
+def test_an_object_inside_a_free_bin_stands_on_its_floor_not_on_its_top():
+    """The stacking test looks straight down from the object's base: a box on a bin's floor (1 cm
+    up, far below the bin's 12 cm top) stands on the bin; one hovering 4 cm over the floor, or
+    standing beside the bin, does not."""
+    from real2sim.backends.base import ReconstructedObject
+    from real2sim.backends.geometric import _stacked
+
+    T = trimesh.transformations.translation_matrix
+    bin_ = ReconstructedObject("object_00", _open_bin())
+
+    def box(centre):
+        return ReconstructedObject("object_01", trimesh.creation.box((0.06, 0.06, 0.06), transform=T(centre)))
+
+    on_floor = box((0.05, 0.02, 0.01 + 0.03))
+    hovering = box((0.05, 0.02, 0.05 + 0.03))
+    beside = box((0.3, 0.0, 0.03))
+    assert _stacked(on_floor, [bin_, on_floor], 0.015)
+    assert not _stacked(hovering, [bin_, hovering], 0.015)
+    assert not _stacked(beside, [bin_, beside], 0.015)
+    # on top of another box: its top is within the gap under the base
+    below = ReconstructedObject("object_02", trimesh.creation.box((0.1, 0.1, 0.05), transform=T((0.3, 0, 0.025))))
+    above = box((0.3, 0.0, 0.055 + 0.03))
+    assert _stacked(above, [below, above], 0.015)
+
+
+def test_occupied_fraction_measures_the_volume_other_objects_fill():
+    from real2sim.backends.base import ReconstructedObject
+    from real2sim.backends.geometric import _occupied_fraction
+
+    T = trimesh.transformations.translation_matrix
+    slab = trimesh.creation.box((0.2, 0.1, 0.02), transform=T((0, 0, -0.01)))
+    half = ReconstructedObject("a", trimesh.creation.box((0.1, 0.1, 0.1), transform=T((0.05, 0, 0))))
+    far = ReconstructedObject("b", trimesh.creation.box((0.1, 0.1, 0.1), transform=T((1.0, 0, 0))))
+    assert _occupied_fraction(slab, [far]) == 0.0
+    assert _occupied_fraction(slab, [half, far]) == pytest.approx(0.5, abs=1e-6)
+
+
+def test_no_support_is_inferred_inside_other_objects():
+    """A floating object whose space below other objects fill (a box leaning on the wall of a bin
+    that was segmented as one free object) gets no inferred slab there: a fixed slab inside the
+    bin would throw it off the table. One over free space gets its slab."""
+    from real2sim.backends.base import ReconstructedObject
+    from real2sim.backends.geometric import GeometricConfig, _inferred_support
+
+    T = trimesh.transformations.translation_matrix
+    bin_ = [ReconstructedObject("object_00", _open_bin())]  # walls at x = +-0.15 (1 cm)
+    leaning = trimesh.creation.box((0.1, 0.06, 0.06), transform=T((-0.15, 0.0, 0.10)))  # on the wall
+    assert _inferred_support(leaning, [], GeometricConfig(), bin_) is None
+    alone = _inferred_support(leaning, [], GeometricConfig())
+    assert alone.mesh.bounds[1, 2] == pytest.approx(0.07)  # top at the object's base
+    free = trimesh.creation.box((0.1, 0.06, 0.06), transform=T((0.5, 0.0, 0.10)))
+    support = _inferred_support(free, [], GeometricConfig(), bin_)
+    np.testing.assert_allclose(support.mesh.bounds, [[0.44, -0.04, 0.05], [0.56, 0.04, 0.07]], atol=1e-9)
+
+
+def test_the_slab_continues_under_an_object_at_the_workspace_edge():
+    """A table slab is clipped to B, except under the objects resting on it: a cup standing
+    across B's edge keeps the slab under its footprint (a real capture's cup fell off the cut
+    table), and nowhere else does the slab leave B."""
+    from real2sim.backends.geometric.environment import EnvironmentConfig, grow_under, slab_mesh
+    from real2sim.observation import Workspace
+    from real2sim.sim.repair import from_manifold, to_manifold
+
+    board = _board(half_x=0.5, half_y=0.5)
+    B = Workspace(center=np.array([0.0, 0.0, 0.2]), size=np.array([0.6, 0.6, 0.6]))  # x, y in +-0.3
+    rng = np.random.default_rng(0)
+    cup = np.c_[rng.uniform(0.27, 0.35, 200), rng.uniform(-0.04, 0.04, 200), rng.uniform(0, 0.1, 200)]
+    cfg = EnvironmentConfig()
+    plain = slab_mesh(grow_under(board, cup), B, cfg)
+    kept = slab_mesh(grow_under(board, cup), B, cfg, keep=[cup])
+    assert plain.bounds[1, 0] == pytest.approx(0.3)
+    assert kept.is_watertight and kept.bounds[1, 0] == pytest.approx(cup[:, 0].max() + 0.01)
+    past = trimesh.creation.box(bounds=[[0.31, -1, -1], [1, 1, 1]])  # past B's edge: the cup's footprint
+    beyond = from_manifold(to_manifold(kept) ^ to_manifold(past))
+    np.testing.assert_allclose(beyond.bounds[:, 1], [cup[:, 1].min() - 0.01, cup[:, 1].max() + 0.01], atol=1e-6)
+    assert slab_mesh(board, None, cfg).bounds[1, 0] == pytest.approx(0.51)

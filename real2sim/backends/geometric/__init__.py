@@ -182,7 +182,7 @@ def build_slabs(obs: Observation, env: EnvironmentModel, cfg: GeometricConfig,
     for i, p in enumerate(env.planes):
         if resting.get(i):
             p = grow_under(p, np.concatenate(resting[i]))
-        mesh = slab_mesh(p, obs.workspace, cfg.environment)
+        mesh = slab_mesh(p, obs.workspace, cfg.environment, keep=resting.get(i))
         if mesh is not None and len(mesh.faces):
             parts.append(EnvironmentPart(name=f"env_{len(parts):02d}", mesh=mesh, kind=p.kind,
                                          rgba=median_rgba(obs.rgb, _plane_mask(obs, ys, xs, p))))
@@ -214,10 +214,17 @@ def _plane_mask(obs, ys, xs, p):
     return m
 
 
-def _inferred_support(mesh, parts: list[EnvironmentPart], cfg: GeometricConfig) -> EnvironmentPart:
+def _inferred_support(mesh, parts: list[EnvironmentPart], cfg: GeometricConfig,
+                      others: list[ReconstructedObject] = (),
+                      max_occupied: float = 0.05) -> EnvironmentPart | None:
     """A support slab under an object whose support was not seen (e.g. a shelf board hidden by
     its own clutter): its footprint plus 1 cm, top at the object's base, 2 cm thick. Completion
-    already put the object's base on this height, so it rests instead of falling through."""
+    already put the object's base on this height, so it rests instead of falling through.
+
+    None where the ``others`` (the other free objects) fill more than ``max_occupied`` of that
+    slab (a 1 cm bin wall under a 12 cm box fills 8%): the object leans on them, and a fixed
+    slab inside them would throw them off (the conversion's anchors hold it if it slides).
+    """
     import trimesh
 
     lo, hi = mesh.bounds
@@ -225,19 +232,60 @@ def _inferred_support(mesh, parts: list[EnvironmentPart], cfg: GeometricConfig) 
     ext = [hi[0] - lo[0] + 0.02, hi[1] - lo[1] + 0.02, t]
     centre = [(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, lo[2] - t / 2]
     box = trimesh.creation.box(extents=ext, transform=trimesh.transformations.translation_matrix(centre))
+    if others and _occupied_fraction(box, others) > max_occupied:
+        return None
     return EnvironmentPart(name=f"env_{len(parts):02d}", mesh=box, kind="support",
                            rgba=np.array([0.6, 0.6, 0.6, 1.0]))
 
 
-def _stacked(obj: ReconstructedObject, objects: list[ReconstructedObject], gap: float) -> bool:
-    """Whether another object's top lies within ``gap`` [m] under ``obj``'s base, where their
-    footprints (bounding boxes) overlap: ``obj`` rests on it."""
+def _occupied_fraction(mesh, objects: list[ReconstructedObject]) -> float:
+    """Fraction of the volume of watertight ``mesh`` that ``objects`` occupy (manifold3d);
+    objects whose mesh is not a manifold are left out."""
+    from real2sim.errors import ConversionError
+    from real2sim.sim.repair import to_manifold
+
+    box = to_manifold(mesh)
+    lo, hi = mesh.bounds
+    taken = 0.0
+    for o in objects:
+        olo, ohi = o.mesh.bounds
+        if (olo > hi).any() or (ohi < lo).any():
+            continue
+        try:
+            taken += (box ^ to_manifold(o.mesh)).volume()
+        except ConversionError:
+            continue
+    return taken / max(box.volume(), 1e-12)
+
+
+def _stacked(obj: ReconstructedObject, objects: list[ReconstructedObject], gap: float,
+             min_fraction: float = 0.1) -> bool:
+    """Whether ``obj`` rests on another object: of the vertices of its base (within 5 mm of its
+    lowest point), at least ``min_fraction`` have another object's surface within ``gap`` [m] of
+    their height straight below them (a downward ray from ``gap`` above each).
+
+    A ray, not the other object's bounding box: an object inside a bin that was segmented as one
+    free object stands on the bin's floor, far below the bin's top, and an inferred support
+    there would sit inside the bin (the soak's container scenes threw bins off the table).
+    """
+    v = np.asarray(obj.mesh.vertices)
     lo, hi = obj.mesh.bounds
+    base = v[v[:, 2] < lo[2] + 0.005]
+    if len(base) == 0:
+        return False
+    origins = base + [0.0, 0.0, gap]
+    down = np.tile([0.0, 0.0, -1.0], (len(origins), 1))
     for o in objects:
         if o is obj:
             continue
         olo, ohi = o.mesh.bounds
-        if (olo[:2] < hi[:2]).all() and (ohi[:2] > lo[:2]).all() and abs(ohi[2] - lo[2]) < gap:
+        if not ((olo[:2] < hi[:2]).all() and (ohi[:2] > lo[:2]).all() and olo[2] < lo[2] + gap):
+            continue
+        locs, ray_idx, _ = o.mesh.ray.intersects_location(origins, down, multiple_hits=False)
+        if len(ray_idx) == 0:
+            continue
+        near = np.abs(locs[:, 2] - base[ray_idx, 2]) < gap
+        if near.sum() >= max(1, min_fraction * len(base)):
             return True
     return False
 
@@ -472,11 +520,14 @@ def objects_from_masks(obs: Observation, env: EnvironmentModel, masks: list[np.n
     base_of = {o.name: z for o, z in zip(out, support_z)}
     out = _join_fragments(out, cfg.fragment_volume, cfg.fragment_gap)
     # no support was seen under it, or its base floats over the support it was given (a board
-    # seen edge-on merged into its segment): infer one, so that it rests on something
+    # seen edge-on merged into its segment), and it does not stand on another object: infer
+    # one, so that it rests on something
     for o in out:
-        if o.name in unsupported or (o.mesh.bounds[0, 2] > base_of[o.name] + cfg.float_gap
-                                     and not _stacked(o, out, 0.015)):
-            env.parts.append(_inferred_support(o.mesh, env.parts, cfg))
+        floats = o.name in unsupported or o.mesh.bounds[0, 2] > base_of[o.name] + cfg.float_gap
+        if floats and not _stacked(o, out, 0.015):
+            support = _inferred_support(o.mesh, env.parts, cfg, [q for q in out if q is not o])
+            if support is not None:
+                env.parts.append(support)
     for mesh, rgba, kind in fixed:  # concave: boxes, not convex hulls that would bulge
         env.parts.append(EnvironmentPart(name=f"env_{len(env.parts):02d}", mesh=mesh,
                                          kind=kind, rgba=rgba, collision=mesh_boxes(mesh)))

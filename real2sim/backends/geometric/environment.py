@@ -437,9 +437,15 @@ def grow_under(env: EnvPlane, points: np.ndarray) -> EnvPlane:
     return EnvPlane(env.plane, env.kind, corners, env.point_idx)
 
 
-def slab_mesh(env: EnvPlane, workspace: Workspace, cfg: EnvironmentConfig,
-              margin: float = 0.01) -> trimesh.Trimesh | None:
+def slab_mesh(env: EnvPlane, workspace: Workspace | None, cfg: EnvironmentConfig,
+              margin: float = 0.01, keep: list[np.ndarray] | None = None) -> trimesh.Trimesh | None:
     """Solid box behind an environment patch (away from the camera), clipped to B.
+
+    Args:
+        workspace: B; None leaves the box unclipped.
+        keep: (M, 3) float64 point sets (metres, world frame) of objects resting on the patch:
+            the slab under each one's xy bounding box (plus ``margin``) is kept where it lies
+            outside B, so an object standing at B's edge is not left hanging over a cut.
 
     Returns None if nothing of it lies inside B.
     """
@@ -454,7 +460,20 @@ def slab_mesh(env: EnvPlane, workspace: Workspace, cfg: EnvironmentConfig,
     T[:3, 1] = np.cross(n, T[:3, 0])        # in-plane, along the second side
     T[:3, 3] = c[0] + a / 2 + b / 2 - n * thick / 2
     box = trimesh.creation.box(extents=[la + 2 * margin, lb + 2 * margin, thick], transform=T)
-    return clip_to_workspace(box, workspace)
+    if workspace is None:
+        return box
+    clipped = clip_to_workspace(box, workspace)
+    if clipped is None or not keep:
+        return clipped
+    from real2sim.sim.repair import from_manifold, to_manifold
+
+    slab, out = to_manifold(box), to_manifold(clipped)
+    zlo, zhi = box.bounds[:, 2]
+    for pts in keep:
+        lo, hi = pts[:, :2].min(axis=0) - margin, pts[:, :2].max(axis=0) + margin
+        under = trimesh.creation.box(bounds=[[lo[0], lo[1], zlo - margin], [hi[0], hi[1], zhi + margin]])
+        out = out + (slab ^ to_manifold(under))
+    return from_manifold(out)
 
 
 def clip_to_workspace(mesh: trimesh.Trimesh, workspace: Workspace) -> trimesh.Trimesh | None:
