@@ -31,24 +31,35 @@ through the same CLI entry point after importing the evaluation baselines
 (``real2sim.eval.cli.register_eval_backends``). ``oracle`` and ``object-first`` need ground truth
 in ``obs.extras`` that ``real2sim scene`` does not load, so they are not soaked here.
 
-Last run (2026-12-18, fourth session, code 8f501eb, MuJoCo 4.1.0, manifold3d 4.0.0, ``--n 100``,
-320x240; the 2 cores shared with the coda soak, the CI run or the visible-only soak throughout, so
-times are upper bounds): geometric 300/300 exit 0 and compile, 0 NaN, no body moving > 0.5 m
-in 2 s (largest 0.098 m; median 0.003 / 0.002 / 0.031 m table / shelf / container). Anchored:
-6 / 10 / 16 of 703 / 686 / 640 objects, in 6 / 9 / 11 scenes; without anchors 0 / 3 / 3 scenes
-would fail (shelf 39, 52, 83; container 10, 14, 80: objects sliding off a board or over a bin's
-wall, a bin taken for a free object lifted by supports inferred inside it). Peak RSS 274 / 527 /
-899 MB (median 238 / 253 / 365), median 10.5 / 12.2 / 16.1 s per scene. visible-only
-(``--backends visible-only``): 300/300 compile, 0 NaN, none over 0.5 m (largest 0.100 m), but
-its 4 mm visible-surface shells need anchors: 73 / 281 / 272 of 700 / 880 / 694 objects, in 46 /
-92 / 81 scenes, and without them 2 / 78 / 23 scenes would fail; peak RSS 214 / 209 / 247 MB,
-median 5.9 / 6.1 / 6.4 s. coda (``--backends coda``, stopped for time after 39 / 38 / 38 scenes):
-all compile, 0 NaN, none over 0.5 m (largest 0.057 m), 4 of 574 objects anchored (one would have
-fallen 19.6 m), median 29 / 47 / 32 s per scene, peak RSS 662 / 846 / 666 MB.
+Last runs (2026-12-18, MuJoCo 4.1.0, manifold3d 4.0.0, ``--n 100``, 320x240; the 2 cores shared
+by two soaks and an evaluation throughout, so times are upper bounds).
 
-Before anchors, on the same stack (code a82aec5, 103 scenes, stopped): 0 / 1 / 2 scenes over
-0.5 m; last session's stack (MuJoCo 4.0.1) gave 0 / 0 / 1 on 300, and its one failure passes on
-4.1 while others fail: the scenes sit near the stability edge, hence the anchors.
+geometric, fifth session (code ce3f3e5: the stacking test looks down from an object's base, no
+support is inferred inside other objects, slabs continue under objects past B's edge):
+300/300 exit 0 and compile, 0 NaN, no body moving > 0.5 m in 2 s (largest 0.098 m; median
+0.003 / 0.002 / 0.031 m table / shelf / container). Anchored: 6 / 13 / 24 of 703 / 686 / 641
+objects, in 6 / 11 / 17 scenes; without anchors 0 / 3 / 2 scenes would fail (shelf 25, 52, 83;
+container 10, 94), against 0 / 3 / 3 for the fourth session's code on the same scenes (shelf 39,
+52, 83; container 10, 14, 80; 6 / 10 / 16 objects anchored in 6 / 9 / 11 scenes). Fixed: shelf 39,
+container 14 and 80; new: shelf 25 (an object split into an upper and a lower segment, which a
+support inferred under the upper one used to trim) and container 94. Every remaining container
+failure is a bin merged with its contents into one free segment (6-9 litres). Peak RSS 274 / 524
+/ 896 MB (median 236 / 251 / 376), median 17.2 / 18.4 / 25.0 s per scene (10.5 / 12.2 / 16.1 s
+for the fourth session's run, which shared the cores with one job less). Deepest start contact
+of a free body with the environment: 6.0 / 39.1 / 69.1 mm (scenes over 5 mm: 1 / 14 / 52), with
+another free body 1.3 / 1.8 / 72.2 mm; those scenes still hold still.
+
+visible-only (fourth session, code 8f501eb; its path is unchanged since): 300/300 compile, 0 NaN,
+none over 0.5 m (largest 0.100 m), but its 4 mm visible-surface shells need anchors: 73 / 281 /
+272 of 700 / 880 / 694 objects, in 46 / 92 / 81 scenes, and without them 2 / 78 / 23 scenes
+would fail; peak RSS 214 / 209 / 247 MB, median 5.9 / 6.1 / 6.4 s.
+
+coda (``--backends coda``; code 8f501eb, whose coda path is unchanged since; 115 scenes in the
+fourth session, the other 185 resumed in the fifth): 300/300 compile, 0 NaN, none over 0.5 m
+(largest 0.066 m; median 0.012 / 0.014 / 0.013 m). Anchored: 0 / 5 / 1 of 308 / 780 / 332
+objects, in 0 / 5 / 1 scenes; without anchors 0 / 2 / 1 scenes would fail (shelf 40 and 99,
+container 26: 19.6, 1.3, 19.6 m). Peak RSS 663 / 846 / 686 MB (median 592 / 725 / 618), median
+32 / 49 / 35 s per scene.
 """
 
 from __future__ import annotations

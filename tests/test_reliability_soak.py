@@ -7,6 +7,10 @@
   board below or off the shelf (9-15 m). Fixed: boards seen edge-on are inferred from their
   front edge, side-panel sheets are no longer objects, and the plane point threshold scales
   with the image size (320x240 soak views have a quarter of the points).
+* ``geometric`` on generated bins (MuJoCo 4.1): supports inferred inside a bin or heap segmented
+  as one free object threw it and its contents off the table (container 10, 14, 80). Fixed: the
+  stacking test looks down from the object's base, and no support is inferred where other
+  objects fill the slab. Owner: real2sim/backends/geometric/__init__.py.
 """
 
 from __future__ import annotations
