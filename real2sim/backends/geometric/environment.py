@@ -463,14 +463,17 @@ def slab_mesh(env: EnvPlane, workspace: Workspace | None, cfg: EnvironmentConfig
     if workspace is None:
         return box
     clipped = clip_to_workspace(box, workspace)
-    if clipped is None or not keep:
+    b_lo = workspace.center[:2] - workspace.size[:2] / 2
+    b_hi = workspace.center[:2] + workspace.size[:2] / 2
+    feet = [(pts[:, :2].min(axis=0) - margin, pts[:, :2].max(axis=0) + margin) for pts in keep or ()]
+    feet = [(lo, hi) for lo, hi in feet if (lo < b_lo).any() or (hi > b_hi).any()]  # across B's edge
+    if clipped is None or not feet:
         return clipped
     from real2sim.sim.repair import from_manifold, to_manifold
 
     slab, out = to_manifold(box), to_manifold(clipped)
     zlo, zhi = box.bounds[:, 2]
-    for pts in keep:
-        lo, hi = pts[:, :2].min(axis=0) - margin, pts[:, :2].max(axis=0) + margin
+    for lo, hi in feet:
         under = trimesh.creation.box(bounds=[[lo[0], lo[1], zlo - margin], [hi[0], hi[1], zhi + margin]])
         out = out + (slab ^ to_manifold(under))
     return from_manifold(out)
