@@ -17,6 +17,7 @@ from pathlib import Path
 
 from coda_model.configs import STAGES, available_configs
 from coda_model.errors import CodaError, DataError
+from real2sim.reconstruction import object_name
 
 log = logging.getLogger(__name__)
 
@@ -166,7 +167,7 @@ def run_sample(args: argparse.Namespace) -> int:
         for i, m in enumerate(s.environment):
             m.export(d / f"env_{i:02d}.obj")
         for i, m in enumerate(s.objects):
-            m.export(d / f"object_{i:02d}.obj")
+            m.export(d / f"{object_name(i)}.obj")
     print(json.dumps({"samples": len(samples), "seconds": dt, "timings": samples[0].timings,
                       "objects": [len(s.objects) for s in samples], "out": str(args.out)}))
     return 0

@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from real2sim.reconstruction import object_name
 
 
 @dataclass(frozen=True)
@@ -79,7 +80,7 @@ def shelf_scene_xml(objects: list[ShelfObject] | None = None, board_of: list[int
     )
     assets, bodies = [], []
     for i, o in enumerate(objects):
-        n = f"object_{i:02d}"
+        n = object_name(i)
         v = _mesh_vertices(o)
         assets.append(f'  <mesh name="{n}_c00" vertex="{" ".join(f"{x:.5f}" for x in v.ravel())}"/>')
         z = BOARD_TOPS[board_of[i]] + o.size[2] / 2 + 1e-4

@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from real2sim.camera import backproject_pixels, intrinsics_matrix, look_at, transform_points
+from real2sim.reconstruction import object_name
 
 
 def _mesh_xml(name: str, v: np.ndarray) -> str:
@@ -85,7 +86,7 @@ def make_task(rng: np.random.Generator, width: int = 320, height: int = 240, fx:
                 if xc + d / 2 > x1:
                     continue
                 yc = y + rng.uniform(-0.02, 0.02) + (rng.uniform(-0.04, 0.04) if row == "back" else 0)
-                name = f"object_{len(objects):02d}"
+                name = object_name(len(objects))
                 v = _prism(shape, (d, w, h), (xc, yc, r.z + h / 2 + 1e-4), rng.uniform(-0.15, 0.15))
                 objects.append({"name": name, "vertices": v, "density": 400.0,
                                 "rgba": list(rng.uniform(0.2, 0.9, 3)) + [1.0]})

@@ -3,7 +3,7 @@
 Pipeline (each arrow one module)::
 
     io.load_*          -> Observation            (real2sim.observation)
-    backends.get(...)  -> Reconstruction         (real2sim.backends.base)
+    backends.get(...)  -> Reconstruction         (real2sim.reconstruction)
     sim.build_sim_scene-> SimScene (compiled MJCF) (real2sim.sim)
     scene.write_scene  -> scene.xml, scene.json, assets/
 """

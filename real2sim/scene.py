@@ -18,7 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from real2sim import __version__
-from real2sim.backends.base import Reconstruction, get_backend
+from real2sim.reconstruction import Reconstruction
+from real2sim.backends.registry import get_backend
 from real2sim.errors import InputError, OutputError
 from real2sim.observation import Observation
 from real2sim.output import (MANIFEST_FORMAT, check_output_dir, commit, new_staging_dir,

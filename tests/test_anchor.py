@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from real2sim.backends.base import (EnvironmentPart, ReconstructedObject, Reconstruction,
-                                    register_backend)
+from real2sim.reconstruction import EnvironmentPart, ReconstructedObject, Reconstruction
+from real2sim.backends.registry import register_backend
 from real2sim.sim.anchor import AnchorConfig, lost_objects, next_anchors
 from real2sim.sim.convert import SimConfig, build_sim_scene
 from real2sim.sim.mjcf import anchor_name

@@ -155,7 +155,7 @@ def test_grid_boxes_cover_the_grid_exactly_with_disjoint_boxes():
 def test_backend_collision_parts_replace_coacd(tmp_path):
     import trimesh
 
-    from real2sim.backends.base import EnvironmentPart, ReconstructedObject, Reconstruction
+    from real2sim.reconstruction import EnvironmentPart, ReconstructedObject, Reconstruction
     from real2sim.sim.convert import SimConfig, build_sim_scene
 
     # a U-shaped support whose hull would fill the gap where the box stands

@@ -10,7 +10,7 @@ import trimesh
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from real2sim.backends.base import get_backend  # noqa: E402
+from real2sim.backends.registry import get_backend  # noqa: E402
 from real2sim.backends.visible_only import VisibleOnlyConfig, thickened_surface  # noqa: E402
 from real2sim.camera import intrinsics_matrix, invert_rigid, look_at  # noqa: E402
 from real2sim.errors import InputError  # noqa: E402

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from real2sim.backends.base import (EnvironmentPart, ReconstructedObject, Reconstruction,
-                                    get_backend, register_backend)
+from real2sim.reconstruction import EnvironmentPart, ReconstructedObject, Reconstruction
+from real2sim.backends.registry import get_backend, register_backend
 from real2sim.camera import intrinsics_matrix, look_at
 from real2sim.errors import InputError
 from real2sim.eval.aggregate import aggregate

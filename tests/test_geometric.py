@@ -62,7 +62,7 @@ def test_completion_recovers_box_extent_and_volume(recon):
 
 def test_objects_rest_on_the_support_and_do_not_overlap(recon):
     _, rec = recon
-    from real2sim.sim.repair import to_manifold
+    from real2sim.geometry.manifold import to_manifold
 
     top = rec.environment[0].mesh.bounds[1, 2]
     for o in rec.objects:
@@ -250,7 +250,7 @@ def test_an_object_cut_by_a_board_keeps_its_larger_piece():
     """A segment straddling a board (a board seen edge-on merged into an object) is cut by the
     board's slab; the larger piece stays, as one watertight body (two pieces would get convex
     parts spanning the board)."""
-    from real2sim.backends.base import EnvironmentPart, ReconstructedObject
+    from real2sim.reconstruction import EnvironmentPart, ReconstructedObject
     from real2sim.backends.geometric import _clear_of_environment
 
     T = trimesh.transformations.translation_matrix
@@ -265,7 +265,7 @@ def test_an_object_cut_by_a_board_keeps_its_larger_piece():
 
 
 def test_small_pieces_next_to_an_object_join_it_and_isolated_small_objects_stay():
-    from real2sim.backends.base import ReconstructedObject
+    from real2sim.reconstruction import ReconstructedObject
     from real2sim.backends.geometric import _join_fragments
 
     def box(extents, centre, name):
@@ -317,7 +317,7 @@ def test_a_bin_segment_is_a_container_and_a_heap_of_objects_is_not():
 
 def _open_bin(size=(0.3, 0.24, 0.12), wall=0.01, floor=0.01):
     """A free bin as one watertight mesh (walls and floor), standing on z = 0."""
-    from real2sim.sim.repair import from_manifold, to_manifold
+    from real2sim.geometry.manifold import from_manifold, to_manifold
 
     T = trimesh.transformations.translation_matrix
     w, d, h = size
@@ -330,7 +330,7 @@ def test_an_object_inside_a_free_bin_stands_on_its_floor_not_on_its_top():
     """The stacking test looks straight down from the object's base: a box on a bin's floor (1 cm
     up, far below the bin's 12 cm top) stands on the bin; one hovering 4 cm over the floor, or
     standing beside the bin, does not."""
-    from real2sim.backends.base import ReconstructedObject
+    from real2sim.reconstruction import ReconstructedObject
     from real2sim.backends.geometric import _stacked
 
     T = trimesh.transformations.translation_matrix
@@ -352,7 +352,7 @@ def test_an_object_inside_a_free_bin_stands_on_its_floor_not_on_its_top():
 
 
 def test_occupied_fraction_measures_the_volume_other_objects_fill():
-    from real2sim.backends.base import ReconstructedObject
+    from real2sim.reconstruction import ReconstructedObject
     from real2sim.backends.geometric import _occupied_fraction
 
     T = trimesh.transformations.translation_matrix
@@ -367,7 +367,7 @@ def test_no_support_is_inferred_inside_other_objects():
     """A floating object whose space below other objects fill (a box leaning on the wall of a bin
     that was segmented as one free object) gets no inferred slab there: a fixed slab inside the
     bin would throw it off the table. One over free space gets its slab."""
-    from real2sim.backends.base import ReconstructedObject
+    from real2sim.reconstruction import ReconstructedObject
     from real2sim.backends.geometric import GeometricConfig, _inferred_support
 
     T = trimesh.transformations.translation_matrix
@@ -387,7 +387,7 @@ def test_the_slab_continues_under_an_object_at_the_workspace_edge():
     table), and nowhere else does the slab leave B."""
     from real2sim.backends.geometric.environment import EnvironmentConfig, grow_under, slab_mesh
     from real2sim.observation import Workspace
-    from real2sim.sim.repair import from_manifold, to_manifold
+    from real2sim.geometry.manifold import from_manifold, to_manifold
 
     board = _board(half_x=0.5, half_y=0.5)
     B = Workspace(center=np.array([0.0, 0.0, 0.2]), size=np.array([0.6, 0.6, 0.6]))  # x, y in +-0.3

@@ -290,7 +290,7 @@ NAME_CHARS = st.text("abcXYZ019_-.<>&\"' ", min_size=1, max_size=12)
 
 @st.composite
 def reconstructions(draw):
-    from real2sim.backends.base import EnvironmentPart, ReconstructedObject, Reconstruction
+    from real2sim.reconstruction import EnvironmentPart, ReconstructedObject, Reconstruction
 
     seed = draw(st.integers(0, 2**32 - 1))
     rng = np.random.default_rng(seed)

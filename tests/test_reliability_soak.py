@@ -30,7 +30,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 
 def test_visible_only_scene_has_its_environment(tmp_path):
-    from real2sim.backends.base import get_backend
+    from real2sim.backends.registry import get_backend
     from real2sim.eval.cli import register_eval_backends
     from real2sim.io import load_observation
 

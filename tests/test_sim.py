@@ -5,7 +5,7 @@ import pytest
 import trimesh
 
 from real2sim.backends import get_backend
-from real2sim.backends.base import EnvironmentPart, ReconstructedObject, Reconstruction
+from real2sim.reconstruction import EnvironmentPart, ReconstructedObject, Reconstruction
 from real2sim.errors import ConversionError
 from real2sim.io import load_rgbd_folder
 from real2sim.sim.convert import SimConfig, build_sim_scene
@@ -59,7 +59,7 @@ def test_convex_mesh_gets_one_hull_concave_gets_several():
     box = trimesh.creation.box((0.1, 0.1, 0.1))
     outer = trimesh.creation.box((0.1, 0.1, 0.1))
     inner = trimesh.creation.box((0.08, 0.08, 0.1), transform=trimesh.transformations.translation_matrix([0, 0, 0.02]))
-    from real2sim.sim.repair import from_manifold, to_manifold
+    from real2sim.geometry.manifold import from_manifold, to_manifold
 
     cup = from_manifold(to_manifold(outer) - to_manifold(inner))
     parts = decompose_all([box, cup], CoacdConfig(), workers=1)

@@ -5,7 +5,7 @@ import mujoco
 import numpy as np
 import trimesh
 
-from real2sim.backends.base import EnvironmentPart, ReconstructedObject, Reconstruction
+from real2sim.reconstruction import EnvironmentPart, ReconstructedObject, Reconstruction
 from real2sim.geometry.stability import foot_part, parts_supported, section_points
 from real2sim.sim.anchor import AnchorConfig
 from real2sim.sim.convert import SimConfig, build_sim_scene

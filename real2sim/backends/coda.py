@@ -32,17 +32,14 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from real2sim.backends.base import (
-    EnvironmentPart,
-    ReconstructedObject,
-    Reconstruction,
-    median_rgba,
-    register_backend,
-)
+
+from real2sim.backends.registry import register_backend
+from real2sim.reconstruction import EnvironmentPart, ReconstructedObject, Reconstruction, median_rgba
 from coda_model.configs import ABLATIONS
 from real2sim.backends.oracle import reference_from_extras
 from real2sim.errors import InputError
 from real2sim.observation import Observation
+from real2sim.reconstruction import env_name, object_name
 
 DEFAULT_RUN = Path(__file__).resolve().parents[2] / "coda_model" / "weights" / "cpu"
 REBUILD = "bash coda_model/weights/train_cpu.sh data/synth_train runs/cpu"
@@ -111,7 +108,7 @@ def _environment_parts(sample) -> list[EnvironmentPart]:
         coll = None
         if i == 0 and boxes is not None and len(boxes):
             coll = [trimesh.creation.box(bounds=b) for b in np.asarray(boxes)]
-        out.append(EnvironmentPart(f"env_{i:02d}", m, "mesh", collision=coll))
+        out.append(EnvironmentPart(env_name(i), m, "mesh", collision=coll))
     return out
 
 
@@ -125,13 +122,13 @@ def _named_reconstructions(obs: Observation, samples, backend: str, run_dir) -> 
         meshes = [m for m in s.objects if len(m.faces)]
         cents = [np.asarray(m.bounds.mean(axis=0)) for m in meshes]
         if k == 0:
-            names = [f"object_{i:02d}" for i in range(len(meshes))]
+            names = [object_name(i) for i in range(len(meshes))]
             ref_centroids = cents
         else:
             match = match_names(ref_centroids, cents)
             used = {m for m in match if m is not None}
             extra = iter(i for i in range(len(ref_centroids), 10_000) if i not in used)
-            names = [f"object_{m:02d}" if m is not None else f"object_{next(extra):02d}"
+            names = [object_name(m) if m is not None else object_name(next(extra))
                      for m in match]
         owner = pixel_owners(obs, meshes, seed=s.seed, points=points)
         objs = [ReconstructedObject(n, m, median_rgba(obs.rgb, owner == i), owner == i)
@@ -224,7 +221,7 @@ class CodaBackend:
                 if not len(votes) or votes.max() == 0:
                     continue
                 best = int(np.argmax(votes))
-                objects[k].append(ReconstructedObject(f"object_{j:02d}", cand[best],
+                objects[k].append(ReconstructedObject(object_name(j), cand[best],
                                                       median_rgba(obs.rgb, mask), mask))
         name = self.name if self.name.endswith("object-first") else f"{self.name}-object-first"
         info = {"timings": scene[0].timings, "run": str(self.run_dir)}

@@ -17,10 +17,12 @@ from __future__ import annotations
 import time
 from dataclasses import replace
 
-from real2sim.backends.base import Reconstruction, register_backend
+from real2sim.reconstruction import Reconstruction
+from real2sim.backends.registry import register_backend
 from real2sim.backends.oracle import reference_from_extras
 from real2sim.errors import ReconstructionError
 from real2sim.observation import Observation
+from real2sim.reconstruction import object_name
 
 
 @register_backend("object-first")
@@ -51,7 +53,7 @@ class ObjectFirstBackend:
                 continue
             got = objects_from_masks(obs, env, [o.visible_mask], cfg)  # one object at a time
             for ob in got:
-                objects.append(replace(ob, name=f"object_{len(objects):02d}"))
+                objects.append(replace(ob, name=object_name(len(objects))))
         t2 = time.perf_counter()
         if not env.parts and not objects:
             raise ReconstructionError(f"{obs.source}: no environment surface and no object "

@@ -1,7 +1,7 @@
 """The ``oracle`` backend: ground-truth meshes through the same pipeline (harness sanity check).
 
 It returns the reference objects' meshes (world frame) and the reference environment as a
-:class:`~real2sim.backends.base.Reconstruction`, so conversion, association, F-scores and
+:class:`~real2sim.reconstruction.Reconstruction`, so conversion, association, F-scores and
 retention run exactly as for a real backend. Expected on synthetic data: F near 1 and retention
 near 1; anything less is a bug in the harness or the conversion.
 
@@ -16,10 +16,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from real2sim.backends.base import (EnvironmentPart, ReconstructedObject, Reconstruction,
-                                    median_rgba, register_backend)
+from real2sim.reconstruction import EnvironmentPart, ReconstructedObject, Reconstruction
+from real2sim.backends.registry import register_backend
+from real2sim.reconstruction import median_rgba
 from real2sim.errors import InputError
 from real2sim.observation import Observation
+from real2sim.reconstruction import env_name, object_name
 
 
 def reference_from_extras(obs: Observation, backend: str):
@@ -50,12 +52,12 @@ class OracleBackend:
     def reconstruct(self, obs: Observation, seed: int = 0,
                     samples: int = 1) -> list[Reconstruction]:
         ref = reference_from_extras(obs, self.name)
-        objects = [ReconstructedObject(name=f"object_{i:02d}", mesh=o.mesh.copy(),
+        objects = [ReconstructedObject(name=object_name(i), mesh=o.mesh.copy(),
                                        rgba=median_rgba(obs.rgb, o.visible_mask),
                                        pixel_mask=np.asarray(o.visible_mask, bool))
                    for i, o in enumerate(ref.objects)]
         if ref.environment:
-            env = [EnvironmentPart(name=f"env_{j:02d}", mesh=m.copy(), kind="mesh")
+            env = [EnvironmentPart(name=env_name(j), mesh=m.copy(), kind="mesh")
                    for j, m in enumerate(ref.environment)]
         else:
             from real2sim.backends.geometric import environment_model

@@ -19,11 +19,12 @@ from dataclasses import dataclass, replace
 import numpy as np
 import trimesh
 
-from real2sim.backends.base import (ReconstructedObject, Reconstruction, median_rgba,
-                                    register_backend)
+from real2sim.reconstruction import ReconstructedObject, Reconstruction, median_rgba
+from real2sim.backends.registry import register_backend
 from real2sim.camera import backproject_pixels, transform_points
 from real2sim.errors import InputError, ReconstructionError
 from real2sim.observation import Observation
+from real2sim.reconstruction import object_name
 
 
 @dataclass(frozen=True)
@@ -142,7 +143,7 @@ class VisibleOnlyBackend:
             mesh = thickened_surface(obs.depth, mk, obs.K, obs.T_wc, self.config)
             if mesh is None or len(mesh.faces) == 0:
                 continue
-            objects.append(ReconstructedObject(name=f"object_{len(objects):02d}", mesh=mesh,
+            objects.append(ReconstructedObject(name=object_name(len(objects)), mesh=mesh,
                                                rgba=median_rgba(obs.rgb, mk), pixel_mask=mk))
         t3 = time.perf_counter()
         if not env.parts and not objects:

@@ -76,7 +76,7 @@ def _backends(values: list[str]) -> list[str]:
                 names.extend(BASELINES)
             elif n:
                 names.append(n)
-    from real2sim.backends.base import available_backends
+    from real2sim.backends.registry import available_backends
 
     avail = available_backends()
     bad = [n for n in names if n not in avail]

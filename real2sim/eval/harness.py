@@ -32,7 +32,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-from real2sim.backends.base import Reconstruction, get_backend
+from real2sim.reconstruction import Reconstruction
+from real2sim.backends.registry import get_backend
 from real2sim.errors import OutputError, ReconstructionError
 from real2sim.eval.aggregate import Aggregate, aggregate
 from real2sim.eval.metrics import EvalConfig, ViewResult, evaluate_view

@@ -184,7 +184,7 @@ def score_sample(view, recon, targets: list[int], config: EvalConfig) -> _Sample
 
     Args:
         view: the :class:`~real2sim.eval.dataset.EvalView`.
-        recon: one :class:`~real2sim.backends.base.Reconstruction` (world frame).
+        recon: one :class:`~real2sim.reconstruction.Reconstruction` (world frame).
         targets: indices into ``view.reference.objects`` that are targets.
     """
     obs = view.observation
@@ -218,7 +218,7 @@ def evaluate_view(view, recons: list, config: EvalConfig = EvalConfig(), backend
 
     Args:
         view: :class:`~real2sim.eval.dataset.EvalView`.
-        recons: the K >= 1 :class:`~real2sim.backends.base.Reconstruction` samples.
+        recons: the K >= 1 :class:`~real2sim.reconstruction.Reconstruction` samples.
         config: protocol parameters.
         backend: name recorded in the result.
         timings: stage timings measured by the caller [s] (copied into the result).

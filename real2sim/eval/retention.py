@@ -86,7 +86,7 @@ def settle_model(model, duration: float = 2.0) -> list[ObjectSettle]:
 
 def settle_reconstruction(recon, duration: float = 2.0, sim_config=None,
                           timings: dict | None = None) -> list[ObjectSettle]:
-    """Convert a :class:`~real2sim.backends.base.Reconstruction` and settle it.
+    """Convert a :class:`~real2sim.reconstruction.Reconstruction` and settle it.
 
     Uses ``real2sim.sim.convert.build_sim_scene`` (repair, convex decomposition, environment
     fixed, objects free; body names are the reconstruction's object names; default

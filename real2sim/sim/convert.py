@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from real2sim.backends.base import Reconstruction
+from real2sim.reconstruction import Reconstruction
 from real2sim.errors import ConversionError
 from real2sim.geometry.stability import foot_part, parts_supported
 from real2sim.sim import mjcf

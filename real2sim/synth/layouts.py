@@ -29,6 +29,7 @@ import trimesh
 
 from real2sim.errors import InputError
 from real2sim.synth.appearance import sample_texture
+from real2sim.reconstruction import env_name
 
 LAYOUTS = ("table", "shelf", "container")
 PANDA_BASE_POSE = np.array([[1.0, 0.0, 0.0, -0.55],
@@ -139,7 +140,7 @@ class _Builder:
         self.parts: list[BoxPart] = []
 
     def box(self, kind, center, half, rgba, texture=None):
-        self.parts.append(BoxPart(f"env_{len(self.parts):02d}", kind,
+        self.parts.append(BoxPart(env_name(len(self.parts)), kind,
                                   tuple(float(c) for c in center), tuple(float(h) for h in half),
                                   tuple(rgba), texture))
 

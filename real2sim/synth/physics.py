@@ -19,6 +19,7 @@ import numpy as np
 
 from real2sim.render import ensure_offscreen_size
 from real2sim.synth.appearance import texture_image
+from real2sim.reconstruction import object_name
 
 TIMESTEP = 0.002
 FRICTION = (0.9, 0.005, 0.001)   # sliding, torsional [m], rolling [m] (unused at condim 4)
@@ -119,7 +120,7 @@ def build_spec(env_parts, objects, poses, lighting: Lighting | None = None,
             g.material = textures[key]
             g.rgba = [1.0, 1.0, 1.0, 1.0]
     for i, (o, pose) in enumerate(zip(objects, poses)):
-        name = f"object_{i:02d}"
+        name = object_name(i)
         spec.add_mesh(name=f"{name}_mesh", uservert=np.asarray(o.mesh.vertices, np.float32)
                       .reshape(-1).tolist(), userface=np.asarray(o.mesh.faces, np.int32)
                       .reshape(-1).tolist())
@@ -174,7 +175,7 @@ def object_poses(model: mujoco.MjModel, data: mujoco.MjData, n: int) -> np.ndarr
     """(n, 4, 4) current poses of ``object_00`` ... ``object_{n-1}``."""
     out = np.zeros((n, 4, 4))
     for i in range(n):
-        adr = model.jnt_qposadr[model.joint(f"object_{i:02d}_joint").id]
+        adr = model.jnt_qposadr[model.joint(f"{object_name(i)}_joint").id]
         out[i] = qpos_to_pose(data.qpos[adr:adr + 7])
     return out
 

@@ -19,6 +19,7 @@ from real2sim.synth.cameras import ViewSpec, sample_view
 from real2sim.synth.config import SynthConfig
 from real2sim.synth.scene import SettledScene
 from real2sim.synth.sensor import apply_sensor_model
+from real2sim.reconstruction import object_name
 
 MIN_PIXELS = 20
 
@@ -49,7 +50,7 @@ class RenderedView:
 def _instance_from_bodies(model: mujoco.MjModel, body_id: np.ndarray, n: int) -> np.ndarray:
     lut = np.zeros(model.nbody + 1, np.int32)
     for k in range(n):
-        lut[model.body(f"object_{k:02d}").id] = k + 1
+        lut[model.body(object_name(k)).id] = k + 1
     return lut[np.where(body_id >= 0, body_id, model.nbody)]
 
 
@@ -85,7 +86,7 @@ def render_views(scene: SettledScene, config: SynthConfig, rng: np.random.Genera
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
     n = len(scene.objects)
-    obj_geoms = [[model.geom(f"object_{k:02d}_geom").id] for k in range(n)]
+    obj_geoms = [[model.geom(f"{object_name(k)}_geom").id] for k in range(n)]
     # Look at the objects: halfway between the layout's target and the objects' centroid.
     centroid = np.mean([T[:3, 3] for T in scene.poses], axis=0)
     target = 0.5 * (np.asarray(scene.env.view_target) + centroid)

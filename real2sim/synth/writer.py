@@ -23,6 +23,7 @@ from real2sim.synth.layouts import PANDA_BASE_POSE
 from real2sim.synth.occupancy import scene_occupancy
 from real2sim.synth.scene import SettledScene
 from real2sim.synth.views import RenderedView
+from real2sim.reconstruction import object_name
 
 FORMAT_VERSION = 1
 DEPTH_SCALE = 0.001        # depth.png: metres per unit (the sensor's millimetres)
@@ -60,7 +61,7 @@ def write_scene_gt(scene: SettledScene, gt_dir: Path, occupancy_resolution: int)
     env_meshes = [p.mesh() for p in scene.env.parts]
     objects = []
     for k, (o, T, m) in enumerate(zip(scene.objects, scene.poses, obj_meshes)):
-        name = f"object_{k:02d}"
+        name = object_name(k)
         m.export(str(gt_dir / "meshes" / f"{name}.ply"), encoding="binary")
         objects.append({"name": name, "instance_id": k + 1, "family": o.family,
                         "params": list(o.params), "pose": T.tolist(), "rgba": list(o.rgba),
@@ -75,7 +76,7 @@ def write_scene_gt(scene: SettledScene, gt_dir: Path, occupancy_resolution: int)
                             "texture": None if p.texture is None else list(p.texture),
                             "mesh": f"meshes/{p.name}.ply"})
     save_npz(gt_dir / "collision.npz", **{
-        f"object_{k:02d}_c{j:02d}": np.asarray(pts, np.float32)
+        f"{object_name(k)}_c{j:02d}": np.asarray(pts, np.float32)
         for k, o in enumerate(scene.objects) for j, pts in enumerate(o.parts)})
     ws = workspace_of(scene)
     occ, labels = scene_occupancy(obj_meshes, env_meshes, ws, occupancy_resolution)
@@ -115,7 +116,7 @@ def write_view(view: RenderedView, scene: SettledScene, view_dir: Path, scene_gt
     n = len(scene.objects)
     _json(gt / "view.json", {
         "format_version": FORMAT_VERSION, "scene_gt": scene_gt_rel, "view_index": view_index,
-        "objects": [f"object_{k:02d}" for k in range(n)],
+        "objects": [object_name(k) for k in range(n)],
         "visible_fraction": [float(x) for x in view.visible_fraction],
         "visible_pixels": [int((view.instance == k + 1).sum()) for k in range(n)],
         "amodal_pixels": [int(a.sum()) for a in view.amodal],

@@ -16,13 +16,9 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from real2sim.backends.base import (
-    EnvironmentPart,
-    ReconstructedObject,
-    Reconstruction,
-    median_rgba,
-    register_backend,
-)
+
+from real2sim.backends.registry import register_backend
+from real2sim.reconstruction import EnvironmentPart, ReconstructedObject, Reconstruction, median_rgba
 from real2sim.backends.geometric.completion import (
     CompletionConfig,
     ObjectEvidence,
@@ -46,6 +42,7 @@ from real2sim.backends.geometric.segmentation import (
 from real2sim.errors import ReconstructionError
 from real2sim.geometry.boxes import mesh_boxes
 from real2sim.observation import Observation
+from real2sim.reconstruction import env_name, object_name
 
 __all__ = ["GeometricBackend", "GeometricConfig", "environment_model", "objects_from_masks",
            "resample_objects"]
@@ -184,7 +181,7 @@ def build_slabs(obs: Observation, env: EnvironmentModel, cfg: GeometricConfig,
             p = grow_under(p, np.concatenate(resting[i]))
         mesh = slab_mesh(p, obs.workspace, cfg.environment, keep=resting.get(i))
         if mesh is not None and len(mesh.faces):
-            parts.append(EnvironmentPart(name=f"env_{len(parts):02d}", mesh=mesh, kind=p.kind,
+            parts.append(EnvironmentPart(name=env_name(len(parts)), mesh=mesh, kind=p.kind,
                                          rgba=median_rgba(obs.rgb, _plane_mask(obs, ys, xs, p))))
     return parts
 
@@ -234,7 +231,7 @@ def _inferred_support(mesh, parts: list[EnvironmentPart], cfg: GeometricConfig,
     box = trimesh.creation.box(extents=ext, transform=trimesh.transformations.translation_matrix(centre))
     if others and _occupied_fraction(box, others) > max_occupied:
         return None
-    return EnvironmentPart(name=f"env_{len(parts):02d}", mesh=box, kind="support",
+    return EnvironmentPart(name=env_name(len(parts)), mesh=box, kind="support",
                            rgba=np.array([0.6, 0.6, 0.6, 1.0]))
 
 
@@ -242,7 +239,7 @@ def _occupied_fraction(mesh, objects: list[ReconstructedObject]) -> float:
     """Fraction of the volume of watertight ``mesh`` that ``objects`` occupy (manifold3d);
     objects whose mesh is not a manifold are left out."""
     from real2sim.errors import ConversionError
-    from real2sim.sim.repair import to_manifold
+    from real2sim.geometry.manifold import to_manifold
 
     box = to_manifold(mesh)
     lo, hi = mesh.bounds
@@ -297,7 +294,7 @@ def _clear_of_environment(objects: list[ReconstructedObject],
     than 80% of their volume are dropped, of an object cut in pieces the largest piece is kept,
     and the objects are renumbered."""
     from real2sim.errors import ConversionError
-    from real2sim.sim.repair import from_manifold, to_manifold
+    from real2sim.geometry.manifold import from_manifold, to_manifold
 
     if not parts or not objects:
         return
@@ -329,7 +326,7 @@ def _clear_of_environment(objects: list[ReconstructedObject],
         o.mesh = from_manifold(pieces[0])
         keep.append(o)
     for k, o in enumerate(keep):
-        o.name = f"object_{k:02d}"
+        o.name = object_name(k)
     objects[:] = keep
 
 
@@ -509,7 +506,7 @@ def objects_from_masks(obs: Observation, env: EnvironmentModel, masks: list[np.n
             continue
         if ext.min() < cfg.min_thickness:
             continue
-        out.append(ReconstructedObject(name=f"object_{len(out):02d}", mesh=mesh, rgba=rgba,
+        out.append(ReconstructedObject(name=object_name(len(out)), mesh=mesh, rgba=rgba,
                                        pixel_mask=m))
         support_z.append(ev_z)
         if idx is not None:
@@ -529,11 +526,11 @@ def objects_from_masks(obs: Observation, env: EnvironmentModel, masks: list[np.n
             if support is not None:
                 env.parts.append(support)
     for mesh, rgba, kind in fixed:  # concave: boxes, not convex hulls that would bulge
-        env.parts.append(EnvironmentPart(name=f"env_{len(env.parts):02d}", mesh=mesh,
+        env.parts.append(EnvironmentPart(name=env_name(len(env.parts)), mesh=mesh,
                                          kind=kind, rgba=rgba, collision=mesh_boxes(mesh)))
     _clear_of_environment(out, env.parts)
     for i, o in enumerate(out):
-        o.name = f"object_{i:02d}"
+        o.name = object_name(i)
     return out
 
 

@@ -469,7 +469,7 @@ def slab_mesh(env: EnvPlane, workspace: Workspace | None, cfg: EnvironmentConfig
     feet = [(lo, hi) for lo, hi in feet if (lo < b_lo).any() or (hi > b_hi).any()]  # across B's edge
     if clipped is None or not feet:
         return clipped
-    from real2sim.sim.repair import from_manifold, to_manifold
+    from real2sim.geometry.manifold import from_manifold, to_manifold
 
     slab, out = to_manifold(box), to_manifold(clipped)
     zlo, zhi = box.bounds[:, 2]
@@ -481,7 +481,7 @@ def slab_mesh(env: EnvPlane, workspace: Workspace | None, cfg: EnvironmentConfig
 
 def clip_to_workspace(mesh: trimesh.Trimesh, workspace: Workspace) -> trimesh.Trimesh | None:
     """Intersection of a watertight mesh with the box B (manifold3d); None if empty."""
-    from real2sim.sim.repair import from_manifold, to_manifold
+    from real2sim.geometry.manifold import from_manifold, to_manifold
 
     bbox = trimesh.creation.box(extents=workspace.size,
                                 transform=trimesh.transformations.translation_matrix(workspace.center))

@@ -1,20 +1,28 @@
-"""What every backend returns, and the backend registry.
+"""The data contract every backend returns and every later stage reads.
 
 Every backend maps an :class:`~real2sim.observation.Observation` to one or more
 :class:`Reconstruction` samples with the same layout, so conversion, evaluation and planning never
-know which backend ran.
+know which backend ran. This module sits at the bottom of the package: it imports nothing of the
+backends, the conversion or the evaluation (docs/CONTRACTS.md).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Callable, Protocol
 
 import numpy as np
 import trimesh
 
-from real2sim.errors import InputError
-from real2sim.observation import Observation
+
+
+def object_name(k: int) -> str:
+    """The stable name of the ``k``-th movable object: ``object_00``, ``object_01``, ..."""
+    return f"object_{k:02d}"
+
+
+def env_name(k: int) -> str:
+    """The stable name of the ``k``-th fixed environment part: ``env_00``, ``env_01``, ..."""
+    return f"env_{k:02d}"
 
 
 @dataclass
@@ -78,39 +86,3 @@ def median_rgba(rgb: np.ndarray, mask: np.ndarray | None) -> np.ndarray:
     if mask is None or not np.any(mask):
         return np.array([0.6, 0.6, 0.6, 1.0])
     return np.append(np.median(rgb[mask], axis=0) / 255.0, 1.0)
-
-
-class Backend(Protocol):
-    """A reconstruction backend: ``reconstruct(obs, seed, samples) -> [Reconstruction] * samples``."""
-
-    name: str
-
-    def reconstruct(self, obs: Observation, seed: int = 0, samples: int = 1) -> list[Reconstruction]:
-        ...
-
-
-_REGISTRY: dict[str, Callable[..., Backend]] = {}
-
-
-def register_backend(name: str):
-    """Class decorator: make a backend available as ``get_backend(name)`` and ``--backend name``."""
-
-    def deco(factory):
-        _REGISTRY[name] = factory
-        return factory
-
-    return deco
-
-
-def available_backends() -> list[str]:
-    from real2sim import backends  # noqa: F401  (imports register the built-ins)
-
-    return sorted(_REGISTRY)
-
-
-def get_backend(name: str, **kwargs) -> Backend:
-    """Instantiate the backend registered under ``name``; unknown names list the valid ones."""
-    names = available_backends()
-    if name not in _REGISTRY:
-        raise InputError(f"Unknown backend {name!r}. Available backends: {names}.")
-    return _REGISTRY[name](**kwargs)
