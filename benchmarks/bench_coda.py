@@ -16,21 +16,21 @@ import os
 # two OpenMP threads that spin-wait on a shared, loaded 2-core machine run ~8x slower (measured)
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
-import argparse  # noqa: E402
-import json  # noqa: E402
-import tempfile  # noqa: E402
-import time  # noqa: E402
+import argparse
+import json
+import tempfile
+import time
 
-import torch  # noqa: E402
+import torch
 
-from coda_model.configs import get_config  # noqa: E402
-from coda_model.data import build_example  # noqa: E402
-from coda_model.models import build_model, count_parameters  # noqa: E402
-from coda_model.observe import prepare_observation  # noqa: E402
-from coda_model.pipeline import CodaPipeline  # noqa: E402
-from coda_model.synthetic import primitive_scene  # noqa: E402
-from coda_model.synthetic import random_pipeline as _random_pipeline  # noqa: E402
-from coda_model.train import Trainer  # noqa: E402
+from coda_model.configs import get_config
+from coda_model.data import build_example
+from coda_model.models import count_parameters
+from coda_model.observe import prepare_observation
+from coda_model.pipeline import CodaPipeline
+from coda_model.synthetic import primitive_scene
+from coda_model.synthetic import random_pipeline as _random_pipeline
+from coda_model.train import Trainer
 
 
 def random_pipeline(cfg) -> CodaPipeline:
@@ -78,8 +78,10 @@ def time_inference(pipe: CodaPipeline, gt, ex, k: int, repeats: int) -> dict:
         clk.wall["total"], clk.cpu["total"] = sum(clk.wall.values()), sum(clk.cpu.values())
         if rep and (best is None or clk.wall["total"] < best.wall["total"]):
             best = clk
-    return {"wall_s": {key: round(v, 3) for key, v in best.wall.items()},
-            "cpu_s": {key: round(v, 3) for key, v in best.cpu.items()}}
+    return {
+        "wall_s": {key: round(v, 3) for key, v in best.wall.items()},
+        "cpu_s": {key: round(v, 3) for key, v in best.cpu.items()},
+    }
 
 
 def time_training(cfg, examples, steps: int) -> dict:
@@ -93,10 +95,13 @@ def time_training(cfg, examples, steps: int) -> dict:
             for _ in range(steps):
                 tr.train_step()
             dt, dp = time.perf_counter() - c, time.process_time() - p
-            out[stage] = {"samples_per_s": round(steps * tr.tc.batch_size / dt, 3),
-                          "samples_per_cpu_s": round(steps * tr.tc.batch_size / dp, 3),
-                          "step_s": round(dt / steps, 4), "batch": tr.tc.batch_size,
-                          "params": count_parameters(tr.model)}
+            out[stage] = {
+                "samples_per_s": round(steps * tr.tc.batch_size / dt, 3),
+                "samples_per_cpu_s": round(steps * tr.tc.batch_size / dp, 3),
+                "step_s": round(dt / steps, 4),
+                "batch": tr.tc.batch_size,
+                "params": count_parameters(tr.model),
+            }
             if stage.startswith("vae"):
                 vaes[stage] = tr.model.eval()
     return out
@@ -116,16 +121,22 @@ def main() -> int:
     gt = primitive_scene(0, n_objects=5, width=320, height=240)
     ex = build_example(gt, cfg)
     pipe = random_pipeline(cfg)
-    result = {"config": cfg.name, "threads": args.threads, "load_avg": os.getloadavg(),
-              "tokens": {"occ": cfg.latent_resolution ** 3, "shape/id": int(len(ex.coords))},
-              "steps": {s: cfg.flow(s).steps for s in ("occ", "shape", "id")},
-              "solver": {s: cfg.flow(s).solver for s in ("occ", "shape", "id")},
-              "inference": {}}
+    result = {
+        "config": cfg.name,
+        "threads": args.threads,
+        "load_avg": os.getloadavg(),
+        "tokens": {"occ": cfg.latent_resolution**3, "shape/id": len(ex.coords)},
+        "steps": {s: cfg.flow(s).steps for s in ("occ", "shape", "id")},
+        "solver": {s: cfg.flow(s).solver for s in ("occ", "shape", "id")},
+        "inference": {},
+    }
     for k in args.samples:
         result["inference"][str(k)] = time_inference(pipe, gt, ex, k, args.repeats)
     if args.train_steps > 0:
-        exs = [ex] + [build_example(primitive_scene(s, n_objects=5, width=320, height=240), cfg)
-                      for s in (1, 2, 3)]
+        exs = [ex] + [
+            build_example(primitive_scene(s, n_objects=5, width=320, height=240), cfg)
+            for s in (1, 2, 3)
+        ]
         result["training"] = time_training(cfg, exs, args.train_steps)
     text = json.dumps(result, indent=1)
     print(text)

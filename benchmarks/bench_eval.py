@@ -35,12 +35,18 @@ def main() -> None:
     for dens in (2.5e5, 1e6, 4e6):
         cfg = SamplingConfig(density=dens)
         f = surface_fscores(b, a, (0.005, 0.01), cfg)
-        s = _time(lambda: surface_fscores(b, a, (0.005, 0.01), cfg))
-        print(f"complete F (box vs sphere, density {dens:.1e}/m^2): F@5 {f[0].f:.4f} "
-              f"F@10 {f[1].f:.4f}  {s * 1e3:.1f} ms")
+        s = _time(lambda cfg=cfg: surface_fscores(b, a, (0.005, 0.01), cfg))
+        print(
+            f"complete F (box vs sphere, density {dens:.1e}/m^2): F@5 {f[0].f:.4f} "
+            f"F@10 {f[1].f:.4f}  {s * 1e3:.1f} ms"
+        )
     rng = np.random.default_rng(0)
-    objs = [trimesh.creation.icosphere(3, radius=0.04).apply_translation(
-        [rng.uniform(-0.3, 0.3), rng.uniform(-0.2, 0.2), 0.04]) for _ in range(10)]
+    objs = [
+        trimesh.creation.icosphere(3, radius=0.04).apply_translation(
+            [rng.uniform(-0.3, 0.3), rng.uniform(-0.2, 0.2), 0.04]
+        )
+        for _ in range(10)
+    ]
     table = trimesh.creation.box((1.0, 1.0, 0.04)).apply_translation([0, 0, -0.02])
     s = _time(lambda: rasterize(objs + [table], list(range(11)), K, T, 640, 480))
     print(f"rasterize 10 objects + table at 640x480: {s * 1e3:.1f} ms")

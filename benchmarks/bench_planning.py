@@ -50,7 +50,9 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # the repository root: planners, benchmarks
+sys.path.insert(
+    0, str(Path(__file__).resolve().parents[1])
+)  # the repository root: planners, benchmarks
 
 log = logging.getLogger("bench_planning")
 CONDITIONS = ("gt", "visible", "one", "k8")
@@ -70,7 +72,7 @@ def visible_points(gt, k: int, stride: int = 1) -> tuple[np.ndarray, np.ndarray]
     return pw, rays / np.linalg.norm(rays, axis=1, keepdims=True)
 
 
-from planners.shelf_tasks import scene_xml  # noqa: E402
+from planners.shelf_tasks import scene_xml
 
 
 def _depth_axis(rays: np.ndarray) -> np.ndarray:
@@ -95,7 +97,9 @@ def _free_depth(name: str, seen: dict, env: list[dict], gap: float = 0.003) -> f
     for other, (q, _) in seen.items():
         if other == name:
             continue
-        inside = np.all((q[:, perp] >= lo[perp]) & (q[:, perp] <= hi[perp]), axis=1) & (q @ d > front)
+        inside = np.all((q[:, perp] >= lo[perp]) & (q[:, perp] <= hi[perp]), axis=1) & (
+            q @ d > front
+        )
         if inside.any():
             limit = min(limit, float((q[inside] @ d).min()) - front)
     for e in env:
@@ -107,8 +111,17 @@ def _free_depth(name: str, seen: dict, env: list[dict], gap: float = 0.003) -> f
     return max(0.004, limit - gap)
 
 
-def write_versions(out: Path, env: list[dict], gt_objs: list, seen: dict, rng: np.random.Generator,
-                   t_range=(0.01, 0.12), K: int = 8, posterior: str = "uniform", rel_err: float = 0.3) -> dict:
+def write_versions(
+    out: Path,
+    env: list[dict],
+    gt_objs: list,
+    seen: dict,
+    rng: np.random.Generator,
+    t_range=(0.01, 0.12),
+    K: int = 8,
+    posterior: str = "uniform",
+    rel_err: float = 0.3,
+) -> dict:
     """Write gt.xml, visible.xml and sample_00..K-1.xml; returns the file lists per condition.
 
     gt_objs: (name, (N, 3) world vertices, density, rgba); seen: {name: (points, rays)}.
@@ -129,7 +142,7 @@ def write_versions(out: Path, env: list[dict], gt_objs: list, seen: dict, rng: n
         for name in seen:
             try:
                 v = trimesh.convex.convex_hull(points_of(name)).vertices
-            except Exception:  # degenerate (flat) hull
+            except Exception:  # noqa: BLE001, S112 - a degenerate (flat) hull: no body
                 continue
             objs.append((name, np.asarray(v), dens[name], rgba[name]))
         return objs
@@ -176,17 +189,31 @@ def write_versions(out: Path, env: list[dict], gt_objs: list, seen: dict, rng: n
     samples = []
     for s in range(K):
         if posterior == "calibrated":
-            draws = {n: max(0.004, true_depth(n) * rng.uniform(1 - rel_err, 1 + rel_err)) for n in seen}
+            draws = {
+                n: max(0.004, true_depth(n) * rng.uniform(1 - rel_err, 1 + rel_err)) for n in seen
+            }
         else:
             draws = {n: rng.uniform(*t_range) for n in seen}
         f = out / f"sample_{s:02d}.xml"
-        f.write_text(scene_xml(env, hulls(lambda n: completed(n, draws[n]))))
+        f.write_text(scene_xml(env, hulls(lambda n, d=draws: completed(n, d[n]))))
         samples.append(str(f))
-    return {"gt": [str(out / "gt.xml")], "visible": [str(out / "visible.xml")], "one": samples[:1], "k8": samples}
+    return {
+        "gt": [str(out / "gt.xml")],
+        "visible": [str(out / "visible.xml")],
+        "one": samples[:1],
+        "k8": samples,
+    }
 
 
-def make_versions(view: Path, out: Path, rng: np.random.Generator, t_range=(0.01, 0.12), K: int = 8,
-                  posterior: str = "uniform", rel_err: float = 0.3) -> dict:
+def make_versions(
+    view: Path,
+    out: Path,
+    rng: np.random.Generator,
+    t_range=(0.01, 0.12),
+    K: int = 8,
+    posterior: str = "uniform",
+    rel_err: float = 0.3,
+) -> dict:
     """Versions of a ``real2sim synth`` view (GT meshes, clean depth, GT instance masks)."""
     from planners.grasps import sample_grasps
     from real2sim.synth.ground_truth import load_ground_truth
@@ -195,21 +222,40 @@ def make_versions(view: Path, out: Path, rng: np.random.Generator, t_range=(0.01
     sj = json.loads((view / "gt" / "scene.json").read_text())
     dens = {o["name"]: float(o.get("density", 500.0)) for o in sj["objects"]}
     rgba = {o["name"]: o.get("rgba", [0.5, 0.5, 0.5, 1]) for o in sj["objects"]}
-    gt_objs = [(o.name, np.asarray(o.mesh.convex_hull.vertices), dens[o.name], rgba[o.name]) for o in gt.objects]
+    gt_objs = [
+        (o.name, np.asarray(o.mesh.convex_hull.vertices), dens[o.name], rgba[o.name])
+        for o in gt.objects
+    ]
     seen = {}
     for k, o in enumerate(gt.objects):
         p, r = visible_points(gt, k)
         if len(p) >= 30:
             seen[o.name] = (p, r)
     ver = write_versions(out, sj["environment"], gt_objs, seen, rng, t_range, K, posterior, rel_err)
-    targets = [o.name for o in gt.objects  # mostly visible, and some side grasp fits the jaws
-               if o.name in seen and o.visible_fraction > 0.5 and sample_grasps(
-                   np.asarray(o.mesh.convex_hull.vertices), gt.panda_base_pose[:3, 3], rng=np.random.default_rng(0))]
+    targets = [
+        o.name
+        for o in gt.objects  # mostly visible, and some side grasp fits the jaws
+        if o.name in seen
+        and o.visible_fraction > 0.5
+        and sample_grasps(
+            np.asarray(o.mesh.convex_hull.vertices),
+            gt.panda_base_pose[:3, 3],
+            rng=np.random.default_rng(0),
+        )
+    ]
     return {**ver, "targets": targets, "view": str(view)}
 
 
-def make_generated(index: int, out: Path, rng: np.random.Generator, t_range=(0.01, 0.12), K: int = 8,
-                   posterior: str = "uniform", rel_err: float = 0.3, backend: str | None = None) -> dict:
+def make_generated(
+    index: int,
+    out: Path,
+    rng: np.random.Generator,
+    t_range=(0.01, 0.12),
+    K: int = 8,
+    posterior: str = "uniform",
+    rel_err: float = 0.3,
+    backend: str | None = None,
+) -> dict:
     """Versions of a built-in task (``shelf_tasks.make_task``: synth shelf layout, graspable objects).
 
     backend: also reconstruct the task's rendered capture with this backend (``make_scene``, K
@@ -218,13 +264,21 @@ def make_generated(index: int, out: Path, rng: np.random.Generator, t_range=(0.0
 
     task = make_task(rng)
     gt_objs = [(o["name"], o["vertices"], o["density"], o["rgba"]) for o in task["objects"]]
-    ver = write_versions(out, task["env"], gt_objs, task["observed"], rng, t_range, K, posterior, rel_err)
+    ver = write_versions(
+        out, task["env"], gt_objs, task["observed"], rng, t_range, K, posterior, rel_err
+    )
     if backend:
         ver.update(reconstructed_versions(task, out / backend, backend, K))
-    return {**ver, "targets": [n for n in task["front"] if n in task["observed"]], "view": f"generated_{index:03d}"}
+    return {
+        **ver,
+        "targets": [n for n in task["front"] if n in task["observed"]],
+        "view": f"generated_{index:03d}",
+    }
 
 
-def reconstructed_versions(task: dict, out: Path, backend: str, K: int, match_m: float = 0.04) -> dict:
+def reconstructed_versions(
+    task: dict, out: Path, backend: str, K: int, match_m: float = 0.04
+) -> dict:
     """Reconstruct the task's capture with ``backend`` (K samples, its own environment and
     segmentation): file lists for ``<backend>1`` / ``<backend>K`` and ``name_map`` (GT name ->
     reconstructed name: the object whose box centre is nearest the GT object's, within
@@ -234,14 +288,23 @@ def reconstructed_versions(task: dict, out: Path, backend: str, K: int, match_m:
     from real2sim.scene import make_scene
 
     write_capture(task, out / "capture")
-    res = make_scene(load_observation(out / "capture"), out / "scene.xml", backend=backend, samples=K)
+    res = make_scene(
+        load_observation(out / "capture"), out / "scene.xml", backend=backend, samples=K
+    )
     files = [str(p) for p in res.samples]
-    rec = {o["name"]: (np.asarray(o["bbox"]["min"]) + o["bbox"]["max"]) / 2 for o in res.manifest["objects"]}
+    rec = {
+        o["name"]: (np.asarray(o["bbox"]["min"]) + o["bbox"]["max"]) / 2
+        for o in res.manifest["objects"]
+    }
     name_map = {}
     for o in task["objects"]:
         c = (o["vertices"].min(axis=0) + o["vertices"].max(axis=0)) / 2
         best = min(rec, key=lambda n: np.linalg.norm(rec[n] - c), default=None)
-        if best is not None and np.linalg.norm(rec[best] - c) < match_m and best not in name_map.values():
+        if (
+            best is not None
+            and np.linalg.norm(rec[best] - c) < match_m
+            and best not in name_map.values()
+        ):
             name_map[o["name"]] = best
     return {f"{backend}1": files[:1], f"{backend}{K}": files, "name_map": name_map}
 
@@ -256,7 +319,9 @@ def judge(plan, gt_xml: str, robot, composed_xml: str, gt_target: str | None = N
 
     gt = load_scene(gt_xml)
     gt_target = gt_target or plan.target
-    ck = CollisionChecker(robot, [gt], gt_target, CheckerConfig(attached_padding=0.0))  # the true shape
+    ck = CollisionChecker(
+        robot, [gt], gt_target, CheckerConfig(attached_padding=0.0)
+    )  # the true shape
     ck.attach(plan.phases[2].path[0])
     spans = plan.phase_times
     mode_of = {"transit": "free", "approach": "free", "grasp": "lift", "lift": "lift"}
@@ -272,8 +337,13 @@ def judge(plan, gt_xml: str, robot, composed_xml: str, gt_target: str | None = N
             break
     ex = execute_plan(composed_xml, {**plan.to_dict(), "target": gt_target})
     ok = collide_phase is None and ex.extracted and ex.max_other_vs_idle < 0.01
-    return {"gt_collision_phase": collide_phase, "extracted": ex.extracted, "in_hand": ex.target_in_hand,
-            "max_other_motion": ex.max_other_motion, "success": bool(ok)}
+    return {
+        "gt_collision_phase": collide_phase,
+        "extracted": ex.extracted,
+        "in_hand": ex.target_in_hand,
+        "max_other_motion": ex.max_other_motion,
+        "success": bool(ok),
+    }
 
 
 def run(args) -> dict:
@@ -286,22 +356,46 @@ def run(args) -> dict:
     from real2sim.synth.ground_truth import view_dirs
 
     robot = load_robot("panda")
-    cfg = RetrievalConfig(motion=MotionConfig(time_limit=args.time_limit, seed=args.seed + 1), seed=args.seed)
+    cfg = RetrievalConfig(
+        motion=MotionConfig(time_limit=args.time_limit, seed=args.seed + 1), seed=args.seed
+    )
     rows, infeasible = [], []
     work = Path(args.work)
     if args.backend and args.synth:
         raise SystemExit("--backend needs the built-in tasks (no --synth)")
     conditions = CONDITIONS + ((f"{args.backend}1", f"{args.backend}8") if args.backend else ())
     if args.synth:
-        jobs = [(v.name, lambda i=i, v=v: make_versions(v, work / v.name, np.random.default_rng([args.seed, i]),
-                                                        (args.t_min, args.t_max), posterior=args.posterior,
-                                                        rel_err=args.rel_err))
-                for i, v in enumerate(view_dirs(args.synth)) if args.first_scene <= i < args.first_scene + args.n_scenes]
+        jobs = [
+            (
+                v.name,
+                lambda i=i, v=v: make_versions(
+                    v,
+                    work / v.name,
+                    np.random.default_rng([args.seed, i]),
+                    (args.t_min, args.t_max),
+                    posterior=args.posterior,
+                    rel_err=args.rel_err,
+                ),
+            )
+            for i, v in enumerate(view_dirs(args.synth))
+            if args.first_scene <= i < args.first_scene + args.n_scenes
+        ]
     else:
-        jobs = [(f"generated_{i:03d}", lambda i=i: make_generated(
-                    i, work / f"generated_{i:03d}", np.random.default_rng([args.seed, i]), (args.t_min, args.t_max),
-                    posterior=args.posterior, rel_err=args.rel_err, backend=args.backend))
-                for i in range(args.first_scene, args.first_scene + args.n_scenes)]
+        jobs = [
+            (
+                f"generated_{i:03d}",
+                lambda i=i: make_generated(
+                    i,
+                    work / f"generated_{i:03d}",
+                    np.random.default_rng([args.seed, i]),
+                    (args.t_min, args.t_max),
+                    posterior=args.posterior,
+                    rel_err=args.rel_err,
+                    backend=args.backend,
+                ),
+            )
+            for i in range(args.first_scene, args.first_scene + args.n_scenes)
+        ]
     for name, make in jobs:
         ver = make()
         view = Path(name)
@@ -319,24 +413,46 @@ def run(args) -> dict:
                     if name is None:
                         raise PlanningError(f"target {target} was not reconstructed as an object")
                     plan = solve_retrieval(build_retrieval(robot, samples, name, cfg))
-                    row.update(planned=True, planning_time_s=plan.stats["planning_time_s"],
-                               planning_cpu_s=plan.stats["planning_cpu_s"], checks_per_s=plan.stats["checks_per_s"],
-                               checks_per_cpu_s=plan.stats["checks_per_cpu_s"], total_time_s=time.perf_counter() - t0,
-                               min_clearance=float(plan.clearance.min()))
+                    row.update(
+                        planned=True,
+                        planning_time_s=plan.stats["planning_time_s"],
+                        planning_cpu_s=plan.stats["planning_cpu_s"],
+                        checks_per_s=plan.stats["checks_per_s"],
+                        checks_per_cpu_s=plan.stats["checks_per_cpu_s"],
+                        total_time_s=time.perf_counter() - t0,
+                        min_clearance=float(plan.clearance.min()),
+                    )
                     row.update(judge(plan, ver["gt"][0], robot, str(composed), gt_target=target))
                 except PlanningError as e:
-                    row.update(planned=False, success=False, planning_time_s=time.perf_counter() - t0,
-                               reason=str(e)[:200])
+                    row.update(
+                        planned=False,
+                        success=False,
+                        planning_time_s=time.perf_counter() - t0,
+                        reason=str(e)[:200],
+                    )
                 if cond == "gt" and not row["planned"]:
                     infeasible.append(row)  # no plan even with the true geometry: not a task
                     log.info("%s %s infeasible in GT: %s", view.name, target, row["reason"][:80])
                     break
                 rows.append(row)
-                log.info("%s %s %-7s planned=%s success=%s %.2fs %s", view.name, target, cond, row["planned"],
-                         row["success"], row["planning_time_s"], row.get("gt_collision_phase") or row.get("reason", "")[:60])
+                log.info(
+                    "%s %s %-7s planned=%s success=%s %.2fs %s",
+                    view.name,
+                    target,
+                    cond,
+                    row["planned"],
+                    row["success"],
+                    row["planning_time_s"],
+                    row.get("gt_collision_phase") or row.get("reason", "")[:60],
+                )
             else:
                 n_feasible += 1
-    return {"rows": rows, "infeasible": infeasible, "summary": summarize(rows), "config": vars(args)}
+    return {
+        "rows": rows,
+        "infeasible": infeasible,
+        "summary": summarize(rows),
+        "config": vars(args),
+    }
 
 
 def summarize(rows: list[dict]) -> dict:
@@ -348,48 +464,78 @@ def summarize(rows: list[dict]) -> dict:
         t = np.array([x["planning_time_s"] for x in r if x["planned"]])
         tc = np.array([x["planning_cpu_s"] for x in r if x["planned"]])
         cps = np.array([x["checks_per_cpu_s"] for x in r if x["planned"]])
-        out[c] = {"n": len(r), "planned": float(np.mean([x["planned"] for x in r])),
-                  "success": float(np.mean([x["success"] for x in r])),
-                  "gt_collisions": int(sum(1 for x in r if x.get("gt_collision_phase"))),
-                  "median_time_s": float(np.median(t)) if len(t) else None,
-                  "p90_time_s": float(np.percentile(t, 90)) if len(t) else None,
-                  "median_cpu_s": float(np.median(tc)) if len(tc) else None,
-                  "p90_cpu_s": float(np.percentile(tc, 90)) if len(tc) else None,
-                  "checks_per_s": float(np.median(cps)) if len(cps) else None}
+        out[c] = {
+            "n": len(r),
+            "planned": float(np.mean([x["planned"] for x in r])),
+            "success": float(np.mean([x["success"] for x in r])),
+            "gt_collisions": int(sum(1 for x in r if x.get("gt_collision_phase"))),
+            "median_time_s": float(np.median(t)) if len(t) else None,
+            "p90_time_s": float(np.percentile(t, 90)) if len(t) else None,
+            "median_cpu_s": float(np.median(tc)) if len(tc) else None,
+            "p90_cpu_s": float(np.percentile(tc, 90)) if len(tc) else None,
+            "checks_per_s": float(np.median(cps)) if len(cps) else None,
+        }
     return out
 
 
 def table(summary: dict) -> str:
-    lines = ["| planning against | n | plan found | success in GT | GT collisions | median wall [s] | p90 wall [s] "
-             "| median CPU [s] | p90 CPU [s] | checks / CPU s |", "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        (
+            "| planning against | n | plan found | success in GT | GT collisions | median wall [s] "
+            "| p90 wall [s] | median CPU [s] | p90 CPU [s] | checks / CPU s |"
+        ),
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for c, s in summary.items():
-        f = lambda v, fmt: "-" if v is None else format(v, fmt)  # noqa: E731
-        lines.append(f"| {c} | {s['n']} | {s['planned']:.0%} | {s['success']:.0%} | {s['gt_collisions']} | "
-                     f"{f(s['median_time_s'], '.2f')} | {f(s['p90_time_s'], '.2f')} | {f(s['median_cpu_s'], '.2f')} | "
-                     f"{f(s['p90_cpu_s'], '.2f')} | {f(s['checks_per_s'], '.0f')} |")
+        f = lambda v, fmt: "-" if v is None else format(v, fmt)
+        lines.append(
+            f"| {c} | {s['n']} | {s['planned']:.0%} | {s['success']:.0%} | {s['gt_collisions']} | "
+            f"{f(s['median_time_s'], '.2f')} | {f(s['p90_time_s'], '.2f')} | {f(s['median_cpu_s'], '.2f')} | "
+            f"{f(s['p90_cpu_s'], '.2f')} | {f(s['checks_per_s'], '.0f')} |"
+        )
     return "\n".join(lines)
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--synth", default=None,
-                   help="output folder of `real2sim synth --layout shelf` (default: built-in tasks, shelf_tasks.py)")
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    p.add_argument(
+        "--synth",
+        default=None,
+        help="output folder of `real2sim synth --layout shelf` (default: built-in tasks, shelf_tasks.py)",
+    )
     p.add_argument("--work", default="/tmp/bench/work", help="where the scene versions are written")
     p.add_argument("--out", default=None, help="results JSON")
     p.add_argument("--n-scenes", type=int, default=24)
-    p.add_argument("--first-scene", type=int, default=0, help="index of the first scene (to split a run)")
-    p.add_argument("--merge", nargs="+", default=None, help="only merge these result JSONs and print the table")
+    p.add_argument(
+        "--first-scene", type=int, default=0, help="index of the first scene (to split a run)"
+    )
+    p.add_argument(
+        "--merge", nargs="+", default=None, help="only merge these result JSONs and print the table"
+    )
     p.add_argument("--targets-per-scene", type=int, default=2)
     p.add_argument("--time-limit", type=float, default=10.0)
     p.add_argument("--t-min", type=float, default=0.01)
     p.add_argument("--t-max", type=float, default=0.12)
-    p.add_argument("--posterior", choices=["uniform", "calibrated"], default="uniform",
-                   help="stand-in completion posterior (see the module docstring)")
-    p.add_argument("--rel-err", type=float, default=0.3,
-                   help="calibrated posterior: relative depth error of the stand-in completion model")
-    p.add_argument("--backend", default=None,
-                   help="built-in tasks: also plan against this backend's reconstruction of the rendered capture "
-                        "(its own environment and segmentation): sample 0 and K = 8 samples")
+    p.add_argument(
+        "--posterior",
+        choices=["uniform", "calibrated"],
+        default="uniform",
+        help="stand-in completion posterior (see the module docstring)",
+    )
+    p.add_argument(
+        "--rel-err",
+        type=float,
+        default=0.3,
+        help="calibrated posterior: relative depth error of the stand-in completion model",
+    )
+    p.add_argument(
+        "--backend",
+        default=None,
+        help="built-in tasks: also plan against this backend's reconstruction of the rendered capture "
+        "(its own environment and segmentation): sample 0 and K = 8 samples",
+    )
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
@@ -397,11 +543,15 @@ def main(argv=None) -> int:
     if args.merge:
         parts = [json.loads(Path(f).read_text()) for f in args.merge]
         rows = [r for p_ in parts for r in p_["rows"]]
-        res = {"rows": rows, "infeasible": [r for p_ in parts for r in p_["infeasible"]],
-               "summary": summarize(rows), "config": vars(args)}
+        res = {
+            "rows": rows,
+            "infeasible": [r for p_ in parts for r in p_["infeasible"]],
+            "summary": summarize(rows),
+            "config": vars(args),
+        }
     else:
         res = run(args)
-    print(table(res["summary"]))  # noqa: T201  (script output)
+    print(table(res["summary"]))
     if args.out:
         Path(args.out).write_text(json.dumps(res, indent=1))
     return 0

@@ -26,7 +26,10 @@ def run_once(example: Path, out_dir: Path) -> dict:
     obs = load_observation(example)
     t_load = time.perf_counter() - t0
     res = make_scene(obs, out_dir / "scene.xml")
-    t = {"load": t_load, **{k: res.timings[k] for k in ("reconstruct", "repair", "decompose", "write")}}
+    t = {
+        "load": t_load,
+        **{k: res.timings[k] for k in ("reconstruct", "repair", "decompose", "write")},
+    }
     t["total"] = time.perf_counter() - t0
     t["objects"] = len(res.manifest["objects"])
     return t
@@ -34,12 +37,19 @@ def run_once(example: Path, out_dir: Path) -> dict:
 
 def main() -> int:
     ap = argparse.ArgumentParser()
-    ap.add_argument("examples", nargs="*", type=Path,
-                    default=[ROOT / "examples/data/table_example", ROOT / "examples/data/shelf_example"])
+    ap.add_argument(
+        "examples",
+        nargs="*",
+        type=Path,
+        default=[ROOT / "examples/data/table_example", ROOT / "examples/data/shelf_example"],
+    )
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args()
     print(f"cores: {os.cpu_count()}")
-    print(f"| example | cache | load | reconstruct | repair | decompose | write | total [s] | objects |")
+    print(
+        "| example | cache | load | reconstruct | repair | decompose | write | total [s] "
+        "| objects |"
+    )
     print("|---|---|---|---|---|---|---|---|---|")
     for ex in args.examples:
         for cache in ("cold", "warm"):
@@ -54,9 +64,11 @@ def main() -> int:
                             f.unlink()
                     rows.append(run_once(ex, Path(tempfile.mkdtemp())))
             med = {k: statistics.median(r[k] for r in rows) for k in rows[0]}
-            print(f"| {ex.name} | {cache} | {med['load']:.2f} | {med['reconstruct']:.2f} | "
-                  f"{med['repair']:.2f} | {med['decompose']:.2f} | {med['write']:.2f} | "
-                  f"{med['total']:.2f} | {int(med['objects'])} |")
+            print(
+                f"| {ex.name} | {cache} | {med['load']:.2f} | {med['reconstruct']:.2f} | "
+                f"{med['repair']:.2f} | {med['decompose']:.2f} | {med['write']:.2f} | "
+                f"{med['total']:.2f} | {int(med['objects'])} |"
+            )
     return 0
 
 

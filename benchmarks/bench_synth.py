@@ -16,13 +16,13 @@ import time
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from real2sim.synth.config import SynthConfig  # noqa: E402
-from real2sim.synth.dataset import run_synth  # noqa: E402
-from real2sim.synth.scene import generate_scene  # noqa: E402
-from real2sim.synth.views import render_views  # noqa: E402
-from real2sim.synth.writer import write_scene  # noqa: E402
+from real2sim.synth.config import SynthConfig
+from real2sim.synth.dataset import run_synth
+from real2sim.synth.scene import generate_scene
+from real2sim.synth.views import render_views
+from real2sim.synth.writer import write_scene
 
 
 def stage_times(cfg: SynthConfig, seed: int, tmp: str) -> dict:
@@ -33,8 +33,12 @@ def stage_times(cfg: SynthConfig, seed: int, tmp: str) -> dict:
     t2 = time.perf_counter()
     write_scene(scene, views, os.path.join(tmp, "stage"), cfg.occupancy_resolution)
     t3 = time.perf_counter()
-    return {"settle_s": t1 - t0, "render_s_per_view": (t2 - t1) / cfg.views,
-            "write_s": t3 - t2, "objects": len(scene.objects)}
+    return {
+        "settle_s": t1 - t0,
+        "render_s_per_view": (t2 - t1) / cfg.views,
+        "write_s": t3 - t2,
+        "objects": len(scene.objects),
+    }
 
 
 def main() -> None:
@@ -50,15 +54,20 @@ def main() -> None:
         with tempfile.TemporaryDirectory() as tmp:
             st = stage_times(cfg, args.seed, tmp)
             t0 = time.perf_counter()
-            res = list(run_synth(cfg, os.path.join(tmp, "run"), args.scenes, args.seed,
-                                 workers=args.workers))
+            res = list(
+                run_synth(
+                    cfg, os.path.join(tmp, "run"), args.scenes, args.seed, workers=args.workers
+                )
+            )
             dt = time.perf_counter() - t0
         views = sum(r.views for r in res)
         rejected = sum(r.status == "rejected" for r in res)
-        print(f"{w}x{h}: {views} views in {dt:.1f} s -> {60 * views / dt:.1f} views/min "
-              f"({rejected} scenes rejected); one scene in-process: settle {st['settle_s']:.2f} s "
-              f"({st['objects']} objects), render {st['render_s_per_view'] * 1000:.0f} ms/view "
-              f"(RGB, depth, ids, amodal masks, sensor), write {st['write_s']:.2f} s")
+        print(
+            f"{w}x{h}: {views} views in {dt:.1f} s -> {60 * views / dt:.1f} views/min "
+            f"({rejected} scenes rejected); one scene in-process: settle {st['settle_s']:.2f} s "
+            f"({st['objects']} objects), render {st['render_s_per_view'] * 1000:.0f} ms/view "
+            f"(RGB, depth, ids, amodal masks, sensor), write {st['write_s']:.2f} s"
+        )
 
 
 if __name__ == "__main__":

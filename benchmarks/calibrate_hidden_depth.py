@@ -45,8 +45,9 @@ def ratios(data_root: Path, min_visible: float = 0.5, min_pixels: int = 100) -> 
             if m.sum() < min_pixels or o.visible_fraction < min_visible:
                 continue
             v, u = np.nonzero(m)
-            pw = transform_points(obs.T_wc, backproject_pixels(
-                u, v, gt.depth_clean[v, u].astype(np.float64), obs.K))
+            pw = transform_points(
+                obs.T_wc, backproject_pixels(u, v, gt.depth_clean[v, u].astype(np.float64), obs.K)
+            )
             xy = pw[:, :2]
             centre = (xy + reflected_footprint(xy, cam)).mean(axis=0) / 2
             d = (xy - cam).mean(axis=0)
@@ -61,8 +62,11 @@ def ratios(data_root: Path, min_visible: float = 0.5, min_pixels: int = 100) -> 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--data", default="fixed-small",
-                    help="a benchmark spec (fixed-small, ...) or a folder of generated views")
+    ap.add_argument(
+        "--data",
+        default="fixed-small",
+        help="a benchmark spec (fixed-small, ...) or a folder of generated views",
+    )
     ap.add_argument("--cache", default="/tmp/r2s_calibration", help="where a spec is generated")
     ap.add_argument("--min-visible", type=float, default=0.5)
     args = ap.parse_args(argv)
@@ -84,8 +88,10 @@ def main(argv=None) -> int:
     for x, f in rows:
         fam.setdefault(f, []).append(x)
     for f, v in sorted(fam.items()):
-        print(f"  {f or '?':14s} n={len(v):3d}  10/50/90 %: "
-              + " / ".join(f"{x:.2f}" for x in np.percentile(v, (10, 50, 90))))
+        print(
+            f"  {f or '?':14s} n={len(v):3d}  10/50/90 %: "
+            + " / ".join(f"{x:.2f}" for x in np.percentile(v, (10, 50, 90)))
+        )
     return 0
 
 

@@ -10,7 +10,7 @@ For every view under ``--data`` (a folder of RGB-D views, e.g. the ``fixed-small
 runs ``real2sim scene`` (a subprocess, the installed CLI) and hashes each written file: the MJCF,
 every asset, and the manifest without its ``timings_s``. The shipped examples also run with
 ``--samples 2 --robot panda --preview``. With ``--backends``, it also hashes the meshes every named
-backend reconstructs (vertices rounded to 1e-9 m, faces) on the first ``--backend-views`` views.
+backend reconstructs from the view with its ground truth (ground truth in the observation, for the baselines that need it) (vertices rounded to 1e-9 m, faces) on the first ``--backend-views`` views.
 ``--compare`` prints every file whose hash differs and exits 1 if any does.
 """
 
@@ -44,7 +44,8 @@ def _hash_bundle(out: Path) -> dict[str, str]:
         if f.suffix == ".json":
             m = json.loads(data)
             m.pop("timings_s", None)
-            data = json.dumps(m, sort_keys=True).encode()
+            # the input path names the checkout (two checkouts compared side by side)
+            data = json.dumps(m, sort_keys=True).replace(str(ROOT), "<ROOT>").encode()
         hashes[str(f.relative_to(out))] = hashlib.sha256(data).hexdigest()
     return hashes
 
@@ -52,11 +53,20 @@ def _hash_bundle(out: Path) -> dict[str, str]:
 def scene_hashes(view: Path, extra: list[str]) -> dict[str, str]:
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "out"
-        cmd = [sys.executable, "-m", "real2sim.cli", "scene", str(view), "--out",
-               str(out / "scene.xml"), *extra]
+        cmd = [
+            sys.executable,
+            "-m",
+            "real2sim.cli",
+            "scene",
+            str(view),
+            "--out",
+            str(out / "scene.xml"),
+            *extra,
+        ]
         cmd = [c.replace("{out}", str(out)) for c in cmd]
-        r = subprocess.run(cmd, capture_output=True, text=True,
-                           env={**os.environ, "MUJOCO_GL": "egl"})
+        r = subprocess.run(
+            cmd, capture_output=True, text=True, env={**os.environ, "MUJOCO_GL": "egl"}
+        )
         if r.returncode:
             return {"error": f"rc {r.returncode}: {r.stderr.strip()[-400:]}"}
         return _hash_bundle(out)
@@ -65,13 +75,17 @@ def scene_hashes(view: Path, extra: list[str]) -> dict[str, str]:
 def backend_hashes(view: Path, names: list[str]) -> dict[str, str]:
     import numpy as np
 
-    from real2sim.io import load_observation
-
     try:
         from real2sim.backends import get_backend
     except ImportError:  # pragma: no cover - layouts before/after a refactor
         from real2sim.backends.registry import get_backend
-    obs = load_observation(str(view))
+    try:
+        import real2sim.eval.baselines  # noqa: F401  (registers oracle, visible-only, ...)
+    except ImportError:  # pragma: no cover - layouts where real2sim.backends registers them
+        pass
+    from real2sim.eval.dataset import load_synth_view
+
+    obs = load_synth_view(view, view.name).observation_with_ground_truth()
     out = {}
     for name in names:
         try:
@@ -87,7 +101,10 @@ def backend_hashes(view: Path, names: list[str]) -> dict[str, str]:
                 h.update(np.asarray(part.mesh.faces, np.int64).tobytes())
                 for c in getattr(part, "collision", None) or []:
                     h.update(np.round(np.asarray(c.vertices), 9).tobytes())
-            h.update(json.dumps(r.info, sort_keys=True, default=str).encode())
+            info = {k: v for k, v in r.info.items() if k != "timings"}  # seconds vary
+            h.update(
+                json.dumps(info, sort_keys=True, default=str).replace(str(ROOT), "<ROOT>").encode()
+            )
         out[name] = h.hexdigest()
     return out
 
@@ -107,13 +124,21 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     jobs = [(str(v.relative_to(args.data)), v, []) for v in views]
     jobs += [(f"example/{v.name}", v, []) for v in EXAMPLES]
-    jobs += [(f"example/{v.name}+samples+robot", v,
-              ["--samples", "2", "--robot", "panda", "--preview", "{out}/preview.png"])
-             for v in EXAMPLES]
+    jobs += [
+        (
+            f"example/{v.name}+samples+robot",
+            v,
+            ["--samples", "2", "--robot", "panda", "--preview", "{out}/preview.png"],
+        )
+        for v in EXAMPLES
+    ]
     for i, (key, view, extra) in enumerate(jobs):
         res[key] = scene_hashes(view, extra)
-        print(f"[{i + 1}/{len(jobs)}] {key}: {len(res[key])} files "
-              f"({time.perf_counter() - t0:.0f} s)", flush=True)
+        print(
+            f"[{i + 1}/{len(jobs)}] {key}: {len(res[key])} files "
+            f"({time.perf_counter() - t0:.0f} s)",
+            flush=True,
+        )
     for v in views[: args.backend_views] if args.backends else []:
         res[f"backends/{v.relative_to(args.data)}"] = backend_hashes(v, args.backends)
         print(f"backends {v.relative_to(args.data)} ({time.perf_counter() - t0:.0f} s)", flush=True)

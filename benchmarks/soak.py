@@ -18,7 +18,7 @@ Per (layout, scene, backend) it runs the installed CLI in a child process, then 
 * ``rss_mb``: the peak resident memory (``VmHWM``) of the ``real2sim scene`` process (its CoACD
   worker processes are not included), ``seconds``: its wall time.
 
-Scenes come from the generator (``python -m real2sim.synth``; one 320x240 view per scene by
+Scenes come from the generator (``real2sim synth``; one 320x240 view per scene by
 default). Work is ordered round-robin (scene i of every layout and backend before scene i + 1),
 appended to ``OUT/results.jsonl`` as it is done, and a rerun skips what is recorded, so a stopped
 soak resumes. ``OUT/summary.json`` and the printed table hold the figures.
@@ -77,9 +77,11 @@ import numpy as np
 
 LAYOUTS = ("table", "shelf", "container")
 EXPLODE_M = 0.5
-CLI_WITH_EVAL_BACKENDS = ("import sys; from real2sim.eval.cli import register_eval_backends; "
-                          "register_eval_backends(); from real2sim.cli import main; "
-                          "sys.exit(main())")
+CLI_WITH_EVAL_BACKENDS = (
+    "import sys; from real2sim.eval.cli import register_eval_backends; "
+    "register_eval_backends(); from real2sim.cli import main; "
+    "sys.exit(main())"
+)
 
 
 def scene_command(backend: str) -> list[str]:
@@ -92,9 +94,28 @@ def scene_command(backend: str) -> list[str]:
 
 def generate(layout: str, n: int, seed: int, out: Path, resolution: str, log) -> list[Path]:
     """Generate (or resume) ``n`` one-view scenes of ``layout``; returns their folders."""
-    cmd = [sys.executable, "-m", "real2sim.synth", "--layout", layout, "--n", str(n), "--seed",
-           str(seed), "--views", "1", "--flat", "--resolution", resolution, "--out", str(out),
-           "--workers", "1", "--no-progress"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "real2sim.cli",
+        "synth",
+        "--layout",
+        layout,
+        "--n",
+        str(n),
+        "--seed",
+        str(seed),
+        "--views",
+        "1",
+        "--flat",
+        "--resolution",
+        resolution,
+        "--out",
+        str(out),
+        "--workers",
+        "1",
+        "--no-progress",
+    ]
     t0 = time.perf_counter()
     p = subprocess.run(cmd, capture_output=True, text=True)
     log(f"synth {layout}: exit {p.returncode} in {time.perf_counter() - t0:.1f} s")
@@ -137,8 +158,13 @@ def run_scene(view: Path, backend: str, out_xml: Path, cache: Path) -> dict:
     secs = time.perf_counter() - t0
     err = errf.read_text().strip()
     errf.unlink(missing_ok=True)
-    return {"rc": proc.returncode, "seconds": round(secs, 3), "rss_mb": round(peak, 1),
-            "rss_source": "VmHWM", "stderr": err[-400:]}
+    return {
+        "rc": proc.returncode,
+        "seconds": round(secs, 3),
+        "rss_mb": round(peak, 1),
+        "rss_source": "VmHWM",
+        "stderr": err[-400:],
+    }
 
 
 def simulate(xml: Path, duration: float = 2.0) -> dict:
@@ -159,13 +185,13 @@ def simulate(xml: Path, duration: float = 2.0) -> dict:
     # object) and with another free body (convex parts of neighbours overlapping)
     free = set(ids)
     depth = {1: [0.0], 2: [0.0]}
-    for c in data.contact[:data.ncon]:
+    for c in data.contact[: data.ncon]:
         n_free = (model.geom_bodyid[c.geom1] in free) + (model.geom_bodyid[c.geom2] in free)
         if n_free:
             depth[n_free].append(-c.dist)
     pen_env, pen_obj = (round(1000 * max(depth[k]), 1) for k in (1, 2))
     max_disp, nan = 0.0, False
-    steps = int(round(duration / model.opt.timestep))
+    steps = round(duration / model.opt.timestep)
     for k in range(steps):
         mujoco.mj_step(model, data)
         if k % 10 == 9 or k == steps - 1:
@@ -174,9 +200,15 @@ def simulate(xml: Path, duration: float = 2.0) -> dict:
                 break
             if ids:
                 max_disp = max(max_disp, float(np.linalg.norm(data.xipos[ids] - p0, axis=1).max()))
-    row = {"compiles": True, "objects": len(ids), "max_disp_m": None if nan else round(max_disp, 5),
-           "nan": nan, "explode": bool(nan or max_disp > EXPLODE_M),
-           "penetration_env_mm": pen_env, "penetration_objects_mm": pen_obj}
+    row = {
+        "compiles": True,
+        "objects": len(ids),
+        "max_disp_m": None if nan else round(max_disp, 5),
+        "nan": nan,
+        "explode": bool(nan or max_disp > EXPLODE_M),
+        "penetration_env_mm": pen_env,
+        "penetration_objects_mm": pen_obj,
+    }
     if ids and not nan:
         # diagnosis: a body that ends below every environment body fell off or through its support
         disp = np.linalg.norm(data.xipos[ids] - p0, axis=1)
@@ -185,9 +217,14 @@ def simulate(xml: Path, duration: float = 2.0) -> dict:
         env = [b for b in range(1, model.nbody) if b not in ids]
         env_low = min((float(data.xipos[b, 2]) for b in env), default=None)
         row["environment_bodies"] = len(env)
-        row["fell_below_environment"] = int(sum(
-            1 for k in range(len(ids)) if disp[k] > EXPLODE_M
-            and (env_low is None or data.xipos[ids[k], 2] < env_low - 0.05)))
+        row["fell_below_environment"] = int(
+            sum(
+                1
+                for k in range(len(ids))
+                if disp[k] > EXPLODE_M
+                and (env_low is None or data.xipos[ids[k], 2] < env_low - 0.05)
+            )
+        )
         row["max_speed_mps"] = round(float(np.abs(data.cvel[ids, 3:]).max()), 3)
     return row
 
@@ -212,23 +249,31 @@ def summarize(rows: list[dict]) -> dict:
         secs = [r["seconds"] for r in rs]
         rss = [r["rss_mb"] for r in rs if r.get("rss_mb") and r.get("rss_source") == "VmHWM"]
         out[f"{key[0]}/{key[1]}"] = {
-            "scenes": len(rs), "compiled": len(ok), "compile_rate": len(ok) / max(len(rs), 1),
+            "scenes": len(rs),
+            "compiled": len(ok),
+            "compile_rate": len(ok) / max(len(rs), 1),
             "nan": sum(bool(r.get("nan")) for r in ok),
             "exploded": sum(bool(r.get("explode")) for r in ok),
-            "scenes_with_body_below_environment": sum(bool(r.get("fell_below_environment"))
-                                                      for r in ok),
+            "scenes_with_body_below_environment": sum(
+                bool(r.get("fell_below_environment")) for r in ok
+            ),
             "scenes_without_environment": sum(r.get("environment_bodies") == 0 for r in ok),
             "objects": sum(r.get("objects", 0) for r in ok),
             "anchored_objects": sum(r.get("anchored", 0) for r in ok),
             "scenes_with_anchor": sum(bool(r.get("anchored")) for r in ok),
             # what the soak criterion would have found without anchors (the conversion's own
             # check: each anchored object's displacement before it was anchored)
-            "exploded_without_anchors": sum(bool(r.get("explode")) or (r.get("anchored_max_moved_m")
-                                            or 0) > EXPLODE_M for r in ok),
-            "max_penetration_env_mm": max((r.get("penetration_env_mm", 0) for r in ok), default=None),
+            "exploded_without_anchors": sum(
+                bool(r.get("explode")) or (r.get("anchored_max_moved_m") or 0) > EXPLODE_M
+                for r in ok
+            ),
+            "max_penetration_env_mm": max(
+                (r.get("penetration_env_mm", 0) for r in ok), default=None
+            ),
             "scenes_env_penetration_over_5mm": sum(r.get("penetration_env_mm", 0) > 5 for r in ok),
-            "max_penetration_objects_mm": max((r.get("penetration_objects_mm", 0) for r in ok),
-                                              default=None),
+            "max_penetration_objects_mm": max(
+                (r.get("penetration_objects_mm", 0) for r in ok), default=None
+            ),
             "max_disp_m": max(disp, default=None),
             "median_max_disp_m": float(np.median(disp)) if disp else None,
             "peak_rss_mb": max(rss, default=None),
@@ -236,9 +281,16 @@ def summarize(rows: list[dict]) -> dict:
             "mean_s": float(np.mean(secs)) if secs else None,
             "median_s": float(np.median(secs)) if secs else None,
             "p95_s": float(np.percentile(secs, 95)) if secs else None,
-            "failures": [{"scene": r["scene"], "rc": r["rc"], "stderr": r.get("stderr", "")[-200:],
-                          "compile_error": r.get("compile_error")}
-                         for r in rs if not r.get("compiles") or r.get("explode")],
+            "failures": [
+                {
+                    "scene": r["scene"],
+                    "rc": r["rc"],
+                    "stderr": r.get("stderr", "")[-200:],
+                    "compile_error": r.get("compile_error"),
+                }
+                for r in rs
+                if not r.get("compiles") or r.get("explode")
+            ],
         }
     return out
 
@@ -252,8 +304,11 @@ def main(argv=None) -> int:
     ap.add_argument("--resolution", default="320x240")
     ap.add_argument("--out", type=Path, default=Path("/tmp/real2sim_soak"))
     ap.add_argument("--keep", action="store_true", help="keep every written scene")
-    ap.add_argument("--summarize", action="store_true",
-                    help="only print the figures of OUT/results.jsonl (e.g. of a stopped soak)")
+    ap.add_argument(
+        "--summarize",
+        action="store_true",
+        help="only print the figures of OUT/results.jsonl (e.g. of a stopped soak)",
+    )
     args = ap.parse_args(argv)
     if args.summarize:
         rows = [json.loads(x) for x in (args.out / "results.jsonl").read_text().splitlines() if x]
@@ -262,7 +317,7 @@ def main(argv=None) -> int:
     layouts = [s for s in args.layouts.split(",") if s]
     backends = [s for s in args.backends.split(",") if s]
     args.out.mkdir(parents=True, exist_ok=True)
-    logf = open(args.out / "soak.log", "a")
+    logf = open(args.out / "soak.log", "a")  # noqa: SIM115 - open for the whole run
 
     def log(msg):
         line = f"{time.strftime('%H:%M:%S')} {msg}"
@@ -270,11 +325,16 @@ def main(argv=None) -> int:
         logf.write(line + "\n")
         logf.flush()
 
-    views = {L: generate(L, args.n, args.seed, args.out / "data" / L, args.resolution, log)
-             for L in layouts}
+    views = {
+        L: generate(L, args.n, args.seed, args.out / "data" / L, args.resolution, log)
+        for L in layouts
+    }
     results = args.out / "results.jsonl"
-    rows = [json.loads(x) for x in results.read_text().splitlines() if x.strip()] \
-        if results.exists() else []
+    rows = (
+        [json.loads(x) for x in results.read_text().splitlines() if x.strip()]
+        if results.exists()
+        else []
+    )
     done = {(r["layout"], r["scene"], r["backend"]) for r in rows}
     cache = args.out / "coacd_cache"
     with open(results, "a") as fres:
@@ -297,9 +357,11 @@ def main(argv=None) -> int:
                     fres.write(json.dumps(row) + "\n")
                     fres.flush()
                     rows.append(row)
-                    log(f"{L}/{b}/{v.name}: rc {r['rc']} {r['seconds']:.1f} s "
+                    log(
+                        f"{L}/{b}/{v.name}: rc {r['rc']} {r['seconds']:.1f} s "
                         f"{r['rss_mb']} MB disp {row.get('max_disp_m')} "
-                        f"{'' if row.get('compiles') else 'FAIL ' + r['stderr'][-160:]}")
+                        f"{'' if row.get('compiles') else 'FAIL ' + r['stderr'][-160:]}"
+                    )
                     if row.get("compiles") and not row.get("explode") and not args.keep:
                         shutil.rmtree(out_xml.parent, ignore_errors=True)
     return report(rows, args.out)
@@ -309,15 +371,20 @@ def report(rows: list[dict], out: Path) -> int:
     """Write OUT/summary.json, print the table; 1 if any scene failed to compile or moved."""
     summary = summarize(rows)
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
-    print(f"{'layout/backend':<26}{'scenes':>7}{'compile':>9}{'nan':>5}{'expl':>6}"
-          f"{'max disp m':>12}{'anchored':>10}{'expl w/o':>9}{'peak MB':>9}{'mean s':>8}"
-          f"{'p95 s':>7}{'env pen':>8}{'obj pen':>8}")
+    print(
+        f"{'layout/backend':<26}{'scenes':>7}{'compile':>9}{'nan':>5}{'expl':>6}"
+        f"{'max disp m':>12}{'anchored':>10}{'expl w/o':>9}{'peak MB':>9}{'mean s':>8}"
+        f"{'p95 s':>7}{'env pen':>8}{'obj pen':>8}"
+    )
     for k, s in summary.items():
-        print(f"{k:<26}{s['scenes']:>7}{s['compile_rate']:>9.1%}{s['nan']:>5}{s['exploded']:>6}"
-              f"{s['max_disp_m'] if s['max_disp_m'] is not None else float('nan'):>12.4f}"
-              f"{s['anchored_objects']:>5}/{s['objects']:<4}{s['exploded_without_anchors']:>9}"
-              f"{s['peak_rss_mb'] or 0:>9.0f}{s['mean_s']:>8.2f}{s['p95_s']:>7.2f}"
-              f"{s['max_penetration_env_mm'] or 0:>8.1f}{s['max_penetration_objects_mm'] or 0:>8.1f}")
+        print(
+            f"{k:<26}{s['scenes']:>7}{s['compile_rate']:>9.1%}{s['nan']:>5}{s['exploded']:>6}"
+            f"{s['max_disp_m'] if s['max_disp_m'] is not None else float('nan'):>12.4f}"
+            f"{s['anchored_objects']:>5}/{s['objects']:<4}{s['exploded_without_anchors']:>9}"
+            f"{s['peak_rss_mb'] or 0:>9.0f}{s['mean_s']:>8.2f}{s['p95_s']:>7.2f}"
+            f"{s['max_penetration_env_mm'] or 0:>8.1f}"
+            f"{s['max_penetration_objects_mm'] or 0:>8.1f}"
+        )
     bad = sum(s["scenes"] - s["compiled"] + s["exploded"] for s in summary.values())
     return 1 if bad else 0
 

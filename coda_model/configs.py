@@ -35,8 +35,9 @@ class GridConfig:
 
     def __post_init__(self):
         if self.fine % self.coarse != 0:
-            raise ConfigError(f"grid.fine ({self.fine}) must be a multiple of grid.coarse "
-                              f"({self.coarse}).")
+            raise ConfigError(
+                f"grid.fine ({self.fine}) must be a multiple of grid.coarse ({self.coarse})."
+            )
 
     @property
     def block(self) -> int:
@@ -132,8 +133,9 @@ class ConditionConfig:
 
     def __post_init__(self):
         if self.image_encoder not in ("cnn", "dinov2"):
-            raise ConfigError(f"condition.image_encoder must be 'cnn' or 'dinov2', got "
-                              f"{self.image_encoder!r}.")
+            raise ConfigError(
+                f"condition.image_encoder must be 'cnn' or 'dinov2', got {self.image_encoder!r}."
+            )
         if self.image_size % self.patch or self.image_size % self.pixel_stride:
             raise ConfigError("condition.image_size must be a multiple of patch and pixel_stride.")
 
@@ -177,8 +179,9 @@ class FlowConfig:
         if self.solver not in ("euler", "heun"):
             raise ConfigError(f"flow.solver must be 'euler' or 'heun', got {self.solver!r}.")
         if self.width % self.heads:
-            raise ConfigError(f"flow.width ({self.width}) must be divisible by heads "
-                              f"({self.heads}).")
+            raise ConfigError(
+                f"flow.width ({self.width}) must be divisible by heads ({self.heads})."
+            )
 
 
 @dataclass(frozen=True)
@@ -228,8 +231,9 @@ class CodaConfig:
     id_flow: FlowConfig = field(default_factory=lambda: FlowConfig(observed_init=False))
     train_vae: TrainConfig = field(default_factory=lambda: TrainConfig(lr=1e-3, warmup=50))
     train_occ: TrainConfig = field(default_factory=TrainConfig)
-    train_sparse: TrainConfig = field(default_factory=lambda: TrainConfig(
-        schedule="constant", weight_decay=0.01))
+    train_sparse: TrainConfig = field(
+        default_factory=lambda: TrainConfig(schedule="constant", weight_decay=0.01)
+    )
 
     @property
     def latent_resolution(self) -> int:
@@ -258,17 +262,35 @@ def _tiny() -> CodaConfig:
         occ_vae=OccupancyVAEConfig(patch=4, hidden=64, mixing=1, latent_channels=4),
         shape_vae=CellVAEConfig(hidden=64, layers=1, latent_channels=8),
         id_vae=CellVAEConfig(hidden=64, layers=1, latent_channels=8),
-        condition=ConditionConfig(image_size=32, patch=8, width=32, pixel_channels=8,
-                                  pixel_stride=1),
+        condition=ConditionConfig(
+            image_size=32, patch=8, width=32, pixel_channels=8, pixel_stride=1
+        ),
         occ_flow=dataclasses.replace(flow, window=0, width=64, heads=4),
         shape_flow=flow,
         id_flow=dataclasses.replace(flow, observed_init=False),
-        train_vae=TrainConfig(lr=3e-3, warmup=10, steps=300, batch_size=2, ema_decay=0.9,
-                              val_every=0, ckpt_every=0),
-        train_occ=TrainConfig(lr=2e-3, lr_min=2e-4, warmup=10, steps=300, batch_size=4,
-                              ema_decay=0.9, val_every=0, ckpt_every=0),
-        train_sparse=TrainConfig(lr=2e-3, schedule="constant", warmup=10, steps=300,
-                                 batch_size=2, ema_decay=0.9, val_every=0, ckpt_every=0),
+        train_vae=TrainConfig(
+            lr=3e-3, warmup=10, steps=300, batch_size=2, ema_decay=0.9, val_every=0, ckpt_every=0
+        ),
+        train_occ=TrainConfig(
+            lr=2e-3,
+            lr_min=2e-4,
+            warmup=10,
+            steps=300,
+            batch_size=4,
+            ema_decay=0.9,
+            val_every=0,
+            ckpt_every=0,
+        ),
+        train_sparse=TrainConfig(
+            lr=2e-3,
+            schedule="constant",
+            warmup=10,
+            steps=300,
+            batch_size=2,
+            ema_decay=0.9,
+            val_every=0,
+            ckpt_every=0,
+        ),
     )
 
 
@@ -277,8 +299,17 @@ def _cpu() -> CodaConfig:
 
 
 def _paper() -> CodaConfig:
-    flow = FlowConfig(width=1024, depth=24, heads=16, window=4096, match_channels=128,
-                      steps=25, time_shift=3.0, lora_rank=64, lora_alpha=128.0)
+    flow = FlowConfig(
+        width=1024,
+        depth=24,
+        heads=16,
+        window=4096,
+        match_channels=128,
+        steps=25,
+        time_shift=3.0,
+        lora_rank=64,
+        lora_alpha=128.0,
+    )
     return CodaConfig(
         name="paper",
         grid=GridConfig(coarse=64, fine=512, truncation=4.0),
@@ -286,20 +317,50 @@ def _paper() -> CodaConfig:
         occ_vae=OccupancyVAEConfig(patch=4, hidden=512, mixing=3, latent_channels=8),
         shape_vae=CellVAEConfig(hidden=1024, layers=3, latent_channels=32),
         id_vae=CellVAEConfig(hidden=1024, layers=3, latent_channels=32),
-        condition=ConditionConfig(image_size=518, patch=14, width=1024, pixel_channels=384,
-                                  pixel_stride=2, image_encoder="dinov2",
-                                  dino_model="dinov2_vitl14_reg"),
+        condition=ConditionConfig(
+            image_size=518,
+            patch=14,
+            width=1024,
+            pixel_channels=384,
+            pixel_stride=2,
+            image_encoder="dinov2",
+            dino_model="dinov2_vitl14_reg",
+        ),
         occ_flow=dataclasses.replace(flow, window=0),
         shape_flow=flow,
         id_flow=dataclasses.replace(flow, observed_init=False),
-        train_vae=TrainConfig(lr=1e-4, warmup=1000, steps=200_000, batch_size=16,
-                              ema_decay=0.9999, val_every=5000, ckpt_every=5000),
-        train_occ=TrainConfig(lr=3e-5, lr_min=3e-6, schedule="cosine", warmup=1000,
-                              steps=200_000, weight_decay=0.0, batch_size=16, ema_decay=0.9999,
-                              val_every=5000, ckpt_every=5000),
-        train_sparse=TrainConfig(lr=1e-4, schedule="constant", warmup=1000, steps=200_000,
-                                 weight_decay=0.01, batch_size=8, ema_decay=0.9999,
-                                 val_every=5000, ckpt_every=5000),
+        train_vae=TrainConfig(
+            lr=1e-4,
+            warmup=1000,
+            steps=200_000,
+            batch_size=16,
+            ema_decay=0.9999,
+            val_every=5000,
+            ckpt_every=5000,
+        ),
+        train_occ=TrainConfig(
+            lr=3e-5,
+            lr_min=3e-6,
+            schedule="cosine",
+            warmup=1000,
+            steps=200_000,
+            weight_decay=0.0,
+            batch_size=16,
+            ema_decay=0.9999,
+            val_every=5000,
+            ckpt_every=5000,
+        ),
+        train_sparse=TrainConfig(
+            lr=1e-4,
+            schedule="constant",
+            warmup=1000,
+            steps=200_000,
+            weight_decay=0.01,
+            batch_size=8,
+            ema_decay=0.9999,
+            val_every=5000,
+            ckpt_every=5000,
+        ),
     )
 
 
@@ -307,27 +368,33 @@ def _paper() -> CodaConfig:
 #: stage-3 matching). Matching ablations apply to all three stages.
 ABLATIONS: dict[str, tuple[bool, bool, bool, bool]] = {
     "no-matching": (True, False, True, False),
-    "genrecon": (False, True, False, True),     # GenRecon-style: matching, no initialisation
-    "points3d": (True, False, False, False),    # Points-to-3D-style: coarse-only init
-    "neither": (False, False, False, False),    # plain RGB-D-conditioned flows
+    "genrecon": (False, True, False, True),  # GenRecon-style: matching, no initialisation
+    "points3d": (True, False, False, False),  # Points-to-3D-style: coarse-only init
+    "neither": (False, False, False, False),  # plain RGB-D-conditioned flows
 }
 
 
 def with_ablation(cfg: CodaConfig, variant: str) -> CodaConfig:
     """``cfg`` with the grounding switches of a Table II variant (name ``<cfg>-<variant>``)."""
     if variant not in ABLATIONS:
-        raise ConfigError(f"Ablation {variant!r} does not exist. Available ablations: "
-                          f"{sorted(ABLATIONS)}")
+        raise ConfigError(
+            f"Ablation {variant!r} does not exist. Available ablations: {sorted(ABLATIONS)}"
+        )
     i1, m1, i2, m23 = ABLATIONS[variant]
     r = dataclasses.replace
-    return r(cfg, name=f"{cfg.name}-{variant}",
-             occ_flow=r(cfg.occ_flow, observed_init=i1, feature_matching=m1),
-             shape_flow=r(cfg.shape_flow, observed_init=i2, feature_matching=m23),
-             id_flow=r(cfg.id_flow, feature_matching=m23))
+    return r(
+        cfg,
+        name=f"{cfg.name}-{variant}",
+        occ_flow=r(cfg.occ_flow, observed_init=i1, feature_matching=m1),
+        shape_flow=r(cfg.shape_flow, observed_init=i2, feature_matching=m23),
+        id_flow=r(cfg.id_flow, feature_matching=m23),
+    )
 
 
 CONFIGS: dict[str, typing.Callable[[], CodaConfig]] = {
-    "tiny": _tiny, "cpu": _cpu, "paper": _paper,
+    "tiny": _tiny,
+    "cpu": _cpu,
+    "paper": _paper,
     **{f"cpu-{v}": (lambda v=v: with_ablation(_cpu(), v)) for v in ABLATIONS},
 }
 
@@ -339,8 +406,9 @@ def available_configs() -> list[str]:
 def get_config(name: str) -> CodaConfig:
     """Look up a named config. Raises ConfigError listing the valid names."""
     if name not in CONFIGS:
-        raise ConfigError(f"Config {name!r} does not exist. Available configs: "
-                          f"{available_configs()}")
+        raise ConfigError(
+            f"Config {name!r} does not exist. Available configs: {available_configs()}"
+        )
     return CONFIGS[name]()
 
 

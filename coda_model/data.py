@@ -20,8 +20,14 @@ import numpy as np
 from coda_model.configs import CodaConfig
 from coda_model.errors import DataError
 from coda_model.observe import partial_geometry, prepare_observation, resize_labels
-from coda_model.representation import (blocks_of, coarse_any, label_grid, nearest_labels,
-                                       object_order, signed_distance)
+from coda_model.representation import (
+    blocks_of,
+    coarse_any,
+    label_grid,
+    nearest_labels,
+    object_order,
+    signed_distance,
+)
 
 log = logging.getLogger(__name__)
 CACHE_VERSION = 1
@@ -65,12 +71,14 @@ class SceneExample:
         tmp.replace(path)
 
     @classmethod
-    def load(cls, path: Path) -> "SceneExample":
+    def load(cls, path: Path) -> SceneExample:
         try:
             with np.load(path) as z:
                 if int(z["version"]) != CACHE_VERSION:
-                    raise DataError(f"Cache {path} has version {int(z['version'])}, expected "
-                                    f"{CACHE_VERSION}; delete it to rebuild.")
+                    raise DataError(
+                        f"Cache {path} has version {int(z['version'])}, expected "
+                        f"{CACHE_VERSION}; delete it to rebuild."
+                    )
                 kw = {f.name: z[f.name] for f in fields(cls)}
         except (OSError, KeyError, ValueError) as e:
             raise DataError(f"Cache file {path} is unreadable ({e}); delete it to rebuild.") from e
@@ -88,13 +96,21 @@ def build_example(gt, cfg: CodaConfig) -> SceneExample:
     g, q = cfg.grid, cfg.codebook.size
     n = len(gt.objects)
     if n > q - 1:
-        raise DataError(f"Scene {obs.source!r} has {n} objects but codebook.size={q} holds "
-                        f"{q - 1}; use a config with a larger codebook.")
-    order = object_order(np.array([o.mesh.centroid for o in gt.objects]).reshape(-1, 3),
-                         obs.T_wc[:3, 3]) if n else np.zeros(0, np.int64)
+        raise DataError(
+            f"Scene {obs.source!r} has {n} objects but codebook.size={q} holds "
+            f"{q - 1}; use a config with a larger codebook."
+        )
+    order = (
+        object_order(
+            np.array([o.mesh.centroid for o in gt.objects]).reshape(-1, 3), obs.T_wc[:3, 3]
+        )
+        if n
+        else np.zeros(0, np.int64)
+    )
     objs = [gt.objects[i] for i in order]
-    labels_f = label_grid(list(gt.environment), [o.mesh for o in objs],
-                          obs.workspace.normalize, g.fine)
+    labels_f = label_grid(
+        list(gt.environment), [o.mesh for o in objs], obs.workspace.normalize, g.fine
+    )
     sdf = signed_distance(labels_f >= 0)
     tsdf = np.clip(sdf / g.truncation, -1, 1)
     near = np.abs(sdf) < 1.0
@@ -114,18 +130,30 @@ def build_example(gt, cfg: CodaConfig) -> SceneExample:
         inst_full[np.asarray(gt.instance_mask) == o.instance_id] = code
     obs_tsdf, obs_mask = partial_geometry(obs, coords, cfg)
     return SceneExample(
-        rgb=arrays.rgb, points=arrays.points, valid=arrays.valid,
+        rgb=arrays.rgb,
+        points=arrays.points,
+        valid=arrays.valid,
         instance=resize_labels(inst_full, cfg.condition.image_size).astype(np.int16),
-        omega=omega, omega_obs=arrays.omega_obs, coords=coords.astype(np.int16),
+        omega=omega,
+        omega_obs=arrays.omega_obs,
+        coords=coords.astype(np.int16),
         tsdf=blocks_of(tsdf, coords, g.block).astype(np.float16),
-        labels=blocks_of(lab, coords, g.block).astype(np.int16), label_bits=bits,
-        obs_tsdf=obs_tsdf.astype(np.float16), obs_mask=obs_mask, n_objects=n)
+        labels=blocks_of(lab, coords, g.block).astype(np.int16),
+        label_bits=bits,
+        obs_tsdf=obs_tsdf.astype(np.float16),
+        obs_mask=obs_mask,
+        n_objects=n,
+    )
 
 
 def cache_key(cfg: CodaConfig) -> str:
     """Hash of the settings the cached examples depend on."""
-    d = {"grid": asdict(cfg.grid), "codebook": cfg.codebook.size,
-         "image_size": cfg.condition.image_size, "v": CACHE_VERSION}
+    d = {
+        "grid": asdict(cfg.grid),
+        "codebook": cfg.codebook.size,
+        "image_size": cfg.condition.image_size,
+        "v": CACHE_VERSION,
+    }
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:12]
 
 
@@ -133,12 +161,16 @@ def find_views(data_dir: Path) -> list[Path]:
     """View directories below data_dir (those holding a camera.json), sorted."""
     data_dir = Path(data_dir)
     if not data_dir.is_dir():
-        raise DataError(f"Dataset directory {data_dir} does not exist; generate one with "
-                        f"`real2sim synth --out {data_dir}`.")
+        raise DataError(
+            f"Dataset directory {data_dir} does not exist; generate one with "
+            f"`real2sim synth --out {data_dir}`."
+        )
     views = sorted(p.parent for p in data_dir.rglob("camera.json") if ".coda_cache" not in p.parts)
     if not views:
-        raise DataError(f"No view directories (with camera.json) below {data_dir}; generate "
-                        f"scenes with `real2sim synth --out {data_dir}`.")
+        raise DataError(
+            f"No view directories (with camera.json) below {data_dir}; generate "
+            f"scenes with `real2sim synth --out {data_dir}`."
+        )
     return views
 
 
@@ -146,8 +178,10 @@ def _load_gt(view: Path):
     try:
         from real2sim.synth.ground_truth import load_ground_truth
     except ImportError as e:
-        raise DataError("real2sim.synth.ground_truth is not available in this installation; "
-                        "training data needs the scene generator's ground truth.") from e
+        raise DataError(
+            "real2sim.synth.ground_truth is not available in this installation; "
+            "training data needs the scene generator's ground truth."
+        ) from e
     return load_ground_truth(view)
 
 
@@ -189,8 +223,11 @@ class SceneCache:
 
     def _build(self, workers: int) -> None:
         todo = [v for v in self.views if not self.path_of(v).exists()]
-        wrap = (lambda it: self.progress(it, total=len(todo), desc="caching targets")) \
-            if (self.progress and todo) else (lambda it: it)
+        wrap = (
+            (lambda it: self.progress(it, total=len(todo), desc="caching targets"))
+            if (self.progress and todo)
+            else (lambda it: it)
+        )
         if workers > 1 and len(todo) > 1:
             import multiprocessing as mp
             from concurrent.futures import ProcessPoolExecutor

@@ -20,13 +20,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-from real2sim.geometry.boxes import grid_boxes  # noqa: F401  (also part of this module's API)
 import trimesh
 from scipy import ndimage
 from skimage.measure import marching_cubes
 
 from coda_model.representation import nearest_code
+from real2sim.geometry.boxes import grid_boxes
 
 
 def assemble_field(coords: np.ndarray, blocks: np.ndarray, coarse: int) -> np.ndarray:
@@ -46,11 +45,11 @@ def assemble_field(coords: np.ndarray, blocks: np.ndarray, coarse: int) -> np.nd
         f[coords[:, 0], coords[:, 1], coords[:, 2]] = blocks
         field = np.ascontiguousarray(f.transpose(0, 3, 1, 4, 2, 5).reshape(r, r, r))
     active_f = np.repeat(np.repeat(np.repeat(active, b, 0), b, 1), b, 2)
-    lab, n = ndimage.label(~active)
+    lab, _n = ndimage.label(~active)
     for comp, sl in enumerate(ndimage.find_objects(lab), start=1):
         lo = [max(s.start - 1, 0) for s in sl]
         hi = [min(s.stop + 1, coarse) for s in sl]
-        region = (lab[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]] == comp)
+        region = lab[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]] == comp
         region_f = np.repeat(np.repeat(np.repeat(region, b, 0), b, 1), b, 2)
         fs = tuple(slice(a * b, c * b) for a, c in zip(lo, hi))
         ring = ndimage.binary_dilation(region_f) & active_f[fs]
@@ -69,7 +68,7 @@ def extract_mesh(field: np.ndarray, workspace) -> trimesh.Trimesh:
     idx = np.argwhere(inside)
     lo = np.maximum(idx.min(0) - 2, 0)
     hi = np.minimum(idx.max(0) + 3, r)
-    crop = np.pad(field[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]], 1, constant_values=1.0)
+    crop = np.pad(field[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]], 1, constant_values=1.0)
     verts, faces, _, _ = marching_cubes(crop, level=0.0)
     cell = verts - 1 + lo  # fine-cell index coordinates (centres at integers)
     norm = (cell + 0.5) / r - 0.5
@@ -79,8 +78,14 @@ def extract_mesh(field: np.ndarray, workspace) -> trimesh.Trimesh:
     return mesh
 
 
-def vertex_codes(vertices_norm: np.ndarray, coords: np.ndarray, code_blocks: np.ndarray,
-                 coarse: int, fine: int, default: np.ndarray) -> np.ndarray:
+def vertex_codes(
+    vertices_norm: np.ndarray,
+    coords: np.ndarray,
+    code_blocks: np.ndarray,
+    coarse: int,
+    fine: int,
+    default: np.ndarray,
+) -> np.ndarray:
     """Identity prediction at mesh vertices.
 
     Args:
@@ -124,8 +129,9 @@ class SceneSplit:
     environment_boxes: np.ndarray | None = None
 
 
-def split_by_identity(mesh: trimesh.Trimesh, vert_codes: np.ndarray, codebook: np.ndarray,
-                      min_faces: int = 8) -> SceneSplit:
+def split_by_identity(
+    mesh: trimesh.Trimesh, vert_codes: np.ndarray, codebook: np.ndarray, min_faces: int = 8
+) -> SceneSplit:
     """Average vertex codes per triangle, take the nearest code, split faces by code.
 
     Objects with fewer than ``min_faces`` triangles are returned to the environment.
@@ -148,9 +154,14 @@ def split_by_identity(mesh: trimesh.Trimesh, vert_codes: np.ndarray, codebook: n
     return SceneSplit(codes, environment, objects, obj_codes)
 
 
-def label_solids(field: np.ndarray, coords: np.ndarray, code_blocks: np.ndarray,
-                 codebook: np.ndarray, min_cells: int = 150,
-                 by_component: bool = True) -> np.ndarray:
+def label_solids(
+    field: np.ndarray,
+    coords: np.ndarray,
+    code_blocks: np.ndarray,
+    codebook: np.ndarray,
+    min_cells: int = 150,
+    by_component: bool = True,
+) -> np.ndarray:
     """Identity of every fine cell inside the scene's solid.
 
     Args:
@@ -252,7 +263,7 @@ def environment_boxes(labels: np.ndarray, workspace, pool: int = 2) -> np.ndarra
     env = labels == 0
     r = env.shape[0] // pool * pool
     e = env[:r, :r, :r].reshape(r // pool, pool, r // pool, pool, r // pool, pool)
-    pooled = e.sum(axis=(1, 3, 5)) * 2 >= pool ** 3
+    pooled = e.sum(axis=(1, 3, 5)) * 2 >= pool**3
     cells = grid_boxes(pooled)
     if not len(cells):
         return np.zeros((0, 2, 3))

@@ -41,8 +41,9 @@ class LoRALinear(nn.Module):
 
     def merged(self) -> nn.Linear:
         """A plain Linear with the update folded into the weight."""
-        lin = nn.Linear(self.base.in_features, self.base.out_features,
-                        bias=self.base.bias is not None)
+        lin = nn.Linear(
+            self.base.in_features, self.base.out_features, bias=self.base.bias is not None
+        )
         with torch.no_grad():
             lin.weight.copy_(self.base.weight + self.scale * self.lora_B @ self.lora_A)
             if self.base.bias is not None:

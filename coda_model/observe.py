@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 
 from coda_model.configs import CodaConfig
-from coda_model.representation import (fine_cell_centers, observed_occupancy, projective_tsdf)
+from coda_model.representation import fine_cell_centers, observed_occupancy, projective_tsdf
 from real2sim.camera import invert_rigid
 
 
@@ -49,8 +49,9 @@ def resize_labels(labels: np.ndarray, size: int) -> np.ndarray:
     return cv2.resize(labels.astype(np.int32), (size, size), interpolation=cv2.INTER_NEAREST)
 
 
-def partial_geometry(obs, coords: np.ndarray, cfg: CodaConfig,
-                     omega_obs: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def partial_geometry(
+    obs, coords: np.ndarray, cfg: CodaConfig, omega_obs: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Partial fine geometry of the depth map at given coarse cells (stage-2 x_obs input).
 
     Args:
@@ -64,12 +65,18 @@ def partial_geometry(obs, coords: np.ndarray, cfg: CodaConfig,
         observed: (N,) bool, the cell holds observed points (m_obs of stage 2).
     """
     g = cfg.grid
-    arr_obs = omega_obs if omega_obs is not None else observed_occupancy(
-        obs.workspace.normalize(obs.points_world()[obs.depth > 0]), g.coarse)
+    arr_obs = (
+        omega_obs
+        if omega_obs is not None
+        else observed_occupancy(
+            obs.workspace.normalize(obs.points_world()[obs.depth > 0]), g.coarse
+        )
+    )
     coords = np.asarray(coords, np.int64).reshape(-1, 3)
     observed = arr_obs[coords[:, 0], coords[:, 1], coords[:, 2]]
     centres = obs.workspace.denormalize(fine_cell_centers(coords, g.block, g.fine).reshape(-1, 3))
     voxel = float(obs.workspace.size.max()) / g.fine
-    tsdf = projective_tsdf(centres, obs.depth, obs.K, invert_rigid(obs.T_wc), voxel,
-                           g.truncation).reshape(len(coords), g.block, g.block, g.block)
+    tsdf = projective_tsdf(
+        centres, obs.depth, obs.K, invert_rigid(obs.T_wc), voxel, g.truncation
+    ).reshape(len(coords), g.block, g.block, g.block)
     return tsdf, observed

@@ -8,7 +8,6 @@ one batch from seeds seed, seed + 1, ...; sample k depends only on its own seed.
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import time
 from dataclasses import dataclass, field
@@ -19,16 +18,27 @@ import torch
 import trimesh
 
 from coda_model.checkpoint import read_meta
-from coda_model.configs import CodaConfig, config_from_dict
-from coda_model.decode import (assemble_field, extract_mesh, label_solids, split_by_identity,
-                               split_solids, vertex_codes)
+from coda_model.configs import STAGES, CodaConfig, config_from_dict
+from coda_model.decode import (
+    assemble_field,
+    extract_mesh,
+    label_solids,
+    split_by_identity,
+    split_solids,
+    vertex_codes,
+)
 from coda_model.encoders.condition import ObservationBatch
 from coda_model.errors import CheckpointError
+from coda_model.flows.feature_matching import without_feature_matching
 from coda_model.flows.path import FlowPath, grounded_init, seeded_noise
 from coda_model.flows.solver import ODESolver
 from coda_model.models import load_model
-from coda_model.observe import (ObservationArrays, partial_geometry, prepare_observation,
-                                resize_labels)
+from coda_model.observe import (
+    ObservationArrays,
+    partial_geometry,
+    prepare_observation,
+    resize_labels,
+)
 from coda_model.representation import coarse_any, make_codebook, observed_occupancy
 from coda_model.tasks import pad_sites
 
@@ -80,11 +90,15 @@ class CodaPipeline:
         solver: "euler" or "heun" (default: each flow config's ``solver``).
     """
 
-    STAGES = ("vae-occ", "vae-shape", "vae-id", "occ", "shape", "id")
-
-    def __init__(self, cfg: CodaConfig, models: dict, device: str = "cpu",
-                 steps: int | None = None, solver: str | None = None):
-        missing = [s for s in self.STAGES if s not in models]
+    def __init__(
+        self,
+        cfg: CodaConfig,
+        models: dict,
+        device: str = "cpu",
+        steps: int | None = None,
+        solver: str | None = None,
+    ):
+        missing = [s for s in STAGES if s not in models]
         if missing:
             raise CheckpointError(f"CodaPipeline needs all six models; missing {missing}.")
         self.cfg, self.models, self.device = cfg, models, device
@@ -93,17 +107,30 @@ class CodaPipeline:
         self.codebook = make_codebook(cfg.codebook.size, cfg.codebook.dim)
 
     @classmethod
-    def from_run(cls, run_dir: Path, device: str = "cpu", weights: str = "ema",
-                 vae_dir: Path | None = None, **kw) -> "CodaPipeline":
+    def from_run(
+        cls,
+        run_dir: Path,
+        device: str = "cpu",
+        weights: str = "ema",
+        vae_dir: Path | None = None,
+        **kw,
+    ) -> CodaPipeline:
         """Load ``run_dir/<stage>/`` for all six stages (the layout ``train`` writes); the
         autoencoders from ``vae_dir`` if given (an ablation run sharing the full model's)."""
         cfg = config_from_dict(read_meta(Path(run_dir) / "occ", "occ")["config"])
-        models = {s: load_model(Path(vae_dir if (vae_dir and s.startswith("vae")) else run_dir)
-                                / s, s, cfg, weights=weights, device=device)
-                  for s in cls.STAGES}
+        models = {
+            s: load_model(
+                Path(vae_dir if (vae_dir and s.startswith("vae")) else run_dir) / s,
+                s,
+                cfg,
+                weights=weights,
+                device=device,
+            )
+            for s in STAGES
+        }
         return cls(cfg, models, device, **kw)
 
-    def ablate(self, variant: str) -> "CodaPipeline":
+    def ablate(self, variant: str) -> CodaPipeline:
         """This pipeline with a Table II variant's grounding switched off at inference.
 
         Observed initialisation is a sampling choice (x_init from noise instead of the
@@ -118,16 +145,14 @@ class CodaPipeline:
         models = dict(self.models)
         for stage in ("occ", "shape", "id"):
             if not cfg.flow(stage).feature_matching and getattr(models[stage], "injector", None):
-                m = copy.copy(models[stage])  # shallow: shares the weights, drops the injector
-                m._modules = dict(m._modules)  # own submodule table, so the original keeps its
-                m.injector = None
-                models[stage] = m
+                models[stage] = without_feature_matching(models[stage])
         return CodaPipeline(cfg, models, self.device, self.steps, self.solver)
 
     # -- the method ---------------------------------------------------------------------------
     @torch.no_grad()
-    def run(self, obs, samples: int = 1, seed: int = 0,
-            instance_mask: np.ndarray | None = None) -> list[CodaSample]:
+    def run(
+        self, obs, samples: int = 1, seed: int = 0, instance_mask: np.ndarray | None = None
+    ) -> list[CodaSample]:
         """Complete and decompose the scene of ``obs`` (a real2sim Observation).
 
         Args:
@@ -163,10 +188,21 @@ class CodaPipeline:
             field = self.decode_field(coords, z[k, :n])
             mesh = extract_mesh(field, obs.workspace)
             split = self.decompose(mesh, coords, a[k, :n], obs.workspace, field)
-            out.append(CodaSample(s, omega[k].cpu().numpy(), coords, z[k, :n].cpu().numpy(),
-                                  a[k, :n].cpu().numpy(), mesh, split.face_codes,
-                                  split.environment, split.objects, timings,
-                                  split.environment_boxes))
+            out.append(
+                CodaSample(
+                    s,
+                    omega[k].cpu().numpy(),
+                    coords,
+                    z[k, :n].cpu().numpy(),
+                    a[k, :n].cpu().numpy(),
+                    mesh,
+                    split.face_codes,
+                    split.environment,
+                    split.objects,
+                    timings,
+                    split.environment_boxes,
+                )
+            )
         tick("decode")
         return out
 
@@ -196,11 +232,13 @@ class CodaPipeline:
                 return velocity(x, t).float()
 
         solver = ODESolver(v, self.path)
-        return solver.sample(x_init, self.steps or fc.steps, self.solver or fc.solver,
-                             fc.time_shift)
+        return solver.sample(
+            x_init, self.steps or fc.steps, self.solver or fc.solver, fc.time_shift
+        )
 
-    def sample_occupancy(self, batch: ObservationBatch, arrays: ObservationArrays,
-                         seeds: list[int]) -> torch.Tensor:
+    def sample_occupancy(
+        self, batch: ObservationBatch, arrays: ObservationArrays, seeds: list[int]
+    ) -> torch.Tensor:
         """Stage 1: x_init from the observed coarse occupancy, integrate, decode to Omega.
 
         ``batch`` holds the observation once (shared by the samples) or once per seed."""
@@ -223,8 +261,9 @@ class CodaPipeline:
         s = pad_sites(items)
         return {k: v.to(self.device) for k, v in s.items()}
 
-    def sample_shape(self, batch, sites, obs, seeds,
-                     arrays: ObservationArrays | None = None) -> torch.Tensor:
+    def sample_shape(
+        self, batch, sites, obs, seeds, arrays: ObservationArrays | None = None
+    ) -> torch.Tensor:
         """Stage 2: Z at the fixed sites, x_init from the depth map's partial TSDF."""
         flow, vae = self.models["shape"], self.models["vae-shape"]
         cz = self.cfg.shape_vae.latent_channels
@@ -237,21 +276,26 @@ class CodaPipeline:
                 if n == 0:
                     continue
                 tsdf, observed = partial_geometry(
-                    obs, sites["coords"][k, :n].cpu().numpy(), self.cfg,
-                    None if arrays is None else arrays.omega_obs)
+                    obs,
+                    sites["coords"][k, :n].cpu().numpy(),
+                    self.cfg,
+                    None if arrays is None else arrays.omega_obs,
+                )
                 x_obs[k, :n] = vae.encode(torch.from_numpy(tsdf).to(self.device))
                 m_obs[k, :n] = torch.from_numpy(observed).to(self.device)
             x0 = grounded_init(x_obs, m_obs, x0) * sites["mask"][..., None]
-        ctx = flow.prepare(None, sites["coords"], sites["mask"],
-                           cond=self._encode(flow, batch, len(seeds)))
+        ctx = flow.prepare(
+            None, sites["coords"], sites["mask"], cond=self._encode(flow, batch, len(seeds))
+        )
         return self._integrate(lambda x, t: flow(x, t, ctx), x0, "shape")
 
     def sample_identity(self, batch, sites, z, seeds) -> torch.Tensor:
         """Stage 3: A from pure noise, conditioned on Z (concatenated at every step)."""
         flow = self.models["id"]
         x0 = self._sparse_noise(sites, self.cfg.id_vae.latent_channels, seeds, "id")
-        ctx = flow.prepare(None, sites["coords"], sites["mask"],
-                           cond=self._encode(flow, batch, len(seeds)))
+        ctx = flow.prepare(
+            None, sites["coords"], sites["mask"], cond=self._encode(flow, batch, len(seeds))
+        )
         return self._integrate(lambda x, t: flow(x, t, ctx, z), x0, "id")
 
     @staticmethod
@@ -287,8 +331,14 @@ class CodaPipeline:
         ``field``, watertight environment and object solids (:func:`split_solids`); without
         it, the surface split (open pieces)."""
         codes = self.models["vae-id"].decode(a).cpu().numpy()  # (N, 6, b, b, b)
-        vc = vertex_codes(workspace.normalize(mesh.vertices), coords, codes,
-                          self.cfg.grid.coarse, self.cfg.grid.fine, self.codebook[0])
+        vc = vertex_codes(
+            workspace.normalize(mesh.vertices),
+            coords,
+            codes,
+            self.cfg.grid.coarse,
+            self.cfg.grid.fine,
+            self.codebook[0],
+        )
         surface = split_by_identity(mesh, vc, self.codebook)
         if field is None:
             return surface

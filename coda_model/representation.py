@@ -31,10 +31,11 @@ def make_codebook(size: int, dim: int = 6) -> np.ndarray:
     Codes are vertices of the unit hypercube picked by farthest-point selection (deterministic),
     so any two differ by at least 1 in Euclidean distance while Q <= 2^dim.
     """
-    if size > 2 ** dim:
-        raise DataError(f"A codebook of {size} codes needs dim >= {int(np.ceil(np.log2(size)))}, "
-                        f"got dim={dim}.")
-    verts = ((np.arange(2 ** dim)[:, None] >> np.arange(dim)) & 1).astype(np.float32)
+    if size > 2**dim:
+        raise DataError(
+            f"A codebook of {size} codes needs dim >= {int(np.ceil(np.log2(size)))}, got dim={dim}."
+        )
+    verts = ((np.arange(2**dim)[:, None] >> np.arange(dim)) & 1).astype(np.float32)
     chosen = [0]
     d = np.linalg.norm(verts - verts[0], axis=1)
     for _ in range(size - 1):
@@ -110,8 +111,9 @@ def object_order(centroids_world: np.ndarray, camera_center_world: np.ndarray) -
     return np.argsort(d, kind="stable")
 
 
-def label_grid(meshes_env: list[trimesh.Trimesh], meshes_obj: list[trimesh.Trimesh],
-               normalize, resolution: int) -> np.ndarray:
+def label_grid(
+    meshes_env: list[trimesh.Trimesh], meshes_obj: list[trimesh.Trimesh], normalize, resolution: int
+) -> np.ndarray:
     """(R, R, R) int16 labels: -1 empty, 0 environment, j >= 1 the j-th object of meshes_obj.
 
     Meshes are in the world frame; ``normalize`` maps (N, 3) world points to [-0.5, 0.5]^3.
@@ -180,8 +182,14 @@ def fine_cell_centers(coords: np.ndarray, block: int, fine: int) -> np.ndarray:
     return (idx + 0.5) / fine - 0.5
 
 
-def projective_tsdf(centers_world: np.ndarray, depth: np.ndarray, K: np.ndarray,
-                    T_cw: np.ndarray, voxel_size: float, truncation: float) -> np.ndarray:
+def projective_tsdf(
+    centers_world: np.ndarray,
+    depth: np.ndarray,
+    K: np.ndarray,
+    T_cw: np.ndarray,
+    voxel_size: float,
+    truncation: float,
+) -> np.ndarray:
     """Partial geometry seen in a depth map, as a projective TSDF (KinectFusion).
 
     Args:

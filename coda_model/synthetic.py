@@ -42,14 +42,16 @@ class PrimitiveGroundTruth:
     extras: dict = field(default_factory=dict)
 
 
-def _render(meshes: list[trimesh.Trimesh], K: np.ndarray, T_wc: np.ndarray, width: int,
-            height: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _render(
+    meshes: list[trimesh.Trimesh], K: np.ndarray, T_wc: np.ndarray, width: int, height: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Ray-cast depth (H, W) [m], mesh index (H, W) int (-1 = none) and shading (H, W)."""
     scene = trimesh.util.concatenate(meshes)
     owner = np.concatenate([np.full(len(m.faces), i) for i, m in enumerate(meshes)])
     v, u = np.mgrid[0:height, 0:width]
-    d_cam = np.stack([(u.ravel() - K[0, 2]) / K[0, 0], (v.ravel() - K[1, 2]) / K[1, 1],
-                      np.ones(u.size)], axis=1)
+    d_cam = np.stack(
+        [(u.ravel() - K[0, 2]) / K[0, 0], (v.ravel() - K[1, 2]) / K[1, 1], np.ones(u.size)], axis=1
+    )
     dirs = d_cam @ T_wc[:3, :3].T
     origins = np.repeat(T_wc[:3, 3][None], len(dirs), axis=0)
     locs, ray_idx, tri_idx = scene.ray.intersects_location(origins, dirs, multiple_hits=False)
@@ -61,12 +63,20 @@ def _render(meshes: list[trimesh.Trimesh], K: np.ndarray, T_wc: np.ndarray, widt
     index[ray_idx] = owner[tri_idx]
     n = scene.face_normals[tri_idx]
     shade[ray_idx] = 0.4 + 0.6 * np.abs(n @ np.array([0.3, 0.2, 0.93]))
-    return (depth.reshape(height, width).astype(np.float32), index.reshape(height, width),
-            shade.reshape(height, width))
+    return (
+        depth.reshape(height, width).astype(np.float32),
+        index.reshape(height, width),
+        shade.reshape(height, width),
+    )
 
 
-def primitive_scene(seed: int = 0, n_objects: int = 3, width: int = 64, height: int = 48,
-                    workspace_size: float = 1.0) -> PrimitiveGroundTruth:
+def primitive_scene(
+    seed: int = 0,
+    n_objects: int = 3,
+    width: int = 64,
+    height: int = 48,
+    workspace_size: float = 1.0,
+) -> PrimitiveGroundTruth:
     """A table top with ``n_objects`` primitives and one ray-cast view (deterministic per seed).
 
     World frame: +z up, table top surface at z = 0.05 s (s = ``workspace_size`` [m]), the
@@ -91,8 +101,9 @@ def primitive_scene(seed: int = 0, n_objects: int = 3, width: int = 64, height: 
         placed.append(xy)
         if kind == "box":
             m = trimesh.creation.box([size, size * rng.uniform(0.6, 1.0), size * 0.8])
-            m.apply_transform(trimesh.transformations.rotation_matrix(rng.uniform(0, np.pi),
-                                                                      [0, 0, 1]))
+            m.apply_transform(
+                trimesh.transformations.rotation_matrix(rng.uniform(0, np.pi), [0, 0, 1])
+            )
         elif kind == "cylinder":
             m = trimesh.creation.cylinder(radius=size / 2, height=size, sections=24)
         else:
@@ -112,10 +123,22 @@ def primitive_scene(seed: int = 0, n_objects: int = 3, width: int = 64, height: 
     instance = np.where(index >= 1, index, 0).astype(np.int32)
     for j, o in enumerate(objects, start=1):
         o.visible_fraction = float((instance == j).sum())
-    obs = Observation(rgb=(rgb * 255).astype(np.uint8), depth=depth, K=K, T_wc=T_wc,
-                      T_wc_source="given", workspace=ws, source=f"primitive_scene({seed})")
-    return PrimitiveGroundTruth(observation=obs, objects=objects, environment=[table],
-                                instance_mask=instance, scene_seed=seed)
+    obs = Observation(
+        rgb=(rgb * 255).astype(np.uint8),
+        depth=depth,
+        K=K,
+        T_wc=T_wc,
+        T_wc_source="given",
+        workspace=ws,
+        source=f"primitive_scene({seed})",
+    )
+    return PrimitiveGroundTruth(
+        observation=obs,
+        objects=objects,
+        environment=[table],
+        instance_mask=instance,
+        scene_seed=seed,
+    )
 
 
 def random_pipeline(cfg, steps: int | None = None, std: float = 0.05, seed: int = 0):
@@ -123,12 +146,13 @@ def random_pipeline(cfg, steps: int | None = None, std: float = 0.05, seed: int 
     velocities are non-zero): for tests of the sampling machinery and for timing benchmarks."""
     import torch
 
+    from coda_model.configs import STAGES
     from coda_model.models import build_model
     from coda_model.pipeline import CodaPipeline
 
     torch.manual_seed(seed)
     models = {}
-    for stage in CodaPipeline.STAGES:
+    for stage in STAGES:
         m = build_model(stage, cfg)
         for name, p in m.named_parameters():
             if "final" in name or "adaLN" in name:

@@ -18,16 +18,22 @@ from coda_model.flows.path import FlowPath, grounded_init
 from coda_model.representation import coarse_any, make_codebook, observed_occupancy
 
 
-def observation_batch(examples: list[SceneExample], masks: list[np.ndarray | None] | None = None
-                      ) -> ObservationBatch:
+def observation_batch(
+    examples: list[SceneExample], masks: list[np.ndarray | None] | None = None
+) -> ObservationBatch:
     rgb = torch.from_numpy(np.stack([e.rgb for e in examples])).permute(0, 3, 1, 2).float() / 255
     pts = torch.from_numpy(np.stack([e.points for e in examples])).permute(0, 3, 1, 2).float()
     val = torch.from_numpy(np.stack([e.valid for e in examples]))[:, None].float()
     mask = None
     if masks is not None and any(m is not None for m in masks):
-        mask = torch.from_numpy(np.stack([
-            np.zeros(e.valid.shape, np.float32) if m is None else m.astype(np.float32)
-            for e, m in zip(examples, masks)]))[:, None]
+        mask = torch.from_numpy(
+            np.stack(
+                [
+                    np.zeros(e.valid.shape, np.float32) if m is None else m.astype(np.float32)
+                    for e, m in zip(examples, masks)
+                ]
+            )
+        )[:, None]
     return ObservationBatch(rgb, pts, val, mask)
 
 
@@ -39,11 +45,11 @@ def pad_sites(items: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
         t0 = items[0][key]
         buf = torch.zeros((len(items), n, *t0.shape[1:]), dtype=t0.dtype)
         for i, it in enumerate(items):
-            buf[i, :len(it[key])] = it[key]
+            buf[i, : len(it[key])] = it[key]
         out[key] = buf
     mask = torch.zeros(len(items), n, dtype=torch.bool)
     for i, it in enumerate(items):
-        mask[i, :len(it["coords"])] = True
+        mask[i, : len(it["coords"])] = True
     out["mask"] = mask
     return out
 
@@ -79,10 +85,9 @@ class VAEShapeTask(Task):
     max_cells = 8192
 
     def _cells(self, idx, gen):
-        cells = torch.cat([torch.from_numpy(self.examples[i].tsdf.astype(np.float32))
-                           for i in idx])
+        cells = torch.cat([torch.from_numpy(self.examples[i].tsdf.astype(np.float32)) for i in idx])
         if len(cells) > self.max_cells:
-            cells = cells[torch.randperm(len(cells), generator=gen)[:self.max_cells]]
+            cells = cells[torch.randperm(len(cells), generator=gen)[: self.max_cells]]
         return cells
 
     def loss(self, model, idx, gen, device):
@@ -94,10 +99,9 @@ class VAEIdTask(Task):
 
     def loss(self, model, idx, gen, device):
         lab = torch.cat([torch.from_numpy(self.examples[i].labels.astype(np.int64)) for i in idx])
-        tsdf = torch.cat([torch.from_numpy(self.examples[i].tsdf.astype(np.float32))
-                          for i in idx])
+        tsdf = torch.cat([torch.from_numpy(self.examples[i].tsdf.astype(np.float32)) for i in idx])
         if len(lab) > self.max_cells:
-            sel = torch.randperm(len(lab), generator=gen)[:self.max_cells]
+            sel = torch.randperm(len(lab), generator=gen)[: self.max_cells]
             lab, tsdf = lab[sel], tsdf[sel]
         codes = self.codebook[lab].permute(0, 4, 1, 2, 3)  # (M, 6, b, b, b)
         weight = (tsdf.abs() * self.cfg.grid.truncation < 1.5).float()  # near-surface cells
@@ -116,14 +120,19 @@ class OccFlowTask(Task):
         ob = torch.from_numpy(np.stack([e.omega_obs for e in examples]))[:, None]
         self.x1 = self._encode(om)
         self.x_obs = self._encode(ob)
-        self.m_obs = torch.from_numpy(np.stack([coarse_any(e.omega_obs, self.factor)
-                                                for e in examples]))[:, None]
+        self.m_obs = torch.from_numpy(
+            np.stack([coarse_any(e.omega_obs, self.factor) for e in examples])
+        )[:, None]
 
     @torch.no_grad()
     def _encode(self, omega: torch.Tensor) -> torch.Tensor:
         dev = next(self.vae.parameters()).device
-        return torch.cat([self.vae.encode(omega[i:i + 16].float().to(dev)).cpu()
-                          for i in range(0, len(omega), 16)])
+        return torch.cat(
+            [
+                self.vae.encode(omega[i : i + 16].float().to(dev)).cpu()
+                for i in range(0, len(omega), 16)
+            ]
+        )
 
     def _masked(self, i: int, gen: torch.Generator):
         """A single-object variant of example i: (mask, x1, x_obs, m_obs) or None."""
@@ -173,14 +182,16 @@ class SparseFlowTask(Task):
         super().__init__(cfg, examples, vaes)
         shape_vae, id_vae = vaes["vae-shape"], vaes.get("vae-id")
         dev = next(shape_vae.parameters()).device
-        enc = lambda vae, x: vae.encode(x.to(dev)).cpu()  # noqa: E731  (latents kept on CPU)
+        enc = lambda vae, x: vae.encode(x.to(dev)).cpu()
         self.sites = []
         with torch.no_grad():
             for e in examples:
-                item = {"coords": torch.from_numpy(e.coords.astype(np.int64)),
-                        "z": enc(shape_vae, torch.from_numpy(e.tsdf.astype(np.float32))),
-                        "z_obs": enc(shape_vae, torch.from_numpy(e.obs_tsdf.astype(np.float32))),
-                        "m_obs": torch.from_numpy(e.obs_mask)}
+                item = {
+                    "coords": torch.from_numpy(e.coords.astype(np.int64)),
+                    "z": enc(shape_vae, torch.from_numpy(e.tsdf.astype(np.float32))),
+                    "z_obs": enc(shape_vae, torch.from_numpy(e.obs_tsdf.astype(np.float32))),
+                    "m_obs": torch.from_numpy(e.obs_mask),
+                }
                 if self.stage == "id":
                     codes = self.codebook[torch.from_numpy(e.labels.astype(np.int64))]
                     item["a"] = enc(id_vae, codes.permute(0, 4, 1, 2, 3))
@@ -228,8 +239,14 @@ class IdFlowTask(SparseFlowTask):
     stage = "id"
 
 
-TASKS = {"vae-occ": VAEOccTask, "vae-shape": VAEShapeTask, "vae-id": VAEIdTask,
-         "occ": OccFlowTask, "shape": SparseFlowTask, "id": IdFlowTask}
+TASKS = {
+    "vae-occ": VAEOccTask,
+    "vae-shape": VAEShapeTask,
+    "vae-id": VAEIdTask,
+    "occ": OccFlowTask,
+    "shape": SparseFlowTask,
+    "id": IdFlowTask,
+}
 
 
 @torch.no_grad()
@@ -239,7 +256,7 @@ def fit_latent_stats(stage: str, vae, task: Task, max_cells: int = 65536) -> Non
     ex = task.examples
     if stage == "vae-occ":
         om = torch.from_numpy(np.stack([e.omega for e in ex]))[:, None].float()
-        mus = [vae.encode_raw(om[i:i + 16].to(dev))[0] for i in range(0, len(om), 16)]
+        mus = [vae.encode_raw(om[i : i + 16].to(dev))[0] for i in range(0, len(om), 16)]
         mu = torch.cat(mus).permute(0, 2, 3, 4, 1).reshape(-1, vae.cfg.latent_channels)
     elif stage == "vae-shape":
         cells = torch.cat([torch.from_numpy(e.tsdf.astype(np.float32)) for e in ex])[:max_cells]

@@ -104,7 +104,7 @@ def setup_distributed(device: str) -> DistInfo:
         return DistInfo()
     if not dist.is_initialized():
         dist.init_process_group(backend="nccl" if device.startswith("cuda") else "gloo")
-    info = DistInfo(dist.get_rank(), dist.get_world_size(), int(os.environ.get("LOCAL_RANK", 0)))
+    info = DistInfo(dist.get_rank(), dist.get_world_size(), int(os.environ.get("LOCAL_RANK", "0")))
     return info
 
 
@@ -134,11 +134,24 @@ class Trainer:
         progress: optional callable(step, total, metrics) for the CLI's progress bar.
     """
 
-    def __init__(self, stage: str, cfg: CodaConfig, examples: list[SceneExample], run_dir: Path,
-                 steps: int | None = None, batch_size: int | None = None, device: str = "cpu",
-                 seed: int = 0, resume: bool = True, lora: bool = False, base: Path | None = None,
-                 vaes: dict | None = None, vae_dir: Path | None = None,
-                 val_fraction: float = 0.1, progress=None):
+    def __init__(
+        self,
+        stage: str,
+        cfg: CodaConfig,
+        examples: list[SceneExample],
+        run_dir: Path,
+        steps: int | None = None,
+        batch_size: int | None = None,
+        device: str = "cpu",
+        seed: int = 0,
+        resume: bool = True,
+        lora: bool = False,
+        base: Path | None = None,
+        vaes: dict | None = None,
+        vae_dir: Path | None = None,
+        val_fraction: float = 0.1,
+        progress=None,
+    ):
         self.stage, self.cfg, self.device, self.seed = stage, cfg, device, seed
         tc = cfg.train_for(stage)
         overrides = {k: v for k, v in (("steps", steps), ("batch_size", batch_size)) if v}
@@ -147,8 +160,9 @@ class Trainer:
         self.out = Path(run_dir) / stage
         self.progress = progress
         n_val = int(len(examples) * val_fraction) if len(examples) >= 10 else 0
-        self.val_idx = list(range(len(examples)))[::max(1, len(examples) // n_val)][:n_val] \
-            if n_val else []
+        self.val_idx = (
+            list(range(len(examples)))[:: max(1, len(examples) // n_val)][:n_val] if n_val else []
+        )
         self.train_idx = [i for i in range(len(examples)) if i not in set(self.val_idx)]
         if stage in ("occ", "shape", "id") and vaes is None:
             vaes = load_frozen_vaes(vae_dir or run_dir, cfg, stage, device)
@@ -158,12 +172,16 @@ class Trainer:
         self.lora = None
         if lora:
             if stage.startswith("vae"):
-                raise ConfigError("LoRA applies to the flows (occ, shape, id), not to "
-                                  f"{stage!r}; the autoencoders train fully and then freeze.")
+                raise ConfigError(
+                    "LoRA applies to the flows (occ, shape, id), not to "
+                    f"{stage!r}; the autoencoders train fully and then freeze."
+                )
             fc = cfg.flow(stage)
             if fc.lora_rank <= 0:
-                raise ConfigError(f"--lora needs {stage}_flow.lora_rank > 0 in config "
-                                  f"{cfg.name!r} (the 'paper' config uses r=64, alpha=128).")
+                raise ConfigError(
+                    f"--lora needs {stage}_flow.lora_rank > 0 in config "
+                    f"{cfg.name!r} (the 'paper' config uses r=64, alpha=128)."
+                )
             if base is not None:
                 _, state, _ = load_checkpoint(base, stage)
                 self.model.load_state_dict(state)
@@ -171,8 +189,12 @@ class Trainer:
             self.lora = {"rank": fc.lora_rank, "alpha": fc.lora_alpha}
             self.model.to(device)
         self.ema = EMA(self.model, self.tc.ema_decay)
-        self.opt = torch.optim.AdamW(trainable_parameters(self.model), lr=self.tc.lr,
-                                     betas=self.tc.betas, weight_decay=self.tc.weight_decay)
+        self.opt = torch.optim.AdamW(
+            trainable_parameters(self.model),
+            lr=self.tc.lr,
+            betas=self.tc.betas,
+            weight_decay=self.tc.weight_decay,
+        )
         self.sched = torch.optim.lr_scheduler.LambdaLR(self.opt, lambda s: lr_factor(s, self.tc))
         self.step = 0
         recover_checkpoint(self.out)
@@ -181,10 +203,12 @@ class Trainer:
         self.ddp = self.model
         if self.dist.world > 1:
             ids = [self.dist.local_rank] if device.startswith("cuda") else None
-            self.ddp = nn.parallel.DistributedDataParallel(self.model, device_ids=ids,
-                                                           find_unused_parameters=True)
-        self.amp = (self.tc.amp in ("auto", "bf16") and device.startswith("cuda")) or \
-            self.tc.amp == "bf16"
+            self.ddp = nn.parallel.DistributedDataParallel(
+                self.model, device_ids=ids, find_unused_parameters=True
+            )
+        self.amp = (
+            self.tc.amp in ("auto", "bf16") and device.startswith("cuda")
+        ) or self.tc.amp == "bf16"
 
     # -- checkpoints --------------------------------------------------------------------------
     def save(self) -> None:
@@ -201,10 +225,12 @@ class Trainer:
         # optimizer state and step always belong together
         tmp = self.out.with_name(f".{self.out.name}.tmp-{os.getpid()}")
         shutil.rmtree(tmp, ignore_errors=True)
-        save_checkpoint(tmp, self.stage, self.cfg, self.model.state_dict(),
-                        self.ema.model.state_dict(), extra)
-        torch.save({"opt": self.opt.state_dict(), "sched": self.sched.state_dict()},
-                   tmp / "optimizer.pt")
+        save_checkpoint(
+            tmp, self.stage, self.cfg, self.model.state_dict(), self.ema.model.state_dict(), extra
+        )
+        torch.save(
+            {"opt": self.opt.state_dict(), "sched": self.sched.state_dict()}, tmp / "optimizer.pt"
+        )
         (tmp / "state.json").write_text(json.dumps({"step": self.step}))
         if (self.out / "metrics.jsonl").exists():
             shutil.copy2(self.out / "metrics.jsonl", tmp / "metrics.jsonl")
@@ -218,8 +244,10 @@ class Trainer:
     def _resume(self) -> None:
         meta = read_meta(self.out, self.stage)
         if meta["config"]["name"] != self.cfg.name:
-            raise CheckpointError(f"{self.out} holds a run of config {meta['config']['name']!r}; "
-                                  f"use another --out or --config {meta['config']['name']}.")
+            raise CheckpointError(
+                f"{self.out} holds a run of config {meta['config']['name']!r}; "
+                f"use another --out or --config {meta['config']['name']}."
+            )
         _, state, _ = load_checkpoint(self.out, self.stage, "model")
         _, ema_state, _ = load_checkpoint(self.out, self.stage, "ema")
         self.model.load_state_dict(state)
@@ -236,12 +264,16 @@ class Trainer:
         return [pool[int(i)] for i in sel]
 
     def train_step(self) -> float:
-        gen = torch.Generator().manual_seed(self.seed * 1_000_003 + self.step * 7919
-                                            + self.dist.rank * 104_729)
+        gen = torch.Generator().manual_seed(
+            self.seed * 1_000_003 + self.step * 7919 + self.dist.rank * 104_729
+        )
         self.model.train()
         idx = self._indices(gen, self.train_idx)
-        with torch.autocast(device_type="cuda" if self.device.startswith("cuda") else "cpu",
-                            dtype=torch.bfloat16, enabled=self.amp):
+        with torch.autocast(
+            device_type="cuda" if self.device.startswith("cuda") else "cpu",
+            dtype=torch.bfloat16,
+            enabled=self.amp,
+        ):
             out = self.task.loss(self.ddp, idx, gen, self.device)
         self.opt.zero_grad(set_to_none=True)
         out["loss"].backward()
@@ -279,8 +311,13 @@ class Trainer:
     def _log_metrics(self, losses: list[float], val: float | None, seconds: float) -> None:
         """Append one line to ``OUT/metrics.jsonl``: step, mean loss of the last steps, the
         latest validation loss, learning rate and seconds since this process started."""
-        rec = {"step": self.step, "loss": sum(losses) / max(len(losses), 1), "val": val,
-               "lr": self.sched.get_last_lr()[0], "seconds": round(seconds, 2)}
+        rec = {
+            "step": self.step,
+            "loss": sum(losses) / max(len(losses), 1),
+            "val": val,
+            "lr": self.sched.get_last_lr()[0],
+            "seconds": round(seconds, 2),
+        }
         self.out.mkdir(parents=True, exist_ok=True)
         with open(self.out / "metrics.jsonl", "a") as f:
             f.write(json.dumps(rec) + "\n")
@@ -297,11 +334,10 @@ class Trainer:
             if self.progress and self.dist.main:
                 self.progress(self.step, tc.steps, {"loss": loss, "val": val})
             if tc.log_every and self.step % tc.log_every == 0 and self.dist.main:
-                self._log_metrics(history[-tc.log_every:], val, time.perf_counter() - t0)
+                self._log_metrics(history[-tc.log_every :], val, time.perf_counter() - t0)
             if tc.ckpt_every and self.step % tc.ckpt_every == 0:
                 self.save()
         dt = time.perf_counter() - t0
         self.save()
         rate = (self.step - s0) * tc.batch_size * self.dist.world / dt if dt > 0 else 0.0
-        return TrainResult(self.step, history[-1] if history else float("nan"), val, rate,
-                           history)
+        return TrainResult(self.step, history[-1] if history else float("nan"), val, rate, history)

@@ -1,7 +1,8 @@
 """Load a reconstructed scene with the robot and run a policy loop (bring your own policy).
 
-    MUJOCO_GL=egl python examples/mujoco_policy.py OUT/scene.xml                  # composes the Panda in
-    MUJOCO_GL=egl python examples/mujoco_policy.py OUT/scene_panda.xml --plan plan.json --frames out.png
+    MUJOCO_GL=egl python examples/mujoco_policy.py OUT/scene.xml    # composes the Panda in
+    MUJOCO_GL=egl python examples/mujoco_policy.py OUT/scene_panda.xml --plan plan.json \\
+        --frames out.png
 
 A policy is any callable ``policy(obs: dict) -> dict`` with
 
@@ -58,8 +59,11 @@ class PlanPolicy:
 
     def __call__(self, obs: dict) -> dict:
         q = np.array([np.interp(obs["t"], self.t, self.Q[:, j]) for j in range(self.Q.shape[1])])
-        return {"q_target": q, "gripper": 0.04 if obs["t"] < self.t_grasp else 0.0,
-                "release": [self.target] if obs["t"] >= self.t_held else []}
+        return {
+            "q_target": q,
+            "gripper": 0.04 if obs["t"] < self.t_grasp else 0.0,
+            "release": [self.target] if obs["t"] >= self.t_held else [],
+        }
 
 
 def load_with_robot(xml: Path):
@@ -94,7 +98,9 @@ def run_policy(model, policy, duration: float, frame_every: float = 0.0):
             free[model.body(model.jnt_bodyid[j]).name] = model.jnt_qposadr[j]
     from real2sim.sim.mjcf import anchor_name
 
-    anchors = {mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_EQUALITY, i): i for i in range(model.neq)}
+    anchors = {
+        mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_EQUALITY, i): i for i in range(model.neq)
+    }
     renderer = mujoco.Renderer(model, 240, 320) if frame_every > 0 else None
     cam = mujoco.MjvCamera()
     cam.lookat[:], cam.distance, cam.azimuth, cam.elevation = [-0.25, 0, 0.3], 1.9, -40.0, -22.0
@@ -103,8 +109,13 @@ def run_policy(model, policy, duration: float, frame_every: float = 0.0):
     frames, next_frame = [], 0.0
 
     def observe():
-        return {"t": data.time, "q": data.qpos[qadr].copy(), "qd": data.qvel[dadr].copy(),
-                "gripper": float(data.qpos[fq]), "objects": {n: data.qpos[a:a + 7].copy() for n, a in free.items()}}
+        return {
+            "t": data.time,
+            "q": data.qpos[qadr].copy(),
+            "qd": data.qvel[dadr].copy(),
+            "gripper": float(data.qpos[fq]),
+            "objects": {n: data.qpos[a : a + 7].copy() for n, a in free.items()},
+        }
 
     while data.time < duration:
         action = policy(observe())
@@ -122,10 +133,14 @@ def run_policy(model, policy, duration: float, frame_every: float = 0.0):
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("scene", type=Path, help="scene.xml or scene_panda.xml")
     p.add_argument("--plan", type=Path, help="replay this plan.json (else hold the start pose)")
-    p.add_argument("--duration", type=float, default=None, help="simulated seconds (default: plan length + 1)")
+    p.add_argument(
+        "--duration", type=float, default=None, help="simulated seconds (default: plan length + 1)"
+    )
     p.add_argument("--frames", type=Path, help="PNG strip of frames every second")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")

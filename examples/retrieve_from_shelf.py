@@ -45,8 +45,27 @@ def capture(args) -> Path:
         return out
     if not args.synth:
         return Path(args.view)
-    subprocess.run([sys.executable, "-m", "real2sim.synth", "--layout", "shelf", "--n", "1", "--seed", str(args.seed),
-                    "--views", "1", "--flat", "--no-progress", "--out", str(out)], check=True)
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "real2sim.cli",
+            "synth",
+            "--layout",
+            "shelf",
+            "--n",
+            "1",
+            "--seed",
+            str(args.seed),
+            "--views",
+            "1",
+            "--flat",
+            "--no-progress",
+            "--out",
+            str(out),
+        ],
+        check=True,
+    )
     return next(out.glob("scene_*"))
 
 
@@ -57,11 +76,18 @@ def scene(args, view: Path) -> tuple[Path, Path]:
 
         xml = write_shelf_scene(Path(args.out) / "scene.xml")
         return xml, compose_robot_scene(xml, Path(args.out) / "scene_panda.xml")
+    from real2sim.cli import robot_files
     from real2sim.io import load_observation
     from real2sim.scene import make_scene
 
-    res = make_scene(load_observation(str(view)), Path(args.out) / "scene.xml", backend=args.backend,
-                     seed=args.seed, samples=args.samples, robot="panda")
+    res = make_scene(
+        load_observation(str(view)),
+        Path(args.out) / "scene.xml",
+        backend=args.backend,
+        seed=args.seed,
+        samples=args.samples,
+        extra_files=robot_files("scene", "panda"),
+    )
     return res.xml, Path(args.out) / "scene_panda.xml"
 
 
@@ -69,8 +95,10 @@ def candidates(xml: Path) -> list[str]:
     manifest = xml.with_suffix(".json")
     if manifest.is_file():
         objs = json.loads(manifest.read_text()).get("objects", [])
+
         def size(o):
             return o.get("visible_pixels") or o.get("pixels") or 0
+
         return [o["name"] for o in sorted(objs, key=size, reverse=True)]
     from planners.world import load_scene
 
@@ -78,11 +106,21 @@ def candidates(xml: Path) -> list[str]:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--view", default=str(Path(__file__).parent / "data" / "shelf_example"))
-    p.add_argument("--generate", action="store_true", help="generate a shelf task (planners.shelf_tasks), with GT")
-    p.add_argument("--synth", action="store_true", help="generate a new shelf view with real2sim synth")
-    p.add_argument("--demo", action="store_true", help="use planners.shelf_demo instead of a reconstruction")
+    p.add_argument(
+        "--generate",
+        action="store_true",
+        help="generate a shelf task (planners.shelf_tasks), with GT",
+    )
+    p.add_argument(
+        "--synth", action="store_true", help="generate a new shelf view with real2sim synth"
+    )
+    p.add_argument(
+        "--demo", action="store_true", help="use planners.shelf_demo instead of a reconstruction"
+    )
     p.add_argument("--backend", default="geometric")
     p.add_argument("--samples", type=int, default=1, help="K scene samples to plan against")
     p.add_argument("--target", default=None)
@@ -91,7 +129,7 @@ def main(argv=None) -> int:
     p.add_argument("--out", default="/tmp/real2sim_retrieve")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
-    from planners.cli import _write_json_atomic, plan_from_files
+    from planners.cli import plan_from_files, write_json_atomic
     from planners.errors import PlanningError
     from planners.execute import execute_plan
     from planners.preview import render_plan
@@ -104,8 +142,12 @@ def main(argv=None) -> int:
     plan = None
     for t in targets:
         try:
-            plan, files = plan_from_files(str(xml.parent) if args.samples > 1 else str(xml), t,
-                                          time_limit=args.time_limit, seed=args.seed)
+            plan, _files = plan_from_files(
+                str(xml.parent) if args.samples > 1 else str(xml),
+                t,
+                time_limit=args.time_limit,
+                seed=args.seed,
+            )
             break
         except PlanningError as e:
             log.info("target %s: %s", t, e)
@@ -115,16 +157,30 @@ def main(argv=None) -> int:
         log.error("no object of %s could be planned for", xml)
         return 3
     d = plan.to_dict()
-    _write_json_atomic(Path(args.out) / "plan.json", d)
+    write_json_atomic(Path(args.out) / "plan.json", d)
     render_plan(d, str(xml), str(Path(args.out) / "plan.png"))
-    log.info("plan for %s: %.2f s planning, %.1f s of motion, min clearance %.1f mm",
-             plan.target, plan.stats["planning_time_s"], plan.stats["duration_s"], 1000 * plan.clearance.min())
+    log.info(
+        "plan for %s: %.2f s planning, %.1f s of motion, min clearance %.1f mm",
+        plan.target,
+        plan.stats["planning_time_s"],
+        plan.stats["duration_s"],
+        1000 * plan.clearance.min(),
+    )
     res = execute_plan(str(with_robot), d)
-    log.info("execution: target %s came out: %s (in hand: %s, moved %s m)", plan.target, res.extracted,
-             res.target_in_hand, [round(float(x), 3) for x in res.target_displacement])
+    log.info(
+        "execution: target %s came out: %s (in hand: %s, moved %s m)",
+        plan.target,
+        res.extracted,
+        res.target_in_hand,
+        [round(float(x), 3) for x in res.target_displacement],
+    )
     for name, m in sorted(res.others_moved.items()):
-        log.info("  %s moved %.1f mm (%.1f mm more than with the arm idle)", name, 1000 * m,
-                 1000 * res.others_vs_idle[name])
+        log.info(
+            "  %s moved %.1f mm (%.1f mm more than with the arm idle)",
+            name,
+            1000 * m,
+            1000 * res.others_vs_idle[name],
+        )
     report = {"reconstructed_scene": res.to_dict()}
     gt_xml = view / "gt.xml"
     if gt_xml.is_file():
@@ -143,12 +199,24 @@ def execute_in_ground_truth(plan: dict, scene_xml: Path, gt_xml: Path, out: Path
 
     rec, gt = load_scene(scene_xml), load_scene(gt_xml)
     c = np.vstack([g.world_vertices() for g in rec.object_geoms(plan["target"])]).mean(0)
-    gt_name = min(gt.objects, key=lambda n: np.linalg.norm(
-        np.vstack([g.world_vertices() for g in gt.object_geoms(n)]).mean(0) - c))
-    res = execute_plan(str(compose_robot_scene(gt_xml, out / "gt_panda.xml")), {**plan, "target": gt_name})
-    log.info("in the true scene: target %s (= %s) came out: %s; other objects moved at most %.1f mm "
-             "(%.1f mm by the robot)", gt_name, plan["target"], res.extracted, 1000 * res.max_other_motion,
-             1000 * res.max_other_vs_idle)
+    gt_name = min(
+        gt.objects,
+        key=lambda n: np.linalg.norm(
+            np.vstack([g.world_vertices() for g in gt.object_geoms(n)]).mean(0) - c
+        ),
+    )
+    res = execute_plan(
+        str(compose_robot_scene(gt_xml, out / "gt_panda.xml")), {**plan, "target": gt_name}
+    )
+    log.info(
+        "in the true scene: target %s (= %s) came out: %s; other objects moved at most %.1f mm "
+        "(%.1f mm by the robot)",
+        gt_name,
+        plan["target"],
+        res.extracted,
+        1000 * res.max_other_motion,
+        1000 * res.max_other_vs_idle,
+    )
     return res.to_dict()
 
 

@@ -8,9 +8,16 @@ from planners.ik import IKConfig, IKProblem, solve_ik
 from planners.robot import Robot
 
 
-def cartesian_path(robot: Robot, q_start: np.ndarray, T_goal: np.ndarray, step: float = 0.005,
-                   max_joint_jump: float = 0.15, ik: IKConfig = IKConfig(), valid=None,
-                   partial: bool = False) -> np.ndarray | None:
+def cartesian_path(
+    robot: Robot,
+    q_start: np.ndarray,
+    T_goal: np.ndarray,
+    step: float = 0.005,
+    max_joint_jump: float = 0.15,
+    ik: IKConfig = IKConfig(),  # noqa: B008 - a frozen dataclass: immutable
+    valid=None,
+    partial: bool = False,
+) -> np.ndarray | None:
     """Joint waypoints that move the tool in a straight line from FK(q_start) to ``T_goal``.
 
     Orientation is interpolated by slerp (constant when start and goal agree). Each waypoint is
@@ -46,8 +53,11 @@ def cartesian_path(robot: Robot, q_start: np.ndarray, T_goal: np.ndarray, step: 
         T[:3, :3] = slerp([s]).as_matrix()[0]
         T[:3, 3] = (1 - s) * T0[:3, 3] + s * T_goal[:3, 3]
         res = solve_ik(robot, IKProblem(T, q[None], ik))
-        if (not res.success or np.abs(res.q - q).max() > max_joint_jump
-                or (valid is not None and not valid(res.q))):
+        if (
+            not res.success
+            or np.abs(res.q - q).max() > max_joint_jump
+            or (valid is not None and not valid(res.q))
+        ):
             return np.array(out) if partial else None
         q = res.q
         out.append(q)

@@ -14,7 +14,6 @@ import argparse
 import json
 import logging
 import os
-import sys
 import tempfile
 from pathlib import Path
 
@@ -31,19 +30,39 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
     p.add_argument("scene", help="scene MJCF (scene.xml / scene_00.xml) or a scene folder")
     p.add_argument("--target", required=True, help="object to retrieve, e.g. object_03")
-    p.add_argument("--samples", nargs="+", default=None,
-                   help="scene sample files or globs (relative to the scene folder), e.g. 'scene_*.xml'")
-    p.add_argument("--planner", default="rrtconnect", help=f"OMPL planner: {', '.join(planner_names())}")
+    p.add_argument(
+        "--samples",
+        nargs="+",
+        default=None,
+        help="scene sample files or globs (relative to the scene folder), e.g. 'scene_*.xml'",
+    )
+    p.add_argument(
+        "--planner", default="rrtconnect", help=f"OMPL planner: {', '.join(planner_names())}"
+    )
     p.add_argument("--time-limit", type=float, default=10.0, help="total planning time [s]")
-    p.add_argument("--delta", type=float, default=0.0,
-                   help="chance constraint: allowed fraction of samples in collision (0 = all must be free)")
-    p.add_argument("--robot", default="panda", help="robot name (registered in planners.robot.ROBOTS)")
-    p.add_argument("--base", type=float, nargs=3, default=None, metavar=("X", "Y", "YAW"),
-                   help="robot base position [m] and yaw [rad] in the world (default: -0.55 0 0)")
+    p.add_argument(
+        "--delta",
+        type=float,
+        default=0.0,
+        help="chance constraint: allowed fraction of samples in collision (0 = all must be free)",
+    )
+    p.add_argument(
+        "--robot", default="panda", help="robot name (registered in planners.robot.ROBOTS)"
+    )
+    p.add_argument(
+        "--base",
+        type=float,
+        nargs=3,
+        default=None,
+        metavar=("X", "Y", "YAW"),
+        help="robot base position [m] and yaw [rad] in the world (default: -0.55 0 0)",
+    )
     p.add_argument("--resolution", type=float, default=0.01, help="motion validation step [rad]")
     p.add_argument("--seed", type=int, default=0, help="seed for grasps, IK, smoothing and OMPL")
     p.add_argument("--out", required=True, help="plan.json to write")
-    p.add_argument("--preview", default=None, help="PNG of the plan (start, grasp, pulled out, end)")
+    p.add_argument(
+        "--preview", default=None, help="PNG of the plan (start, grasp, pulled out, end)"
+    )
     p.add_argument("-v", "--verbose", action="store_true")
 
 
@@ -57,7 +76,7 @@ def _base_pose(base):
     return T
 
 
-def _write_json_atomic(path: Path, obj: dict) -> None:
+def write_json_atomic(path: Path, obj: dict) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".json.tmp")
     try:
@@ -70,8 +89,18 @@ def _write_json_atomic(path: Path, obj: dict) -> None:
         raise
 
 
-def plan_from_files(scene: str, target: str, samples=None, planner="rrtconnect", time_limit=10.0,
-                    delta=0.0, robot="panda", base_pose=None, resolution=0.02, seed=0):
+def plan_from_files(
+    scene: str,
+    target: str,
+    samples=None,
+    planner="rrtconnect",
+    time_limit=10.0,
+    delta=0.0,
+    robot="panda",
+    base_pose=None,
+    resolution=0.02,
+    seed=0,
+):
     """Load the scene samples and plan; returns the ``RetrievalPlan`` (raises ``PlanningError``)."""
     from planners.collision import CheckerConfig
     from planners.ompl_plan import MotionConfig
@@ -82,23 +111,32 @@ def plan_from_files(scene: str, target: str, samples=None, planner="rrtconnect",
     files = resolve_scene_files(scene, samples)
     scenes = [load_scene(f) for f in files]
     rb = load_robot(robot, base_pose)
-    cfg = RetrievalConfig(motion=MotionConfig(planner=planner, time_limit=time_limit, resolution=resolution,
-                                              seed=seed + 1),
-                          checker=CheckerConfig(delta=delta), seed=seed)
+    cfg = RetrievalConfig(
+        motion=MotionConfig(
+            planner=planner, time_limit=time_limit, resolution=resolution, seed=seed + 1
+        ),
+        checker=CheckerConfig(delta=delta),
+        seed=seed,
+    )
     return solve_retrieval(build_retrieval(rb, scenes, target, cfg)), files
 
 
 def _check_out(path: Path) -> None:
     """Refuse an --out that cannot be written, before any planning is done."""
     if path.is_dir():
-        raise PlanningError(f"--out {path} is a directory; give a file name such as {path / 'plan.json'}.")
+        raise PlanningError(
+            f"--out {path} is a directory; give a file name such as {path / 'plan.json'}."
+        )
     for parent in [path.parent, *path.parent.parents]:
         if parent.exists():
             if not parent.is_dir():
-                raise PlanningError(f"--out {path}: {parent} is a file, not a directory; choose "
-                                    "another --out.")
+                raise PlanningError(
+                    f"--out {path}: {parent} is a file, not a directory; choose another --out."
+                )
             if not os.access(parent, os.W_OK):
-                raise PlanningError(f"--out {path}: {parent} is not writable; choose another --out.")
+                raise PlanningError(
+                    f"--out {path}: {parent} is not writable; choose another --out."
+                )
             break
 
 
@@ -108,19 +146,31 @@ def run(args: argparse.Namespace) -> int:
     base = _base_pose(args.base)
     try:
         _check_out(Path(args.out))
-        plan, files = plan_from_files(args.scene, args.target, args.samples, args.planner, args.time_limit,
-                                      args.delta, args.robot, base, args.resolution, args.seed)
+        plan, files = plan_from_files(
+            args.scene,
+            args.target,
+            args.samples,
+            args.planner,
+            args.time_limit,
+            args.delta,
+            args.robot,
+            base,
+            args.resolution,
+            args.seed,
+        )
         d = plan.to_dict()
-        _write_json_atomic(Path(args.out), d)
+        write_json_atomic(Path(args.out), d)
         s = plan.stats
-        print(f"plan for {args.target}: {s['K']} sample(s), {s['planning_time_s']:.2f} s planning "  # noqa: T201
-              f"({s['validity_checks']} checks), {s['duration_s']:.1f} s of motion, min clearance per sample "
-              f"{np.round(plan.clearance * 1000, 1).tolist()} mm -> {args.out}")
+        print(
+            f"plan for {args.target}: {s['K']} sample(s), {s['planning_time_s']:.2f} s planning "
+            f"({s['validity_checks']} checks), {s['duration_s']:.1f} s of motion, min clearance per sample "
+            f"{np.round(plan.clearance * 1000, 1).tolist()} mm -> {args.out}"
+        )
         if args.preview:
             from planners.preview import render_plan
 
             render_plan(d, str(files[0]), args.preview, args.robot, base)
-            print(f"preview -> {args.preview}")  # noqa: T201
+            print(f"preview -> {args.preview}")
         return 0
     except TargetError as e:
         log.error("error: %s", e)
@@ -134,14 +184,3 @@ def run(args: argparse.Namespace) -> int:
     except PlanningError as e:
         log.error("error: %s", e)
         return 2
-
-
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m planners", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_arguments(p)
-    return run(p.parse_args(argv))
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from planners.errors import PlanningError
+from planners.geometry import convex_from_vertices
 from planners.robot import Robot
 from planners.world import SceneGeom, SceneSample
 
@@ -61,12 +62,10 @@ def _tf(T: np.ndarray):
 
 def _inflated(vertices: np.ndarray, pad: float):
     """fcl.Convex of (N, 3) geom-frame vertices pushed out by ``pad`` [m] from their centroid."""
-    from planners.robot import _convex_from_vertices
-
     c = vertices.mean(0)
     d = vertices - c
     n = np.linalg.norm(d, axis=1, keepdims=True)
-    return _convex_from_vertices(c + d * (1 + pad / np.maximum(n, 1e-9)))[0]
+    return convex_from_vertices(c + d * (1 + pad / np.maximum(n, 1e-9)))[0]
 
 
 def _geom_key(g: SceneGeom) -> tuple:
@@ -89,33 +88,41 @@ class CollisionChecker:
     per-sample result; ``clearance(q)`` the (K,) distances [m] to everything but the target.
     """
 
-    def __init__(self, robot: Robot, samples: list[SceneSample], target: str | None = None,
-                 config: CheckerConfig = CheckerConfig()):
+    def __init__(
+        self,
+        robot: Robot,
+        samples: list[SceneSample],
+        target: str | None = None,
+        config: CheckerConfig = CheckerConfig(),
+    ):
         import fcl
 
         if not samples:
             raise PlanningError("At least one scene sample is needed.")
         self.robot, self.samples, self.target, self.config = robot, samples, target, config
         self.K = len(samples)
-        self.allowed = int(math.floor(config.delta * self.K + 1e-9))
+        self.allowed = math.floor(config.delta * self.K + 1e-9)
         self.robot_objs = [fcl.CollisionObject(g.geometry, fcl.Transform()) for g in robot.geoms]
         self.robot_mgr = _manager(self.robot_objs)
         self._radius = np.array([g.radius for g in robot.geoms])
         hand = set(robot.spec.hand_links)
-        self._nonhand = np.array([i for i, g in enumerate(robot.geoms) if g.link not in hand], dtype=int)
+        self._nonhand = np.array(
+            [i for i, g in enumerate(robot.geoms) if g.link not in hand], dtype=int
+        )
         self._objs: dict[tuple, object] = {}
         self._layer_cache: dict[tuple, list] = {}
         self._union_cache: dict[tuple, list] = {}
         self.mode = "free"
-        self._attached: list[list] = []   # per sample: list of (CollisionObject, T_tcp_geom, radius)
+        self._attached: list[list] = []  # per sample: list of (CollisionObject, T_tcp_geom, radius)
         self._attached_mgrs: list = []
-        self._exact: list[list] = []      # per sample: the unpadded target, (CollisionObject, T_tcp_geom)
+        self._exact: list[
+            list
+        ] = []  # per sample: the unpadded target, (CollisionObject, T_tcp_geom)
         self._exact_mgrs: list = []
-        self._touch_mgrs: list = []       # per sample: manager of the geoms touched at the grasp
+        self._touch_mgrs: list = []  # per sample: manager of the geoms touched at the grasp
         self._touch: list[set] = [set() for _ in samples]
         self.n_checks = 0
         self._geom_poses = None
-        self._tcp = None
 
     # ------------------------------------------------------------------ obstacle layers
     def _obj(self, g: SceneGeom):
@@ -216,7 +223,9 @@ class CollisionChecker:
         if mode not in MODES:
             raise PlanningError(f"Unknown checker mode {mode!r}. Modes: {list(MODES)}")
         if mode != "free" and not self._attached:
-            raise PlanningError(f"Mode {mode!r} needs an attached target: call attach(q_grasp) first.")
+            raise PlanningError(
+                f"Mode {mode!r} needs an attached target: call attach(q_grasp) first."
+            )
         self.mode = mode
 
     # ------------------------------------------------------------------ queries
@@ -228,8 +237,7 @@ class CollisionChecker:
         self.robot_mgr.update()
         self._geom_poses = P
         if self.mode != "free":
-            self.robot._pin.updateFramePlacement(self.robot.model, self.robot.data, self.robot.tcp_id)
-            T_tcp = self.robot.base @ self.robot.data.oMf[self.robot.tcp_id].homogeneous
+            T_tcp = self.robot.tcp_pose_of_geom_poses()
             for items, mgr in zip(self._attached, self._attached_mgrs):
                 for o, T_rel, _ in items:
                     T = T_tcp @ T_rel
@@ -245,7 +253,6 @@ class CollisionChecker:
                         o.setRotation(T[:3, :3])
                         o.setTranslation(T[:3, 3])
                     mgr.update()
-            self._tcp = T_tcp
 
     def self_collision(self, q: np.ndarray | None = None) -> bool:
         """True if any SRDF-enabled link pair collides (at q, or at the last updated state)."""
@@ -351,7 +358,9 @@ class CollisionChecker:
 
         mode = self.mode
         self._update(q)
-        layers = self.layers(("lift" if mode == "lift" else "attached") if self.target is not None else "free")
+        layers = self.layers(
+            ("lift" if mode == "lift" else "attached") if self.target is not None else "free"
+        )
         out = np.full(self.K, np.inf)
         for k in range(self.K):
             movers = [self.robot_mgr] + ([self._attached_mgrs[k]] if mode != "free" else [])

@@ -44,19 +44,27 @@ def _urdf_for_mujoco(spec: RobotSpec) -> str:
     for mesh in root.iter("mesh"):
         fn = mesh.get("filename", "")
         if fn.startswith("package://"):
-            rel = fn[len("package://"):]
+            rel = fn[len("package://") :]
             for d in spec.package_dirs:
                 if (Path(d) / rel).is_file():
                     fn = str(Path(d) / rel)
                     break
             else:
-                raise PlanningError(f"Cannot resolve {mesh.get('filename')} in {spec.package_dirs}.")
+                raise PlanningError(
+                    f"Cannot resolve {mesh.get('filename')} in {spec.package_dirs}."
+                )
         elif not os.path.isabs(fn):
             fn = str((Path(spec.urdf).parent / fn).resolve())
         mesh.set("filename", fn)
     mj = ET.SubElement(root, "mujoco")
-    ET.SubElement(mj, "compiler", strippath="false", fusestatic="false", discardvisual="false",
-                  balanceinertia="true")
+    ET.SubElement(
+        mj,
+        "compiler",
+        strippath="false",
+        fusestatic="false",
+        discardvisual="false",
+        balanceinertia="true",
+    )
     return ET.tostring(root, encoding="unicode")
 
 
@@ -127,7 +135,7 @@ def _quat_from_matrix(R: np.ndarray) -> np.ndarray:
 def _restore_precision(root: ET.Element, spec) -> None:
     """``MjSpec.to_xml`` writes 6 significant digits; put full precision back on named bodies,
     frames and geoms (FK must match pinocchio to 1e-9, not 1e-6)."""
-    fmt = lambda v: " ".join(repr(float(x)) for x in v)  # noqa: E731
+    fmt = lambda v: " ".join(repr(float(x)) for x in v)
     items = {("body", b.name): b for b in spec.bodies if b.name}
     items.update({("frame", f.name): f for f in spec.frames if f.name})
     items.update({("geom", g.name): g for g in spec.geoms if g.name})
@@ -141,8 +149,13 @@ def _restore_precision(root: ET.Element, spec) -> None:
             el.set("quat", fmt(obj.quat))
 
 
-def compose_robot_scene(scene_xml: str | Path, out_xml: str | Path, robot: str = "panda",
-                        base_pose: np.ndarray | None = None, gains: ActuatorGains = ActuatorGains()) -> Path:
+def compose_robot_scene(
+    scene_xml: str | Path,
+    out_xml: str | Path,
+    robot: str = "panda",
+    base_pose: np.ndarray | None = None,
+    gains: ActuatorGains = ActuatorGains(),
+) -> Path:
     """Write one MJCF with the robot mounted at ``base_pose`` (4, 4, world) and the scene.
 
     Robot meshes are copied to ``<out dir>/assets/robot/``; scene meshes are referenced relative to
@@ -175,7 +188,9 @@ def compose_robot_scene(scene_xml: str | Path, out_xml: str | Path, robot: str =
             shutil.copyfile(src, dst)
         m.file = str(dst)
     if scene.compiler.degree:
-        raise PlanningError(f"{scene_xml} uses degrees; scenes must use <compiler angle=\"radian\"/> (docs/CONTRACTS.md).")
+        raise PlanningError(
+            f'{scene_xml} uses degrees; scenes must use <compiler angle="radian"/> (docs/CONTRACTS.md).'
+        )
     # merge the two MJCF trees (MjSpec.attach without a name prefix would warn and log to the cwd)
     root, rroot = ET.fromstring(scene.to_xml()), ET.fromstring(rmj.to_xml())
     _restore_precision(root, scene)
@@ -191,19 +206,25 @@ def compose_robot_scene(scene_xml: str | Path, out_xml: str | Path, robot: str =
 def _merge_robot(root: ET.Element, robot: ET.Element, T: np.ndarray) -> None:
     """Move the robot's assets, bodies (under a ``robot_base`` frame at T), contact exclusions,
     equalities and actuators into the scene tree ``root``."""
+
     def section(tag):
         el = root.find(tag)
         return el if el is not None else ET.SubElement(root, tag)
 
-    fmt = lambda v: " ".join(repr(float(x)) for x in v)  # noqa: E731
+    fmt = lambda v: " ".join(repr(float(x)) for x in v)
     for tag in ("asset", "contact", "equality", "tendon", "actuator", "sensor"):
         src = robot.find(tag)
         if src is not None:
             dst = section(tag)
             for child in list(src):
                 dst.append(child)
-    frame = ET.SubElement(section("worldbody"), "frame", name="robot_base", pos=fmt(T[:3, 3]),
-                          quat=fmt(_quat_from_matrix(T[:3, :3])))
+    frame = ET.SubElement(
+        section("worldbody"),
+        "frame",
+        name="robot_base",
+        pos=fmt(T[:3, 3]),
+        quat=fmt(_quat_from_matrix(T[:3, :3])),
+    )
     for child in list(robot.find("worldbody")):
         frame.append(child)
 

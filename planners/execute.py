@@ -48,11 +48,17 @@ class ExecutionResult:
     max_other_vs_idle: float
 
     def to_dict(self) -> dict:
-        return {"target": self.target, "target_displacement": self.target_displacement.tolist(),
-                "target_in_hand": self.target_in_hand, "extracted": self.extracted,
-                "others_moved": self.others_moved, "max_other_motion": self.max_other_motion,
-                "tracking_error": self.tracking_error, "others_vs_idle": self.others_vs_idle,
-                "max_other_vs_idle": self.max_other_vs_idle}
+        return {
+            "target": self.target,
+            "target_displacement": self.target_displacement.tolist(),
+            "target_in_hand": self.target_in_hand,
+            "extracted": self.extracted,
+            "others_moved": self.others_moved,
+            "max_other_motion": self.max_other_motion,
+            "tracking_error": self.tracking_error,
+            "others_vs_idle": self.others_vs_idle,
+            "max_other_vs_idle": self.max_other_vs_idle,
+        }
 
 
 def _free_bodies(model) -> dict[str, int]:
@@ -66,9 +72,17 @@ def _free_bodies(model) -> dict[str, int]:
     return out
 
 
-def execute_plan(composed_xml: str, plan: dict, settle_time: float = 0.5, hold_time: float = 1.0,
-                 hold_radius: float = 0.08, extract_fraction: float = 0.7, gripper_closed: float = 0.0,
-                 tcp_body: str = "panda_hand_tcp", frame_cb=None) -> ExecutionResult:
+def execute_plan(
+    composed_xml: str,
+    plan: dict,
+    settle_time: float = 0.5,
+    hold_time: float = 1.0,
+    hold_radius: float = 0.08,
+    extract_fraction: float = 0.7,
+    gripper_closed: float = 0.0,
+    tcp_body: str = "panda_hand_tcp",
+    frame_cb=None,
+) -> ExecutionResult:
     """Run ``plan`` (the dict of ``RetrievalPlan.to_dict()``) in the composed MJCF.
 
     Args:
@@ -91,7 +105,9 @@ def execute_plan(composed_xml: str, plan: dict, settle_time: float = 0.5, hold_t
         act = np.array([model.actuator(n).id for n in names])
         grip = model.actuator("gripper").id
     except KeyError as e:
-        raise PlanningError(f"{composed_xml} lacks the robot joint/actuator {e}; compose it with the robot.") from e
+        raise PlanningError(
+            f"{composed_xml} lacks the robot joint/actuator {e}; compose it with the robot."
+        ) from e
     times = np.asarray(plan["times"])
     Q = np.asarray(plan["positions"])
     t_grasp = next(p["t_start"] for p in plan["phases"] if p["name"] == "grasp")
@@ -106,11 +122,18 @@ def execute_plan(composed_xml: str, plan: dict, settle_time: float = 0.5, hold_t
     bodies = _free_bodies(model)
     target = plan["target"]
     if target not in bodies:
-        raise PlanningError(f"Target {target!r} is not a free body of {composed_xml}: {sorted(bodies)}")
+        raise PlanningError(
+            f"Target {target!r} is not a free body of {composed_xml}: {sorted(bodies)}"
+        )
     # a target the conversion anchored (real2sim.sim.anchor) is released once the fingers hold it
-    anchor = next((i for i in range(model.neq)
-                   if mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_EQUALITY, i) == anchor_name(target)),
-                  None)
+    anchor = next(
+        (
+            i
+            for i in range(model.neq)
+            if mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_EQUALITY, i) == anchor_name(target)
+        ),
+        None,
+    )
     dt = model.opt.timestep
     for _ in range(int(settle_time / dt)):
         mujoco.mj_step(model, data)
@@ -119,11 +142,17 @@ def execute_plan(composed_xml: str, plan: dict, settle_time: float = 0.5, hold_t
     err, t, next_cb = 0.0, 0.0, 0.0
     T_end = times[-1] + hold_time
     # velocity feed-forward: a position servo with damping kv lags by (kv / kp) * qdot
-    lead = np.array([-model.actuator_biasprm[a, 2] / max(model.actuator_gainprm[a, 0], 1e-9) for a in act])
+    lead = np.array(
+        [-model.actuator_biasprm[a, 2] / max(model.actuator_gainprm[a, 0], 1e-9) for a in act]
+    )
     Qd = np.gradient(Q, times, axis=0) if len(times) > 1 else np.zeros_like(Q)
     while t < T_end:
         q_cmd = np.array([np.interp(t, times, Q[:, j]) for j in range(Q.shape[1])])
-        qd = np.array([np.interp(t, times, Qd[:, j]) for j in range(Q.shape[1])]) if t < times[-1] else 0 * q_cmd
+        qd = (
+            np.array([np.interp(t, times, Qd[:, j]) for j in range(Q.shape[1])])
+            if t < times[-1]
+            else 0 * q_cmd
+        )
         data.ctrl[act] = q_cmd + lead * qd
         data.ctrl[grip] = plan.get("gripper", [0.04])[0] if t < t_grasp else gripper_closed
         if anchor is not None and t >= t_held:
@@ -143,7 +172,9 @@ def execute_plan(composed_xml: str, plan: dict, settle_time: float = 0.5, hold_t
         pull = _tcp_travel(model, composed_xml, names, wp, tcp_body)
     back = -d[:2] @ _unit(np.asarray(plan["grasp"]["pose"])[:2, 2])
     extracted = in_hand and back >= max(0.05, extract_fraction * pull)
-    others = {n: float(np.linalg.norm(data.xpos[b] - p0[n])) for n, b in bodies.items() if n != target}
+    others = {
+        n: float(np.linalg.norm(data.xpos[b] - p0[n])) for n, b in bodies.items() if n != target
+    }
     # the same time with the arm holding its start pose: motion the robot did not cause
     base = mujoco.MjData(model)
     if key is not None:
@@ -152,9 +183,22 @@ def execute_plan(composed_xml: str, plan: dict, settle_time: float = 0.5, hold_t
     base.ctrl[grip] = plan.get("gripper", [0.04])[0]
     for _ in range(int(settle_time / dt) + int(T_end / dt)):
         mujoco.mj_step(model, base)
-    by_robot = {n: float(np.linalg.norm(data.xpos[b] - base.xpos[b])) for n, b in bodies.items() if n != target}
-    return ExecutionResult(target, d, in_hand, bool(extracted), others,
-                           max(others.values(), default=0.0), err, by_robot, max(by_robot.values(), default=0.0))
+    by_robot = {
+        n: float(np.linalg.norm(data.xpos[b] - base.xpos[b]))
+        for n, b in bodies.items()
+        if n != target
+    }
+    return ExecutionResult(
+        target,
+        d,
+        in_hand,
+        bool(extracted),
+        others,
+        max(others.values(), default=0.0),
+        err,
+        by_robot,
+        max(by_robot.values(), default=0.0),
+    )
 
 
 def _unit(v):

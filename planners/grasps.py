@@ -66,8 +66,12 @@ class Grasp:
         return T
 
     def to_dict(self) -> dict:
-        return {"pose": self.pose.tolist(), "width": self.width, "score": self.score,
-                "contacts": self.contacts.tolist()}
+        return {
+            "pose": self.pose.tolist(),
+            "width": self.width,
+            "score": self.score,
+            "contacts": self.contacts.tolist(),
+        }
 
 
 def _hull(points: np.ndarray):
@@ -130,8 +134,12 @@ def _width_at(h, c: np.ndarray, y: np.ndarray, cfg: GraspConfig):
     return (ends[0] + ends[1]) / 2, w
 
 
-def sample_grasps(target_points: np.ndarray, base_position: np.ndarray, config: GraspConfig = GraspConfig(),
-                  rng: np.random.Generator | None = None) -> list[Grasp]:
+def sample_grasps(
+    target_points: np.ndarray,
+    base_position: np.ndarray,
+    config: GraspConfig = GraspConfig(),
+    rng: np.random.Generator | None = None,
+) -> list[Grasp]:
     """Antipodal side grasps of the object whose collision vertices are ``target_points``.
 
     Args:
@@ -183,7 +191,10 @@ def sample_grasps(target_points: np.ndarray, base_position: np.ndarray, config: 
             if fitted is None:
                 continue
             c, wdt = fitted
-            if abs(y[2]) > 0.5 and min(c[2] - wdt / 2 * abs(y[2]), c[2]) - zmin < config.support_clearance:
+            if (
+                abs(y[2]) > 0.5
+                and min(c[2] - wdt / 2 * abs(y[2]), c[2]) - zmin < config.support_clearance
+            ):
                 continue  # a jaw would go under the object, into its support
             T = np.eye(4)
             T[:3, :3] = np.stack([x, y, z], 1)
@@ -194,10 +205,19 @@ def sample_grasps(target_points: np.ndarray, base_position: np.ndarray, config: 
             seen.add(key)
             h_rel = (c[2] - zmin) / max(zmax - zmin, 1e-6)
             score = (z @ front) + 0.5 * (1 - abs(y[2])) - 0.6 * abs(h_rel - 0.55) - 0.1 * abs(z[2])
-            out.append((ai, Grasp(T, float(wdt), float(score), np.stack([c - wdt / 2 * y, c + wdt / 2 * y]))))
+            out.append(
+                (
+                    ai,
+                    Grasp(
+                        T, float(wdt), float(score), np.stack([c - wdt / 2 * y, c + wdt / 2 * y])
+                    ),
+                )
+            )
     # best first within each approach angle, then round-robin over the angles (diversity: the
     # reachable pitch depends on the shelf height, unknown here)
-    groups = [sorted((g for a, g in out if a == ai), key=lambda g: -g.score)
-              for ai in range(len(config.approach_angles))]
+    groups = [
+        sorted((g for a, g in out if a == ai), key=lambda g: -g.score)
+        for ai in range(len(config.approach_angles))
+    ]
     merged = [g for rnd in zip_longest(*groups) for g in rnd if g is not None]
     return merged[: config.max_candidates]

@@ -40,7 +40,9 @@ class IKConfig:
 
     def __post_init__(self):
         if self.damping <= 0 or self.max_iters < 1 or self.pos_tol <= 0 or self.rot_tol <= 0:
-            raise PlanningError(f"Invalid IKConfig {self}: damping, tolerances > 0 and max_iters >= 1.")
+            raise PlanningError(
+                f"Invalid IKConfig {self}: damping, tolerances > 0 and max_iters >= 1."
+            )
 
 
 @dataclass(frozen=True)
@@ -84,15 +86,22 @@ def pose_error(T: np.ndarray, target: np.ndarray) -> np.ndarray:
     return np.concatenate([target[:3, 3] - T[:3, 3], _rot_log(target[:3, :3] @ T[:3, :3].T)])
 
 
-def build_ik(robot: Robot, target: np.ndarray, seeds: np.ndarray | list | None = None,
-             config: IKConfig = IKConfig(), rng: np.random.Generator | None = None) -> IKProblem:
+def build_ik(
+    robot: Robot,
+    target: np.ndarray,
+    seeds: np.ndarray | list | None = None,
+    config: IKConfig = IKConfig(),
+    rng: np.random.Generator | None = None,
+) -> IKProblem:
     """IK problem for ``target`` (4, 4) with the given seeds (default: home) plus random ones."""
     T = np.asarray(target, np.float64)
     if T.shape != (4, 4):
         raise PlanningError(f"IK target must be a (4, 4) pose, got shape {T.shape}.")
     given = np.atleast_2d(np.asarray(seeds if seeds is not None else robot.home, np.float64))
     rng = rng if rng is not None else np.random.default_rng(0)
-    rand = np.array([robot.random_q(rng) for _ in range(config.n_random_seeds)]).reshape(-1, len(robot.lower))
+    rand = np.array([robot.random_q(rng) for _ in range(config.n_random_seeds)]).reshape(
+        -1, len(robot.lower)
+    )
     return IKProblem(T, np.vstack([given, rand]), config)
 
 
@@ -101,7 +110,9 @@ def _limit_margin(robot: Robot, q: np.ndarray) -> float:
     return float(np.min(np.minimum(q - robot.lower, robot.upper - q) / (robot.upper - robot.lower)))
 
 
-def solve_ik(robot: Robot, problem: IKProblem, first: bool = True, min_margin: float = 0.03) -> IKResult:
+def solve_ik(
+    robot: Robot, problem: IKProblem, first: bool = True, min_margin: float = 0.03
+) -> IKResult:
     """Solve from each seed in turn.
 
     With ``first`` the first success is returned; otherwise every seed is solved and, among the
@@ -115,7 +126,7 @@ def solve_ik(robot: Robot, problem: IKProblem, first: bool = True, min_margin: f
     best_ok: IKResult | None = None
     near: IKResult | None = None
     ref = problem.seeds[0]
-    lam2 = cfg.damping ** 2
+    lam2 = cfg.damping**2
     for si, q0 in enumerate(problem.seeds):
         q = np.clip(q0.copy(), robot.lower, robot.upper)
         it = 0
@@ -141,7 +152,8 @@ def solve_ik(robot: Robot, problem: IKProblem, first: bool = True, min_margin: f
             if best_ok is None or _limit_margin(robot, res.q) > _limit_margin(robot, best_ok.q):
                 best_ok = res
             if _limit_margin(robot, res.q) >= min_margin and (
-                    near is None or np.abs(res.q - ref).sum() < np.abs(near.q - ref).sum()):
+                near is None or np.abs(res.q - ref).sum() < np.abs(near.q - ref).sum()
+            ):
                 near = res
         elif best is None or pe + 0.1 * re < best.pos_err + 0.1 * best.rot_err:
             best = res

@@ -13,8 +13,8 @@ call sets it from its config, so one process with the same inputs and seed gives
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
@@ -23,9 +23,19 @@ from planners.errors import NoPlanError, PlanningError
 log = logging.getLogger(__name__)
 
 PLANNERS = {
-    "rrtconnect": "RRTConnect", "rrt": "RRT", "rrtstar": "RRTstar", "informedrrtstar": "InformedRRTstar",
-    "bitstar": "BITstar", "prm": "PRM", "prmstar": "PRMstar", "kpiece": "KPIECE1", "bkpiece": "BKPIECE1",
-    "lbkpiece": "LBKPIECE1", "fmt": "FMT", "bfmt": "BFMT", "aorrtc": "AORRTC",
+    "rrtconnect": "RRTConnect",
+    "rrt": "RRT",
+    "rrtstar": "RRTstar",
+    "informedrrtstar": "InformedRRTstar",
+    "bitstar": "BITstar",
+    "prm": "PRM",
+    "prmstar": "PRMstar",
+    "kpiece": "KPIECE1",
+    "bkpiece": "BKPIECE1",
+    "lbkpiece": "LBKPIECE1",
+    "fmt": "FMT",
+    "bfmt": "BFMT",
+    "aorrtc": "AORRTC",
 }
 #: planners that use the whole time limit (asymptotically optimal / roadmap)
 ANYTIME = {"rrtstar", "informedrrtstar", "bitstar", "prm", "prmstar", "fmt", "bfmt", "aorrtc"}
@@ -67,7 +77,9 @@ class MotionConfig:
     def __post_init__(self):
         object.__setattr__(self, "planner", normalize_planner(self.planner))
         if self.time_limit <= 0 or self.resolution <= 0:
-            raise PlanningError(f"time_limit and resolution must be > 0 (got {self.time_limit}, {self.resolution}).")
+            raise PlanningError(
+                f"time_limit and resolution must be > 0 (got {self.time_limit}, {self.resolution})."
+            )
 
 
 @dataclass(frozen=True)
@@ -82,8 +94,13 @@ class MotionProblem:
     config: MotionConfig = field(default_factory=MotionConfig)
 
 
-def motion_valid(valid: Callable[[np.ndarray], bool], a: np.ndarray, b: np.ndarray, resolution: float,
-                 check_ends: bool = False) -> bool:
+def motion_valid(
+    valid: Callable[[np.ndarray], bool],
+    a: np.ndarray,
+    b: np.ndarray,
+    resolution: float,
+    check_ends: bool = False,
+) -> bool:
     """True if every state on the segment a -> b, at L-inf steps <= ``resolution`` [rad], is valid.
 
     States are checked coarse-to-fine (bisection order) so collisions are found early.
@@ -121,17 +138,25 @@ def path_valid(valid, path: np.ndarray, resolution: float) -> bool:
     )
 
 
-def build_motion_problem(start, goal, lower, upper, valid, config: MotionConfig = MotionConfig()) -> MotionProblem:
+def build_motion_problem(
+    start, goal, lower, upper, valid, config: MotionConfig = MotionConfig()
+) -> MotionProblem:
     """Check the inputs (shapes, bounds, start/goal validity) and return a ``MotionProblem``."""
     s, g = np.asarray(start, np.float64), np.asarray(goal, np.float64)
     lo, hi = np.asarray(lower, np.float64), np.asarray(upper, np.float64)
     if not (s.shape == g.shape == lo.shape == hi.shape) or s.ndim != 1:
-        raise PlanningError(f"start/goal/bounds shapes differ: {s.shape}, {g.shape}, {lo.shape}, {hi.shape}.")
+        raise PlanningError(
+            f"start/goal/bounds shapes differ: {s.shape}, {g.shape}, {lo.shape}, {hi.shape}."
+        )
     for name, q in (("start", s), ("goal", g)):
         if np.any(q < lo - 1e-9) or np.any(q > hi + 1e-9):
-            raise PlanningError(f"The {name} configuration {np.round(q, 3).tolist()} is outside the joint limits.")
+            raise PlanningError(
+                f"The {name} configuration {np.round(q, 3).tolist()} is outside the joint limits."
+            )
         if not valid(q):
-            raise NoPlanError(f"The {name} configuration {np.round(q, 3).tolist()} is in collision.")
+            raise NoPlanError(
+                f"The {name} configuration {np.round(q, 3).tolist()} is in collision."
+            )
     return MotionProblem(s, g, lo, hi, valid, config)
 
 
@@ -142,7 +167,9 @@ def _seed_once(seed: int) -> None:
         ou.RNG.setSeed(int(seed) if seed > 0 else 1)
         _SEEDED.append(seed)
     elif _SEEDED[0] != seed:
-        log.info("OMPL RNG was seeded with %s in this process; seed %s is ignored.", _SEEDED[0], seed)
+        log.info(
+            "OMPL RNG was seeded with %s in this process; seed %s is ignored.", _SEEDED[0], seed
+        )
 
 
 def solve_motion(problem: MotionProblem) -> np.ndarray:

@@ -23,9 +23,16 @@ def _quat(R):
     return q
 
 
-def render_plan(plan: dict, scene_xml: str, out_png: str, robot: str = "panda", base_pose=None,
-                size: tuple[int, int] = (480, 360), moments: tuple[str, ...] = ("start", "grasp", "retreat", "end"),
-                composed_xml: str | None = None) -> Path:
+def render_plan(
+    plan: dict,
+    scene_xml: str,
+    out_png: str,
+    robot: str = "panda",
+    base_pose=None,
+    size: tuple[int, int] = (480, 360),
+    moments: tuple[str, ...] = ("start", "grasp", "retreat", "end"),
+    composed_xml: str | None = None,
+) -> Path:
     """Render ``moments`` of ``plan`` side by side into ``out_png`` (written atomically)."""
     os.environ.setdefault("MUJOCO_GL", "egl")
     import cv2
@@ -34,7 +41,9 @@ def render_plan(plan: dict, scene_xml: str, out_png: str, robot: str = "panda", 
     from planners.compose import compose_robot_scene
 
     with tempfile.TemporaryDirectory() as tmp:
-        xml = composed_xml or compose_robot_scene(scene_xml, Path(tmp) / "preview_scene.xml", robot, base_pose)
+        xml = composed_xml or compose_robot_scene(
+            scene_xml, Path(tmp) / "preview_scene.xml", robot, base_pose
+        )
         model = mujoco.MjModel.from_xml_path(str(xml))
     data = mujoco.MjData(model)
     w, h = size
@@ -42,12 +51,24 @@ def render_plan(plan: dict, scene_xml: str, out_png: str, robot: str = "panda", 
     model.vis.global_.offheight = max(model.vis.global_.offheight, h)
     names = plan["joint_names"]
     qadr = [model.jnt_qposadr[model.joint(n).id] for n in names]
-    fadr = [model.jnt_qposadr[model.joint(n).id] for n in (plan["gripper_joint"], plan["gripper_joint"][:-1] + "2")
-            if n in [model.joint(i).name for i in range(model.njnt)]]
-    times, Q, G = np.asarray(plan["times"]), np.asarray(plan["positions"]), np.asarray(plan["gripper"])
+    fadr = [
+        model.jnt_qposadr[model.joint(n).id]
+        for n in (plan["gripper_joint"], plan["gripper_joint"][:-1] + "2")
+        if n in [model.joint(i).name for i in range(model.njnt)]
+    ]
+    times, Q, G = (
+        np.asarray(plan["times"]),
+        np.asarray(plan["positions"]),
+        np.asarray(plan["gripper"]),
+    )
     ph = {p["name"]: p for p in plan["phases"]}
-    at = {"start": 0.0, "grasp": ph["grasp"]["t_start"], "lift": ph["lift"]["t_end"],
-          "retreat": ph["retreat"]["t_end"], "end": float(times[-1])}
+    at = {
+        "start": 0.0,
+        "grasp": ph["grasp"]["t_start"],
+        "lift": ph["lift"]["t_end"],
+        "retreat": ph["retreat"]["t_end"],
+        "end": float(times[-1]),
+    }
     tb = model.body(plan["target"]).id
     tj = model.body_jntadr[tb]
     tcp = model.body("panda_hand_tcp").id
@@ -88,7 +109,7 @@ def render_plan(plan: dict, scene_xml: str, out_png: str, robot: str = "panda", 
             Th[:3, :3], Th[:3, 3] = data.xmat[tcp].reshape(3, 3), data.xpos[tcp]
             Tt = Th @ T_rel
             a = model.jnt_qposadr[tj]
-            data.qpos[a:a + 3], data.qpos[a + 3:a + 7] = Tt[:3, 3], _quat(Tt[:3, :3])
+            data.qpos[a : a + 3], data.qpos[a + 3 : a + 7] = Tt[:3, 3], _quat(Tt[:3, :3])
         mujoco.mj_forward(model, data)
         renderer.update_scene(data, cam, opt)
         img = renderer.render().copy()

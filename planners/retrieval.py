@@ -146,16 +146,23 @@ class RetrievalPlan:
         }
 
 
-def build_retrieval(robot: Robot, samples: list[SceneSample], target: str,
-                    config: RetrievalConfig = RetrievalConfig(), start: np.ndarray | None = None) -> RetrievalProblem:
+def build_retrieval(
+    robot: Robot,
+    samples: list[SceneSample],
+    target: str,
+    config: RetrievalConfig = RetrievalConfig(),
+    start: np.ndarray | None = None,
+) -> RetrievalProblem:
     """Check the target in every sample, build the robust checker and the grasp candidates."""
     check_target(samples, target)
     checker = CollisionChecker(robot, samples, target, config.checker)
     rng = np.random.default_rng(config.seed)
     # grasps on the hull of the target's parts in every sample: the jaws open around its
     # largest plausible extent, so a grasp is not tied to one sample's guess of the hidden side
-    per_sample = [np.vstack([g.world_vertices() for g in s.object_geoms(target)] or [np.zeros((0, 3))])
-                  for s in samples]
+    per_sample = [
+        np.vstack([g.world_vertices() for g in s.object_geoms(target)] or [np.zeros((0, 3))])
+        for s in samples
+    ]
     for s, v in zip(samples, per_sample):
         if len(v) < 4:
             raise PlanningError(f"Target {target!r} has no collision geometry in {s.path}.")
@@ -167,7 +174,9 @@ def build_retrieval(robot: Robot, samples: list[SceneSample], target: str,
         )
     q0 = np.asarray(start if start is not None else robot.home, np.float64)
     place = np.asarray(config.place if config.place is not None else robot.home, np.float64)
-    return RetrievalProblem(robot, tuple(samples), target, checker, tuple(grasps), q0, place, config)
+    return RetrievalProblem(
+        robot, tuple(samples), target, checker, tuple(grasps), q0, place, config
+    )
 
 
 def _retreat_distance(problem: RetrievalProblem, a_h: np.ndarray) -> float:
@@ -231,7 +240,9 @@ def _try_grasp(problem: RetrievalProblem, g: Grasp, rng, deadline: float) -> lis
     rel = np.linalg.inv(robot.base) @ np.r_[g.pose[:3, 3], 1.0]
     turned = problem.start.copy()
     turned[0] = np.clip(np.arctan2(rel[1], rel[0]), robot.lower[0], robot.upper[0])
-    sol = solve_ik(robot, build_ik(robot, g.pose, [problem.start, turned], cfg.ik, rng), first=False)
+    sol = solve_ik(
+        robot, build_ik(robot, g.pose, [problem.start, turned], cfg.ik, rng), first=False
+    )
     if not sol.success or not ck.state_valid(sol.q):
         log.debug("grasp %.3f: IK %s / grasp state in collision", g.score, sol.success)
         return None
@@ -240,8 +251,14 @@ def _try_grasp(problem: RetrievalProblem, g: Grasp, rng, deadline: float) -> lis
     exit_d = _retreat_distance(problem, a)
     # approach: straight along the tool axis from outside the shelf if the arm can, else shorter
     along = max(abs(float(a @ g.pose[:3, 2])), 0.3)
-    back = cartesian_path(robot, q_g, g.pregrasp(max(cfg.grasp.pregrasp_distance, exit_d / along)), step,
-                          valid=ck.state_valid, partial=True)
+    back = cartesian_path(
+        robot,
+        q_g,
+        g.pregrasp(max(cfg.grasp.pregrasp_distance, exit_d / along)),
+        step,
+        valid=ck.state_valid,
+        partial=True,
+    )
     travel = np.linalg.norm(robot.tcp_pose(back[-1])[:3, 3] - g.pose[:3, 3])
     if travel < cfg.min_approach - 1e-6:
         log.debug("grasp %.3f: straight approach only %.3f m long", g.score, travel)
@@ -255,8 +272,11 @@ def _try_grasp(problem: RetrievalProblem, g: Grasp, rng, deadline: float) -> lis
     ck.set_mode("lift")
     T_lift = g.pose.copy()
     T_lift[:3, 3] += [0, 0, cfg.lift_height]
-    lift = _valid_prefix(ck.state_valid, cartesian_path(robot, q_g, T_lift, step / 2, valid=ck.state_valid,
-                                                         partial=True), res)
+    lift = _valid_prefix(
+        ck.state_valid,
+        cartesian_path(robot, q_g, T_lift, step / 2, valid=ck.state_valid, partial=True),
+        res,
+    )
     if robot.tcp_pose(lift[-1])[2, 3] - g.pose[2, 3] < cfg.min_lift:
         log.debug("grasp %.3f: cannot lift the target %.3f m", g.score, cfg.min_lift)
         return None
@@ -266,32 +286,50 @@ def _try_grasp(problem: RetrievalProblem, g: Grasp, rng, deadline: float) -> lis
         return None
     T_ret = robot.tcp_pose(lift[-1])
     T_ret[:3, 3] -= exit_d * a
-    retreat = _valid_prefix(ck.state_valid, cartesian_path(robot, lift[-1], T_ret, step, valid=ck.state_valid,
-                                                           partial=True), res)
+    retreat = _valid_prefix(
+        ck.state_valid,
+        cartesian_path(robot, lift[-1], T_ret, step, valid=ck.state_valid, partial=True),
+        res,
+    )
     # OMPL transfer (attached) and transit (free)
-    budget = lambda: max(0.05, min(cfg.motion_time, deadline - time.perf_counter()))  # noqa: E731
-    mc = lambda: MotionConfig(**{**cfg.motion.__dict__, "time_limit": budget()})  # noqa: E731
+    budget = lambda: max(0.05, min(cfg.motion_time, deadline - time.perf_counter()))
+    mc = lambda: MotionConfig(**{**cfg.motion.__dict__, "time_limit": budget()})
     place = _place_goal(problem)
     if place is None:
         log.debug("grasp %.3f: no place configuration is free with the target in hand", g.score)
         return None
-    transfer = solve_motion(build_motion_problem(retreat[-1], place, robot.lower, robot.upper,
-                                                 ck.state_valid, mc()))
+    transfer = solve_motion(
+        build_motion_problem(retreat[-1], place, robot.lower, robot.upper, ck.state_valid, mc())
+    )
     transfer = shortcut(transfer, ck.state_valid, res, cfg.smoothing_iterations, rng)
     ck.detach()
-    transit = solve_motion(build_motion_problem(problem.start, approach[0], robot.lower, robot.upper,
-                                                ck.state_valid, mc()))
+    transit = solve_motion(
+        build_motion_problem(
+            problem.start, approach[0], robot.lower, robot.upper, ck.state_valid, mc()
+        )
+    )
     transit = shortcut(transit, ck.state_valid, res, cfg.smoothing_iterations, rng)
     closed = max(robot.spec.gripper_closed, g.width / 2 - 0.005)
     op = robot.spec.gripper_open
-    return [Phase("transit", "free", transit, op), Phase("approach", "free", approach, op),
-            Phase("grasp", "lift", np.stack([q_g, q_g]), closed), Phase("lift", "lift", lift, closed),
-            Phase("retreat", "attached", retreat, closed), Phase("transfer", "attached", transfer, closed)]
+    return [
+        Phase("transit", "free", transit, op),
+        Phase("approach", "free", approach, op),
+        Phase("grasp", "lift", np.stack([q_g, q_g]), closed),
+        Phase("lift", "lift", lift, closed),
+        Phase("retreat", "attached", retreat, closed),
+        Phase("transfer", "attached", transfer, closed),
+    ]
 
 
 def _timed(problem: RetrievalProblem, phases: list[Phase]):
     cfg, robot = problem.config, problem.robot
-    ts, qs, gr, spans, t = [np.zeros(1)], [phases[0].path[:1]], [np.array([phases[0].gripper])], [], 0.0
+    ts, qs, gr, spans, t = (
+        [np.zeros(1)],
+        [phases[0].path[:1]],
+        [np.array([phases[0].gripper])],
+        [],
+        0.0,
+    )
     modes = []
     for p in phases:
         t_start = t
@@ -299,8 +337,11 @@ def _timed(problem: RetrievalProblem, phases: list[Phase]):
             T = np.array([t + cfg.grasp_dwell])
             Q = p.path[:1]
         else:
-            groups = [p.path] if p.name in ("approach", "lift", "retreat") else [
-                p.path[i:i + 2] for i in range(len(p.path) - 1)]
+            groups = (
+                [p.path]
+                if p.name in ("approach", "lift", "retreat")
+                else [p.path[i : i + 2] for i in range(len(p.path) - 1)]
+            )
             T, Q = time_parameterize(groups, robot.velocity_limit, cfg.timing, t0=t)
             T, Q = T[1:], Q[1:]
         if len(T):
@@ -313,7 +354,9 @@ def _timed(problem: RetrievalProblem, phases: list[Phase]):
     return np.concatenate(ts), np.vstack(qs), np.concatenate(gr), ["free"] + modes, spans
 
 
-def _dense_check(problem: RetrievalProblem, Q: np.ndarray, modes: list[str]) -> tuple[np.ndarray, np.ndarray]:
+def _dense_check(
+    problem: RetrievalProblem, Q: np.ndarray, modes: list[str]
+) -> tuple[np.ndarray, np.ndarray]:
     """Per-sample collision (K,) and clearance (K,) along the timed path at dense resolution."""
     ck, cfg = problem.checker, problem.config
     hit = np.zeros(ck.K, dtype=bool)
@@ -338,7 +381,9 @@ def solve_retrieval(problem: RetrievalProblem) -> RetrievalPlan:
     ck.n_checks = 0
     tried, reasons = 0, []
     if not ck.state_valid(problem.start):
-        raise NoPlanError(f"The start configuration {np.round(problem.start, 3).tolist()} is in collision.")
+        raise NoPlanError(
+            f"The start configuration {np.round(problem.start, 3).tolist()} is in collision."
+        )
     for g in problem.grasps[: cfg.max_grasps]:
         if time.perf_counter() > deadline:
             break
@@ -359,24 +404,50 @@ def solve_retrieval(problem: RetrievalProblem) -> RetrievalPlan:
         if hit.sum() > ck.allowed:
             reasons.append(f"dense re-check: collides in samples {np.flatnonzero(hit).tolist()}")
             continue
-        stats = {"planning_time_s": t_plan, "planning_cpu_s": cpu_plan, "total_time_s": time.perf_counter() - t0,
-                 "validity_checks": n_plan_checks, "checks_per_s": n_plan_checks / max(t_plan, 1e-9),
-                 "checks_per_cpu_s": n_plan_checks / max(cpu_plan, 1e-9),
-                 "grasps_tried": tried, "grasp_candidates": len(problem.grasps), "K": ck.K,
-                 "allowed_colliding_samples": ck.allowed, "planner": cfg.motion.planner,
-                 "resolution_rad": cfg.motion.resolution, "dense_resolution_rad": cfg.dense_resolution,
-                 "duration_s": float(times[-1])}
-        return RetrievalPlan(problem.robot.spec.arm_joints, problem.robot.spec.gripper_joints[0], times, Q, grip,
-                             tuple(phases), tuple(spans), g, problem.target,
-                             tuple(s.path for s in problem.samples), clear, hit, stats)
+        stats = {
+            "planning_time_s": t_plan,
+            "planning_cpu_s": cpu_plan,
+            "total_time_s": time.perf_counter() - t0,
+            "validity_checks": n_plan_checks,
+            "checks_per_s": n_plan_checks / max(t_plan, 1e-9),
+            "checks_per_cpu_s": n_plan_checks / max(cpu_plan, 1e-9),
+            "grasps_tried": tried,
+            "grasp_candidates": len(problem.grasps),
+            "K": ck.K,
+            "allowed_colliding_samples": ck.allowed,
+            "planner": cfg.motion.planner,
+            "resolution_rad": cfg.motion.resolution,
+            "dense_resolution_rad": cfg.dense_resolution,
+            "duration_s": float(times[-1]),
+        }
+        return RetrievalPlan(
+            problem.robot.spec.arm_joints,
+            problem.robot.spec.gripper_joints[0],
+            times,
+            Q,
+            grip,
+            tuple(phases),
+            tuple(spans),
+            g,
+            problem.target,
+            tuple(s.path for s in problem.samples),
+            clear,
+            hit,
+            stats,
+        )
     elapsed = time.perf_counter() - t0
-    out_of_time = time.perf_counter() > deadline and tried < min(cfg.max_grasps, len(problem.grasps))
+    out_of_time = time.perf_counter() > deadline and tried < min(
+        cfg.max_grasps, len(problem.grasps)
+    )
     if out_of_time or (reasons and any("found no" in r for r in reasons)):
-        raise NoPlanError(f"No retrieval plan for {problem.target!r} within {cfg.motion.time_limit:.1f} s "
-                          f"({tried} of {len(problem.grasps)} grasps tried, {elapsed:.1f} s)"
-                          + (f": {reasons[-1]}" if reasons else "; try a longer --time-limit"))
+        raise NoPlanError(
+            f"No retrieval plan for {problem.target!r} within {cfg.motion.time_limit:.1f} s "
+            f"({tried} of {len(problem.grasps)} grasps tried, {elapsed:.1f} s)"
+            + (f": {reasons[-1]}" if reasons else "; try a longer --time-limit")
+        )
     raise UnreachableError(
         f"No grasp of {problem.target!r} is reachable and collision-free in the required samples "
         f"({tried} of {len(problem.grasps)} candidates tried in {elapsed:.1f} s"
-        + (f"; last reason: {reasons[-1]}" if reasons else "") + ")."
+        + (f"; last reason: {reasons[-1]}" if reasons else "")
+        + ")."
     )

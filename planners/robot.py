@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from planners.errors import PlanningError
+from planners.geometry import convex_from_vertices
 
 log = logging.getLogger(__name__)
 
@@ -99,8 +100,12 @@ def panda_spec(base_pose: np.ndarray | None = None) -> RobotSpec:
 ROBOTS = {"panda": panda_spec}
 
 
-def spec_from_urdf(urdf: str, srdf: str | None = None, base_pose: np.ndarray | None = None,
-                   package_dirs: tuple[str, ...] = ()) -> RobotSpec:
+def spec_from_urdf(
+    urdf: str,
+    srdf: str | None = None,
+    base_pose: np.ndarray | None = None,
+    package_dirs: tuple[str, ...] = (),
+) -> RobotSpec:
     """A ``RobotSpec`` for any URDF with an SRDF (default: ``<name>.srdf`` beside it or in ../srdf).
 
     From the SRDF: the planned joints are the group "arm" (else the first group), the gripper
@@ -115,14 +120,20 @@ def spec_from_urdf(urdf: str, srdf: str | None = None, base_pose: np.ndarray | N
                 srdf = str(c)
                 break
     if srdf is None or not Path(srdf).is_file():
-        raise PlanningError(f"No SRDF for {urdf}: pass one (needed for the arm group and self-collision pairs).")
+        raise PlanningError(
+            f"No SRDF for {urdf}: pass one (needed for the arm group and self-collision pairs)."
+        )
     root = ET.parse(srdf).getroot()
-    groups = {g.get("name"): [j.get("name") for j in g.findall("joint")] for g in root.findall("group")}
+    groups = {
+        g.get("name"): [j.get("name") for j in g.findall("joint")] for g in root.findall("group")
+    }
     arm = groups.get("arm") or next((v for v in groups.values() if v), [])
     hand = groups.get("hand") or groups.get("gripper") or []
     ee = root.find("end_effector")
     if not arm or ee is None:
-        raise PlanningError(f"{srdf} needs an arm group and an end_effector. Groups there: {sorted(groups)}")
+        raise PlanningError(
+            f"{srdf} needs an arm group and an end_effector. Groups there: {sorted(groups)}"
+        )
     joints = {j.get("name"): j for j in ET.parse(urdf).getroot().iter("joint")}
     home = None
     for st in root.iter("group_state"):
@@ -131,11 +142,21 @@ def spec_from_urdf(urdf: str, srdf: str | None = None, base_pose: np.ndarray | N
             if all(a in vals for a in arm):
                 home = tuple(vals[a] for a in arm)
     hand_links = tuple(joints[j].find("child").get("link") for j in hand if j in joints)
-    pkg = package_dirs or tuple(str(p) for p in list(u.resolve().parents)[:6])  # package:// roots to try
-    return RobotSpec(name=u.stem, urdf=str(u), srdf=str(srdf), package_dirs=tuple(pkg), arm_joints=tuple(arm),
-                     gripper_joints=tuple(hand), tcp_frame=ee.get("parent_link"),
-                     hand_links=hand_links + (ee.get("parent_link"),), home=home,
-                     base_pose=DEFAULT_PANDA_BASE if base_pose is None else base_pose)
+    pkg = package_dirs or tuple(
+        str(p) for p in list(u.resolve().parents)[:6]
+    )  # package:// roots to try
+    return RobotSpec(
+        name=u.stem,
+        urdf=str(u),
+        srdf=str(srdf),
+        package_dirs=tuple(pkg),
+        arm_joints=tuple(arm),
+        gripper_joints=tuple(hand),
+        tcp_frame=ee.get("parent_link"),
+        hand_links=hand_links + (ee.get("parent_link"),),
+        home=home,
+        base_pose=DEFAULT_PANDA_BASE if base_pose is None else base_pose,
+    )
 
 
 def get_robot_spec(name: str, base_pose: np.ndarray | None = None) -> RobotSpec:
@@ -143,7 +164,9 @@ def get_robot_spec(name: str, base_pose: np.ndarray | None = None) -> RobotSpec:
     if name.endswith(".urdf"):
         return spec_from_urdf(name, base_pose=base_pose)
     if name not in ROBOTS:
-        raise PlanningError(f"Unknown robot {name!r}. Available robots: {sorted(ROBOTS)}, or the path of a URDF.")
+        raise PlanningError(
+            f"Unknown robot {name!r}. Available robots: {sorted(ROBOTS)}, or the path of a URDF."
+        )
     return ROBOTS[name](base_pose)
 
 
@@ -152,21 +175,7 @@ def parse_srdf_disabled(srdf: str | None) -> set[frozenset[str]]:
     if srdf is None:
         return set()
     root = ET.parse(srdf).getroot()
-    return {
-        frozenset((e.get("link1"), e.get("link2"))) for e in root.iter("disable_collisions")
-    }
-
-
-def _convex_from_vertices(vertices: np.ndarray):
-    """FCL convex hull of (N, 3) vertices (geometry frame). Returns (fcl.Convex, hull vertices)."""
-    import fcl
-    import trimesh
-
-    hull = trimesh.convex.convex_hull(np.asarray(vertices, np.float64))
-    faces = np.hstack([np.full((len(hull.faces), 1), 3), hull.faces]).ravel().astype(np.int32)
-    return fcl.Convex(np.ascontiguousarray(hull.vertices, np.float64), len(hull.faces), faces), np.asarray(
-        hull.vertices
-    )
+    return {frozenset((e.get("link1"), e.get("link2"))) for e in root.iter("disable_collisions")}
 
 
 @dataclass(frozen=True)
@@ -213,10 +222,14 @@ class Robot:
         names = list(self.model.names)
         missing = [j for j in spec.arm_joints + spec.gripper_joints if j not in names]
         if missing:
-            raise PlanningError(f"Joints {missing} are not in {spec.urdf}. Joints there: {names[1:]}")
+            raise PlanningError(
+                f"Joints {missing} are not in {spec.urdf}. Joints there: {names[1:]}"
+            )
         self.arm_idx = np.array([self.model.joints[names.index(j)].idx_q for j in spec.arm_joints])
         self.arm_vidx = np.array([self.model.joints[names.index(j)].idx_v for j in spec.arm_joints])
-        self.finger_idx = np.array([self.model.joints[names.index(j)].idx_q for j in spec.gripper_joints])
+        self.finger_idx = np.array(
+            [self.model.joints[names.index(j)].idx_q for j in spec.gripper_joints]
+        )
         self.lower = self.model.lowerPositionLimit[self.arm_idx].copy()
         self.upper = self.model.upperPositionLimit[self.arm_idx].copy()
         self.velocity_limit = self.model.velocityLimit[self.arm_idx].copy()
@@ -247,21 +260,55 @@ class Robot:
             if g.meshPath and Path(g.meshPath).is_file():
                 mesh = trimesh.load(g.meshPath, force="mesh")
                 verts = np.asarray(mesh.vertices) * np.asarray(g.meshScale)
-                geom, hv = _convex_from_vertices(verts)
-                out.append(LinkGeom(g.name, link, g.parentJoint, M, geom,
-                                    float(np.linalg.norm(hv, axis=1).max()), "mesh", hv))
+                geom, hv = convex_from_vertices(verts)
+                out.append(
+                    LinkGeom(
+                        g.name,
+                        link,
+                        g.parentJoint,
+                        M,
+                        geom,
+                        float(np.linalg.norm(hv, axis=1).max()),
+                        "mesh",
+                        hv,
+                    )
+                )
             elif kind == "Box":
                 size = 2.0 * np.asarray(g.geometry.halfSide)
-                out.append(LinkGeom(g.name, link, g.parentJoint, M, fcl.Box(*size),
-                                    float(np.linalg.norm(size) / 2), "box", size))
+                out.append(
+                    LinkGeom(
+                        g.name,
+                        link,
+                        g.parentJoint,
+                        M,
+                        fcl.Box(*size),
+                        float(np.linalg.norm(size) / 2),
+                        "box",
+                        size,
+                    )
+                )
             elif kind == "Sphere":
                 r = float(g.geometry.radius)
-                out.append(LinkGeom(g.name, link, g.parentJoint, M, fcl.Sphere(r), r, "sphere", np.array([r])))
+                out.append(
+                    LinkGeom(
+                        g.name, link, g.parentJoint, M, fcl.Sphere(r), r, "sphere", np.array([r])
+                    )
+                )
             elif kind in ("Cylinder", "Capsule"):
                 r, hl = float(g.geometry.radius), float(g.geometry.halfLength)
                 geom = fcl.Cylinder(r, 2 * hl) if kind == "Cylinder" else fcl.Capsule(r, 2 * hl)
-                out.append(LinkGeom(g.name, link, g.parentJoint, M, geom, float(np.hypot(r, hl) + r),
-                                    kind.lower(), np.array([r, 2 * hl])))
+                out.append(
+                    LinkGeom(
+                        g.name,
+                        link,
+                        g.parentJoint,
+                        M,
+                        geom,
+                        float(np.hypot(r, hl) + r),
+                        kind.lower(),
+                        np.array([r, 2 * hl]),
+                    )
+                )
             else:
                 raise PlanningError(f"Unsupported robot collision geometry {kind} ({g.name}).")
         return out
@@ -308,7 +355,9 @@ class Robot:
         """(6, n_arm) Jacobian of the tool frame, world-aligned axes ([v; w], world frame)."""
         pin = self._pin
         qf = self.full_q(q)
-        J = pin.computeFrameJacobian(self.model, self.data, qf, self.tcp_id, pin.LOCAL_WORLD_ALIGNED)
+        J = pin.computeFrameJacobian(
+            self.model, self.data, qf, self.tcp_id, pin.LOCAL_WORLD_ALIGNED
+        )
         R = self.base[:3, :3]
         Jw = np.vstack([R @ J[:3], R @ J[3:]])
         return Jw[:, self.arm_vidx]
@@ -321,6 +370,12 @@ class Robot:
         H = np.stack([oMi[j].homogeneous for j in self._geom_joints])  # (J, 4, 4), robot base frame
         return self.base @ H[self._geom_joint_index] @ self._placements  # (G, 4, 4)
 
+    def tcp_pose_of_geom_poses(self) -> np.ndarray:
+        """(4, 4) tool-frame pose in the world frame at the configuration of the last
+        :meth:`geom_poses` call (its joint placements, no forward kinematics of its own)."""
+        self._pin.updateFramePlacement(self.model, self.data, self.tcp_id)
+        return self.base @ self.data.oMf[self.tcp_id].homogeneous
+
     def random_q(self, rng: np.random.Generator) -> np.ndarray:
         """Uniform arm configuration within the joint limits."""
         return rng.uniform(self.lower, self.upper)
@@ -329,7 +384,13 @@ class Robot:
         return bool(np.all(q >= self.lower - tol) and np.all(q <= self.upper + tol))
 
 
-def load_robot(name_or_spec: str | RobotSpec = "panda", base_pose: np.ndarray | None = None) -> Robot:
+def load_robot(
+    name_or_spec: str | RobotSpec = "panda", base_pose: np.ndarray | None = None
+) -> Robot:
     """Load a robot by registered name ("panda") or from a ``RobotSpec``."""
-    spec = name_or_spec if isinstance(name_or_spec, RobotSpec) else get_robot_spec(name_or_spec, base_pose)
+    spec = (
+        name_or_spec
+        if isinstance(name_or_spec, RobotSpec)
+        else get_robot_spec(name_or_spec, base_pose)
+    )
     return Robot(spec)

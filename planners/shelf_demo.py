@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from real2sim.reconstruction import object_name
 
 
@@ -42,7 +43,14 @@ def _mesh_vertices(o: ShelfObject) -> np.ndarray:
         ring = np.stack([sx / 2 * np.cos(a), sx / 2 * np.sin(a)], 1)
         v = np.vstack([np.c_[ring, np.full(16, -sz / 2)], np.c_[ring, np.full(16, sz / 2)]])
     else:
-        v = np.array([[x, y, z] for x in (-sx / 2, sx / 2) for y in (-sy / 2, sy / 2) for z in (-sz / 2, sz / 2)])
+        v = np.array(
+            [
+                [x, y, z]
+                for x in (-sx / 2, sx / 2)
+                for y in (-sy / 2, sy / 2)
+                for z in (-sz / 2, sz / 2)
+            ]
+        )
     return v
 
 
@@ -57,7 +65,9 @@ def default_objects() -> list[ShelfObject]:
     ]
 
 
-def shelf_scene_xml(objects: list[ShelfObject] | None = None, board_of: list[int] | None = None) -> str:
+def shelf_scene_xml(
+    objects: list[ShelfObject] | None = None, board_of: list[int] | None = None
+) -> str:
     """MJCF text of the demo shelf with ``objects`` (default ``default_objects()``).
 
     ``board_of[i]`` is the board index (0 lower, 1 upper) object i stands on (default: last on 1).
@@ -82,7 +92,9 @@ def shelf_scene_xml(objects: list[ShelfObject] | None = None, board_of: list[int
     for i, o in enumerate(objects):
         n = object_name(i)
         v = _mesh_vertices(o)
-        assets.append(f'  <mesh name="{n}_c00" vertex="{" ".join(f"{x:.5f}" for x in v.ravel())}"/>')
+        assets.append(
+            f'  <mesh name="{n}_c00" vertex="{" ".join(f"{x:.5f}" for x in v.ravel())}"/>'
+        )
         z = BOARD_TOPS[board_of[i]] + o.size[2] / 2 + 1e-4
         q = (np.cos(o.yaw / 2), 0, 0, np.sin(o.yaw / 2))
         bodies.append(
@@ -92,7 +104,7 @@ def shelf_scene_xml(objects: list[ShelfObject] | None = None, board_of: list[int
             f'    <geom name="{n}_c00" type="mesh" mesh="{n}_c00" group="3" contype="1" conaffinity="1"/>\n'
             f'    <geom name="{n}_visual" type="mesh" mesh="{n}_c00" group="2" contype="0" conaffinity="0" '
             f'rgba="{0.2 + 0.2 * (i % 4)} 0.5 {0.9 - 0.2 * (i % 4)} 1"/>\n'
-            f'  </body>'
+            f"  </body>"
         )
     return f"""<mujoco model="shelf_demo">
   <compiler angle="radian"/>
@@ -112,7 +124,9 @@ def shelf_scene_xml(objects: list[ShelfObject] | None = None, board_of: list[int
 """
 
 
-def write_shelf_scene(path, objects: list[ShelfObject] | None = None, board_of: list[int] | None = None):
+def write_shelf_scene(
+    path, objects: list[ShelfObject] | None = None, board_of: list[int] | None = None
+):
     """Write ``shelf_scene_xml`` to ``path`` and return the path."""
     from pathlib import Path
 

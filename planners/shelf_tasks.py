@@ -34,15 +34,20 @@ def scene_xml(env: list[dict], objects: list[tuple[str, np.ndarray, float, list]
             f'<body name="{name}" pos="{c[0]:.5f} {c[1]:.5f} {c[2]:.5f}"><freejoint name="{name}_joint"/>'
             f'<geom name="{name}_c00" type="mesh" mesh="{name}_c00" group="3" density="{dens:.1f}"/>'
             f'<geom name="{name}_visual" type="mesh" mesh="{name}_c00" group="2" contype="0" conaffinity="0" '
-            f'density="0" rgba="{col}"/></body>')
+            f'density="0" rgba="{col}"/></body>'
+        )
     envs = "".join(
         f'<body name="{e["name"]}"><geom name="{e["name"]}_c00" type="box" '
         f'pos="{" ".join(f"{x:.5f}" for x in e["center"])}" size="{" ".join(f"{x:.5f}" for x in e["half_extents"])}" '
-        f'rgba="{" ".join(f"{x:.3f}" for x in e["rgba"])}"/></body>' for e in env)
-    return (f'<mujoco model="bench"><compiler angle="radian"/><option timestep="0.002"/>'
-            f'<visual><global offwidth="1280" offheight="960"/></visual>'
-            f'<asset>{"".join(assets)}</asset><worldbody><light pos="-1 0 2.5" dir="1 0 -1"/>'
-            f'{envs}{"".join(bodies)}</worldbody></mujoco>')
+        f'rgba="{" ".join(f"{x:.3f}" for x in e["rgba"])}"/></body>'
+        for e in env
+    )
+    return (
+        f'<mujoco model="bench"><compiler angle="radian"/><option timestep="0.002"/>'
+        f'<visual><global offwidth="1280" offheight="960"/></visual>'
+        f'<asset>{"".join(assets)}</asset><worldbody><light pos="-1 0 2.5" dir="1 0 -1"/>'
+        f"{envs}{''.join(bodies)}</worldbody></mujoco>"
+    )
 
 
 def _prism(shape: str, size, center, yaw: float) -> np.ndarray:
@@ -51,10 +56,14 @@ def _prism(shape: str, size, center, yaw: float) -> np.ndarray:
         a = np.linspace(0, 2 * np.pi, 20, endpoint=False)
         ring = np.stack([sx / 2 * np.cos(a), sy / 2 * np.sin(a)], 1)
     else:
-        ring = np.array([[-sx / 2, -sy / 2], [sx / 2, -sy / 2], [sx / 2, sy / 2], [-sx / 2, sy / 2]])
+        ring = np.array(
+            [[-sx / 2, -sy / 2], [sx / 2, -sy / 2], [sx / 2, sy / 2], [-sx / 2, sy / 2]]
+        )
     c, s = np.cos(yaw), np.sin(yaw)
     ring = ring @ np.array([[c, s], [-s, c]])
-    v = np.vstack([np.c_[ring, np.full(len(ring), -sz / 2)], np.c_[ring, np.full(len(ring), sz / 2)]])
+    v = np.vstack(
+        [np.c_[ring, np.full(len(ring), -sz / 2)], np.c_[ring, np.full(len(ring), sz / 2)]]
+    )
     return v + np.asarray(center)
 
 
@@ -68,8 +77,15 @@ def make_task(rng: np.random.Generator, width: int = 320, height: int = 240, fx:
         regions = [r for r in env.regions if 0.12 <= r.z <= 0.75 and r.max_height >= 0.14]
         if regions:
             break
-    env_boxes = [{"name": p.name, "center": list(p.center), "half_extents": list(p.half),
-                  "rgba": list(p.rgba)} for p in env.parts]
+    env_boxes = [
+        {
+            "name": p.name,
+            "center": list(p.center),
+            "half_extents": list(p.half),
+            "rgba": list(p.rgba),
+        }
+        for p in env.parts
+    ]
     objects, front = [], []
     for r in regions:
         (x0, y0), (x1, y1) = r.lo, r.hi
@@ -85,21 +101,42 @@ def make_task(rng: np.random.Generator, width: int = 320, height: int = 240, fx:
                 xc = x0 + 0.005 + d / 2 + (0.0 if row == "front" else rng.uniform(0.12, 0.16))
                 if xc + d / 2 > x1:
                     continue
-                yc = y + rng.uniform(-0.02, 0.02) + (rng.uniform(-0.04, 0.04) if row == "back" else 0)
+                yc = (
+                    y
+                    + rng.uniform(-0.02, 0.02)
+                    + (rng.uniform(-0.04, 0.04) if row == "back" else 0)
+                )
                 name = object_name(len(objects))
                 v = _prism(shape, (d, w, h), (xc, yc, r.z + h / 2 + 1e-4), rng.uniform(-0.15, 0.15))
-                objects.append({"name": name, "vertices": v, "density": 400.0,
-                                "rgba": list(rng.uniform(0.2, 0.9, 3)) + [1.0]})
+                objects.append(
+                    {
+                        "name": name,
+                        "vertices": v,
+                        "density": 400.0,
+                        "rgba": list(rng.uniform(0.2, 0.9, 3)) + [1.0],
+                    }
+                )
                 if row == "front":
                     front.append(name)
     cz = float(np.mean([r.z for r in regions])) + 0.1
-    eye = np.array([-0.95 + rng.uniform(-0.05, 0.05), rng.uniform(-0.15, 0.15), cz + rng.uniform(0.25, 0.4)])
+    eye = np.array(
+        [-0.95 + rng.uniform(-0.05, 0.05), rng.uniform(-0.15, 0.15), cz + rng.uniform(0.25, 0.4)]
+    )
     T_wc = look_at(eye, np.array([regions[0].lo[0] + 0.1, 0.0, cz]))
     K = intrinsics_matrix(fx, fx, width / 2, height / 2)
     observed, rgb, depth = _observe(env_boxes, objects, T_wc, K, width, height)
     center = [regions[0].lo[0] + 0.15, 0.0, cz]
-    return {"env": env_boxes, "objects": objects, "front": front, "observed": observed, "K": K, "T_wc": T_wc,
-            "rgb": rgb, "depth": depth, "workspace": {"center": center, "size": [1.0, 1.0, 1.0]}}
+    return {
+        "env": env_boxes,
+        "objects": objects,
+        "front": front,
+        "observed": observed,
+        "K": K,
+        "T_wc": T_wc,
+        "rgb": rgb,
+        "depth": depth,
+        "workspace": {"center": center, "size": [1.0, 1.0, 1.0]},
+    }
 
 
 def write_capture(task: dict, out_dir) -> None:
@@ -115,11 +152,27 @@ def write_capture(task: dict, out_dir) -> None:
     cv2.imwrite(str(d / "color.png"), cv2.cvtColor(task["rgb"], cv2.COLOR_RGB2BGR))
     cv2.imwrite(str(d / "depth.png"), np.round(task["depth"] * 1000).astype(np.uint16))
     K = task["K"]
-    (d / "camera.json").write_text(json.dumps({
-        "fx": K[0, 0], "fy": K[1, 1], "cx": K[0, 2], "cy": K[1, 2], "width": w, "height": h,
-        "depth_scale": 0.001, "T_wc": task["T_wc"].tolist(), "B": task["workspace"]}))
-    (d / "gt.xml").write_text(scene_xml(task["env"], [(o["name"], o["vertices"], o["density"], o["rgba"])
-                                                      for o in task["objects"]]))
+    (d / "camera.json").write_text(
+        json.dumps(
+            {
+                "fx": K[0, 0],
+                "fy": K[1, 1],
+                "cx": K[0, 2],
+                "cy": K[1, 2],
+                "width": w,
+                "height": h,
+                "depth_scale": 0.001,
+                "T_wc": task["T_wc"].tolist(),
+                "B": task["workspace"],
+            }
+        )
+    )
+    (d / "gt.xml").write_text(
+        scene_xml(
+            task["env"],
+            [(o["name"], o["vertices"], o["density"], o["rgba"]) for o in task["objects"]],
+        )
+    )
 
 
 def _observe(env_boxes, objects, T_wc, K, width, height) -> dict:
@@ -129,9 +182,13 @@ def _observe(env_boxes, objects, T_wc, K, width, height) -> dict:
 
     R = T_wc[:3, :3] @ np.diag([1.0, -1.0, -1.0])  # OpenCV -> MuJoCo camera axes
     fovy = np.degrees(2 * np.arctan(height / 2 / K[1, 1]))
-    cam = (f'<camera name="view" pos="{T_wc[0, 3]} {T_wc[1, 3]} {T_wc[2, 3]}" '
-           f'xyaxes="{" ".join(map(str, R[:, 0]))} {" ".join(map(str, R[:, 1]))}" fovy="{fovy}"/>')
-    xml = scene_xml(env_boxes, [(o["name"], o["vertices"], o["density"], o["rgba"]) for o in objects])
+    cam = (
+        f'<camera name="view" pos="{T_wc[0, 3]} {T_wc[1, 3]} {T_wc[2, 3]}" '
+        f'xyaxes="{" ".join(map(str, R[:, 0]))} {" ".join(map(str, R[:, 1]))}" fovy="{fovy}"/>'
+    )
+    xml = scene_xml(
+        env_boxes, [(o["name"], o["vertices"], o["density"], o["rgba"]) for o in objects]
+    )
     xml = xml.replace("<worldbody>", "<worldbody>" + cam, 1)
     model = mujoco.MjModel.from_xml_string(xml)
     data = mujoco.MjData(model)
@@ -151,8 +208,8 @@ def _observe(env_boxes, objects, T_wc, K, width, height) -> dict:
     r.close()
     out = {}
     for o in objects:
-        gid = model.geom(f'{o["name"]}_visual').id
-        cid = model.geom(f'{o["name"]}_c00').id
+        gid = model.geom(f"{o['name']}_visual").id
+        cid = model.geom(f"{o['name']}_c00").id
         v, u = np.nonzero(((seg == gid) | (seg == cid)) & (depth > 0))
         if len(u) < 30:
             continue

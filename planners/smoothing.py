@@ -7,8 +7,13 @@ import numpy as np
 from planners.ompl_plan import motion_valid
 
 
-def shortcut(path: np.ndarray, valid, resolution: float, iterations: int = 60,
-             rng: np.random.Generator | None = None) -> np.ndarray:
+def shortcut(
+    path: np.ndarray,
+    valid,
+    resolution: float,
+    iterations: int = 60,
+    rng: np.random.Generator | None = None,
+) -> np.ndarray:
     """Shorten a (M, n) path by replacing sub-paths with straight valid segments.
 
     Each iteration picks two points on the path (at random arc-length positions), and if the
@@ -39,7 +44,7 @@ def shortcut(path: np.ndarray, valid, resolution: float, iterations: int = 60,
         pa = P[ia] + (P[ia + 1] - P[ia]) * ((a - cum[ia]) / max(seg[ia], 1e-12))
         pb = P[ib] + (P[ib + 1] - P[ib]) * ((b - cum[ib]) / max(seg[ib], 1e-12))
         if motion_valid(valid, pa, pb, resolution, check_ends=True):
-            P = np.vstack([P[: ia + 1], pa, pb, P[ib + 1:]])
+            P = np.vstack([P[: ia + 1], pa, pb, P[ib + 1 :]])
     return _dedup(_greedy(P, valid, resolution))
 
 

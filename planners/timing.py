@@ -33,6 +33,7 @@ def _trapezoid(L: float, v: float, a: float) -> tuple[float, callable]:
         def s(t):
             t = np.clip(t, 0, T)
             return 0.5 * a * t * t if t <= ta else L - 0.5 * a * (T - t) ** 2
+
         return T, s
     tc = (L - a * ta * ta) / v
     T = 2 * ta + tc
@@ -44,11 +45,16 @@ def _trapezoid(L: float, v: float, a: float) -> tuple[float, callable]:
         if t <= ta + tc:
             return 0.5 * a * ta * ta + v * (t - ta)
         return L - 0.5 * a * (T - t) ** 2
+
     return T, s
 
 
-def time_parameterize(groups: list[np.ndarray], vmax: np.ndarray, config: TimingConfig = TimingConfig(),
-                      t0: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+def time_parameterize(
+    groups: list[np.ndarray],
+    vmax: np.ndarray,
+    config: TimingConfig = TimingConfig(),
+    t0: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray]:
     """Times and positions sampled every ``dt`` along consecutive polylines.
 
     Args:

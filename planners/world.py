@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from planners.errors import PlanningError, TargetError
-from planners.robot import _convex_from_vertices
+from planners.geometry import convex_from_vertices
 
 log = logging.getLogger(__name__)
 
@@ -89,7 +89,10 @@ def scene_geoms(model, skip_prefixes: tuple[str, ...] = ("panda_", "robot_")) ->
         elif t == T.mjGEOM_CYLINDER:
             geom, verts = fcl.Cylinder(s[0], 2 * s[1]), _box_vertices(np.array([s[0], s[0], s[1]]))
         elif t == T.mjGEOM_CAPSULE:
-            geom, verts = fcl.Capsule(s[0], 2 * s[1]), _box_vertices(np.array([s[0], s[0], s[1] + s[0]]))
+            geom, verts = (
+                fcl.Capsule(s[0], 2 * s[1]),
+                _box_vertices(np.array([s[0], s[0], s[1] + s[0]])),
+            )
         elif t == T.mjGEOM_ELLIPSOID:
             geom, verts = fcl.Ellipsoid(*s), _box_vertices(s)
         elif t == T.mjGEOM_PLANE:
@@ -101,7 +104,7 @@ def scene_geoms(model, skip_prefixes: tuple[str, ...] = ("panda_", "robot_")) ->
         elif t == T.mjGEOM_MESH:
             m = model.geom_dataid[i]
             adr, nv = model.mesh_vertadr[m], model.mesh_vertnum[m]
-            geom, verts = _convex_from_vertices(model.mesh_vert[adr : adr + nv].astype(np.float64))
+            geom, verts = convex_from_vertices(model.mesh_vert[adr : adr + nv].astype(np.float64))
         else:
             raise PlanningError(
                 f"Geom {name!r} has type {mujoco.mjtGeom(t).name}, which the FCL world does not support "
@@ -167,7 +170,11 @@ def resolve_scene_files(scene_or_dir: str | Path, samples: list[str] | None = No
         files: list[Path] = []
         for s in samples:
             sp = Path(s)
-            hits = sorted(base.glob(s)) if any(c in s for c in "*?[") else [sp if sp.is_absolute() or sp.exists() else base / sp]
+            hits = (
+                sorted(base.glob(s))
+                if any(c in s for c in "*?[")
+                else [sp if sp.is_absolute() or sp.exists() else base / sp]
+            )
             files.extend(hits)
         if not files:
             raise PlanningError(f"No scene files match --samples {samples} in {base}.")
@@ -182,10 +189,14 @@ def resolve_scene_files(scene_or_dir: str | Path, samples: list[str] | None = No
             listed = json.loads(manifest.read_text()).get("samples") or []
         except json.JSONDecodeError as e:
             raise PlanningError(f"Manifest {manifest} is not valid JSON: {e}") from e
-        files = [p / ((s.get("xml") or s.get("file")) if isinstance(s, dict) else s) for s in listed]
+        files = [
+            p / ((s.get("xml") or s.get("file")) if isinstance(s, dict) else s) for s in listed
+        ]
         if files and all(f.is_file() for f in files):
             return files
-    files = sorted(p.glob("scene_[0-9][0-9]*.xml")) or ([p / "scene.xml"] if (p / "scene.xml").is_file() else [])
+    files = sorted(p.glob("scene_[0-9][0-9]*.xml")) or (
+        [p / "scene.xml"] if (p / "scene.xml").is_file() else []
+    )
     if not files:
         raise PlanningError(f"No scene.xml or scene_NN.xml in {p}.")
     return files

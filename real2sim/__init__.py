@@ -16,7 +16,7 @@ _os.environ.setdefault("MUJOCO_GL", "egl")
 # torch on a shared CPU: spinning OpenMP threads were measured up to 8x slower (coda_model/README)
 _os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
-from real2sim.errors import Real2SimError, InputError
+from real2sim.errors import InputError, Real2SimError
 
 __version__ = "0.1.0"
-__all__ = ["Real2SimError", "InputError", "__version__"]
+__all__ = ["InputError", "Real2SimError", "__version__"]

@@ -95,8 +95,12 @@ def rigidity_error(T: np.ndarray) -> float:
     return float(max(e1, e2, e3))
 
 
-def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = np.array([0.0, 0.0, 1.0]),
-            roll: float = 0.0) -> np.ndarray:
+def look_at(
+    eye: np.ndarray,
+    target: np.ndarray,
+    up: np.ndarray | tuple = (0.0, 0.0, 1.0),
+    roll: float = 0.0,
+) -> np.ndarray:
     """Camera-to-world (4, 4) for an OpenCV camera at ``eye`` [m] looking at ``target`` [m].
 
     ``roll`` [rad] rotates the camera about its optical axis.

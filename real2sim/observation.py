@@ -100,12 +100,3 @@ class Observation:
         with :attr:`valid`)."""
         pc = self.points_camera().reshape(-1, 3)
         return transform_points(self.T_wc, pc).reshape(self.height, self.width, 3)
-
-    def camera_dict(self) -> dict:
-        """Calibration as written in the manifest."""
-        return {
-            "fx": float(self.K[0, 0]), "fy": float(self.K[1, 1]),
-            "cx": float(self.K[0, 2]), "cy": float(self.K[1, 2]),
-            "width": self.width, "height": self.height,
-            "T_wc": self.T_wc.tolist(), "T_wc_source": self.T_wc_source,
-        }

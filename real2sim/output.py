@@ -15,22 +15,14 @@ import json
 import os
 import shutil
 import uuid
+from collections.abc import Callable
 from pathlib import Path
 
 from real2sim.errors import OutputError
+from real2sim.fsutil import dead_entries, pid_alive
 
 MANIFEST_FORMAT = "real2sim-scene"
 JOURNAL = ".entries.json"  # in the .<stem>.old-* folder of a commit in progress
-
-
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
 
 
 @contextlib.contextmanager
@@ -47,15 +39,18 @@ def output_lock(out_dir: Path, stem: str):
         try:
             fd = os.open(lock, os.O_CREAT | os.O_RDWR, 0o644)
         except OSError as e:
-            raise OutputError(f"Cannot create the lock file {lock}: {e.strerror or e}. Check "
-                              "that the output folder is writable, or choose another --out."
-                              ) from None
+            raise OutputError(
+                f"Cannot create the lock file {lock}: {e.strerror or e}. Check "
+                "that the output folder is writable, or choose another --out."
+            ) from None
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
             os.close(fd)
-            raise OutputError(f"Another real2sim process (pid {_lock_pid(lock) or '?'}) is writing "
-                              f"{out_dir / stem}.*; wait for it or choose another --out.") from None
+            raise OutputError(
+                f"Another real2sim process (pid {_lock_pid(lock) or '?'}) is writing "
+                f"{out_dir / stem}.*; wait for it or choose another --out."
+            ) from None
         try:
             same = os.fstat(fd).st_ino == os.stat(lock).st_ino
         except FileNotFoundError:
@@ -64,10 +59,12 @@ def output_lock(out_dir: Path, stem: str):
             os.close(fd)
             continue
         pid = _lock_pid(lock)
-        if pid and pid != os.getpid() and _pid_alive(pid):
+        if pid and pid != os.getpid() and pid_alive(pid):
             os.close(fd)
-            raise OutputError(f"Another real2sim process (pid {pid}) is writing "
-                              f"{out_dir / stem}.*; wait for it or choose another --out.")
+            raise OutputError(
+                f"Another real2sim process (pid {pid}) is writing "
+                f"{out_dir / stem}.*; wait for it or choose another --out."
+            )
         os.ftruncate(fd, 0)
         os.write(fd, str(os.getpid()).encode())
         break
@@ -92,9 +89,10 @@ def _mkdir(d: Path) -> None:
     try:
         d.mkdir(parents=True, exist_ok=True)
     except OSError as e:
-        raise OutputError(f"Cannot create the output folder {d}: {e.strerror or e}. Choose an "
-                          "--out whose folder can be created (writable, no file in the way)."
-                          ) from None
+        raise OutputError(
+            f"Cannot create the output folder {d}: {e.strerror or e}. Choose an "
+            "--out whose folder can be created (writable, no file in the way)."
+        ) from None
 
 
 def check_output_dir(out_dir: Path, stem: str, entries: list[str]) -> None:
@@ -107,19 +105,26 @@ def check_output_dir(out_dir: Path, stem: str, entries: list[str]) -> None:
     for d in (out_dir, *out_dir.parents):
         if d.exists():
             if not d.is_dir():
-                raise OutputError(f"Cannot write the output into {out_dir}: {d} is a file, not a "
-                                  "folder. Choose another --out.")
+                raise OutputError(
+                    f"Cannot write the output into {out_dir}: {d} is a file, not a "
+                    "folder. Choose another --out."
+                )
             break
     owned = set(previous_entries(out_dir, stem))
     if owned:
         owned.add(f"{stem}.json")
     owned |= killed_commit_entries(out_dir, stem)
-    foreign = sorted(e for e in set(entries) if e not in owned
-                     and ((out_dir / e).exists() or (out_dir / e).is_symlink()))
+    foreign = sorted(
+        e
+        for e in set(entries)
+        if e not in owned and ((out_dir / e).exists() or (out_dir / e).is_symlink())
+    )
     if foreign:
-        raise OutputError(f"{out_dir} already holds {foreign}, which no previous real2sim output "
-                          f"there lists (in {stem}.json); refusing to overwrite them. Move them "
-                          "away or choose another --out.")
+        raise OutputError(
+            f"{out_dir} already holds {foreign}, which no previous real2sim output "
+            f"there lists (in {stem}.json); refusing to overwrite them. Move them "
+            "away or choose another --out."
+        )
 
 
 def previous_entries(out_dir: Path, stem: str) -> list[str]:
@@ -136,21 +141,11 @@ def previous_entries(out_dir: Path, stem: str) -> list[str]:
     return [e for e in data.get("files", []) if isinstance(e, str) and "/" not in e and e != ".."]
 
 
-def _dead(out_dir: Path, pattern: str) -> list[Path]:
-    """Entries ``.<stem>.<kind>-PID-<hex>`` matching ``pattern`` whose process is not alive."""
-    out = []
-    for p in out_dir.glob(pattern):
-        pid = p.name.split("-")[-2] if p.name.count("-") >= 2 else ""
-        if pid.isdigit() and not _pid_alive(int(pid)):
-            out.append(p)
-    return out
-
-
 def killed_commit_entries(out_dir: Path, stem: str) -> set[str]:
     """Entries that a run killed while committing was moving (from its journal), so a partial
     output it left is recognised as real2sim's and replaced by the next run."""
     names: set[str] = set()
-    for old in _dead(Path(out_dir), f".{stem}.old-*"):
+    for old in dead_entries(Path(out_dir), f".{stem}.old-*"):
         try:
             data = json.loads((old / JOURNAL).read_text())
         except (OSError, ValueError):
@@ -167,14 +162,16 @@ def new_staging_dir(out_dir: Path, stem: str) -> Path:
     first; their ``.<stem>.old-PID-*`` folders go after the next successful :func:`commit`.
     """
     _mkdir(out_dir)
-    for stale in _dead(out_dir, f".{stem}.tmp-*"):
+    for stale in dead_entries(out_dir, f".{stem}.tmp-*"):
         shutil.rmtree(stale, ignore_errors=True)
     d = out_dir / f".{stem}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}"
     try:
         d.mkdir()
     except OSError as e:
-        raise OutputError(f"Cannot write in {out_dir}: {e.strerror or e}. Check that it is "
-                          "writable and has free space, or choose another --out.") from None
+        raise OutputError(
+            f"Cannot write in {out_dir}: {e.strerror or e}. Check that it is "
+            "writable and has free space, or choose another --out."
+        ) from None
     return d
 
 
@@ -190,12 +187,16 @@ def commit(staging: Path, out_dir: Path, stem: str, entries: list[str], last: st
     check_output_dir(out_dir, stem, entries)
     old = out_dir / f".{stem}.old-{os.getpid()}-{uuid.uuid4().hex[:8]}"
     old.mkdir()
-    prev = (set(previous_entries(out_dir, stem)) | set(entries)
-            | killed_commit_entries(out_dir, stem))
+    prev = (
+        set(previous_entries(out_dir, stem)) | set(entries) | killed_commit_entries(out_dir, stem)
+    )
     prev = [e for e in prev if (out_dir / e).exists() or (out_dir / e).is_symlink()]
     leave = sorted(prev, key=lambda e: (e != last, not e.endswith(".xml"), e))
-    arrive = [e for e in entries if e != last and not e.endswith(".xml")] + \
-             [e for e in entries if e != last and e.endswith(".xml")] + [last]
+    arrive = (
+        [e for e in entries if e != last and not e.endswith(".xml")]
+        + [e for e in entries if e != last and e.endswith(".xml")]
+        + [last]
+    )
     # journal: if this process is killed mid-way, the next run knows these names are ours
     (old / JOURNAL).write_text(json.dumps(sorted(set(leave) | set(arrive))))
     moved_out, moved_in = [], []
@@ -219,12 +220,37 @@ def commit(staging: Path, out_dir: Path, stem: str, entries: list[str], last: st
         keep = "" if restored else f" The previous output was kept in {old}."
         raise OutputError(f"Could not move the output into {out_dir}: {err}.{keep}") from None
     else:  # the journals of killed commits are no longer needed
-        for stale in _dead(out_dir, f".{stem}.old-*"):
+        for stale in dead_entries(out_dir, f".{stem}.old-*"):
             shutil.rmtree(stale, ignore_errors=True)
     finally:
         if restored:
             shutil.rmtree(old, ignore_errors=True)
         shutil.rmtree(staging, ignore_errors=True)
+
+
+def publish(out_dir: Path, stem: str, stage: Callable[[Path], list[str]], last: str) -> None:
+    """The whole transaction: lock ``out_dir/stem`` (:func:`output_lock`), let ``stage`` write
+    the new output into a fresh staging folder (:func:`new_staging_dir`) and return its entry
+    names, then :func:`commit` them with ``last`` (the main MJCF) last.
+
+    If ``stage`` raises, the staging folder is removed and the previous output is untouched; an
+    ``OSError`` while staging (disk full, permissions) becomes an :class:`OutputError` that says
+    so, anything else propagates as it is.
+    """
+    with output_lock(out_dir, stem):
+        staging = new_staging_dir(out_dir, stem)
+        try:
+            entries = stage(staging)
+            commit(staging, out_dir, stem, entries, last=last)
+        except OSError as e:  # disk full, permissions, ... while staging
+            shutil.rmtree(staging, ignore_errors=True)
+            raise OutputError(
+                f"Cannot write the output in {out_dir}: {e}. Check free space "
+                "and permissions, or choose another --out."
+            ) from None
+        except BaseException:
+            shutil.rmtree(staging, ignore_errors=True)
+            raise
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:

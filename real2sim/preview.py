@@ -1,4 +1,5 @@
-"""``--preview`` pictures: the input RGB beside the reconstruction rendered from the input camera."""
+"""``--preview`` pictures: the input RGB beside the reconstruction rendered from the input
+camera (images (H, W, 3) uint8, RGB)."""
 
 from __future__ import annotations
 
@@ -9,12 +10,34 @@ import numpy as np
 
 from real2sim.observation import Observation
 
-PALETTE = np.array([
-    [230, 25, 75], [60, 180, 75], [255, 225, 25], [0, 130, 200], [245, 130, 48],
-    [145, 30, 180], [70, 240, 240], [240, 50, 230], [210, 245, 60], [250, 190, 212],
-    [0, 128, 128], [220, 190, 255], [170, 110, 40], [255, 250, 200], [128, 0, 0],
-    [170, 255, 195], [128, 128, 0], [255, 215, 180], [0, 0, 128], [128, 128, 128],
-], np.float64) / 255.0
+PALETTE = (
+    np.array(
+        [
+            [230, 25, 75],
+            [60, 180, 75],
+            [255, 225, 25],
+            [0, 130, 200],
+            [245, 130, 48],
+            [145, 30, 180],
+            [70, 240, 240],
+            [240, 50, 230],
+            [210, 245, 60],
+            [250, 190, 212],
+            [0, 128, 128],
+            [220, 190, 255],
+            [170, 110, 40],
+            [255, 250, 200],
+            [128, 0, 0],
+            [170, 255, 195],
+            [128, 128, 0],
+            [255, 215, 180],
+            [0, 0, 128],
+            [128, 128, 128],
+        ],
+        np.float64,
+    )
+    / 255.0
+)
 
 
 def instance_color(k: int) -> np.ndarray:

@@ -14,7 +14,6 @@ import numpy as np
 import trimesh
 
 
-
 def object_name(k: int) -> str:
     """The stable name of the ``k``-th movable object: ``object_00``, ``object_01``, ..."""
     return f"object_{k:02d}"

@@ -18,8 +18,8 @@ must be at least the image size (:func:`ensure_offscreen_size` sets it on a spec
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from typing import Iterable, Sequence
 
 import mujoco
 import numpy as np
@@ -78,8 +78,9 @@ def mujoco_camera_quat(R_cv: np.ndarray) -> np.ndarray:
     return q
 
 
-def add_camera(spec: mujoco.MjSpec, name: str, K: np.ndarray, T_wc: np.ndarray,
-               width: int, height: int):
+def add_camera(
+    spec: mujoco.MjSpec, name: str, K: np.ndarray, T_wc: np.ndarray, width: int, height: int
+):
     """Add a fixed camera with OpenCV intrinsics ``K`` [px] and pose ``T_wc`` to ``spec``.
 
     The camera is attached to the world body. The offscreen buffer is enlarged if needed.
@@ -90,11 +91,14 @@ def add_camera(spec: mujoco.MjSpec, name: str, K: np.ndarray, T_wc: np.ndarray,
     K = np.asarray(K, np.float64)
     T_wc = np.asarray(T_wc, np.float64)
     if K.shape != (3, 3) or T_wc.shape != (4, 4):
-        raise InputError(f"add_camera({name!r}): K must be (3, 3) and T_wc (4, 4); got "
-                         f"{K.shape} and {T_wc.shape}.")
+        raise InputError(
+            f"add_camera({name!r}): K must be (3, 3) and T_wc (4, 4); got "
+            f"{K.shape} and {T_wc.shape}."
+        )
     if width <= 0 or height <= 0:
-        raise InputError(f"add_camera({name!r}): width/height must be positive, got "
-                         f"{width}x{height}.")
+        raise InputError(
+            f"add_camera({name!r}): width/height must be positive, got {width}x{height}."
+        )
     cam = spec.worldbody.add_camera(name=name)
     cam.pos = T_wc[:3, 3].tolist()
     cam.quat = mujoco_camera_quat(T_wc[:3, :3]).tolist()
@@ -103,21 +107,21 @@ def add_camera(spec: mujoco.MjSpec, name: str, K: np.ndarray, T_wc: np.ndarray,
     cam.sensor_size = [width * 1e-3, height * 1e-3]
     cam.focal_pixel = [float(K[0, 0]), float(K[1, 1])]
     # MuJoCo puts pixel centres at half-integers; OpenCV at integers: hence the extra 0.5.
-    cam.principal_pixel = [width / 2.0 - float(K[0, 2]) - 0.5,
-                           height / 2.0 - float(K[1, 2]) - 0.5]
+    cam.principal_pixel = [width / 2.0 - float(K[0, 2]) - 0.5, height / 2.0 - float(K[1, 2]) - 0.5]
     ensure_offscreen_size(spec, width, height)
     return cam
 
 
-def _set_gl_camera(scene: mujoco.MjvScene, cam: PinholeCamera, width: int, height: int,
-                   near: float, far: float) -> None:
+def _set_gl_camera(
+    scene: mujoco.MjvScene, cam: PinholeCamera, width: int, height: int, near: float, far: float
+) -> None:
     """Overwrite both OpenGL cameras of ``scene`` with the OpenCV pinhole ``cam``."""
     K, T = cam.K, cam.T_wc
     fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
     # Image edges are half a pixel outside the first/last pixel centres.
     left = near * (-0.5 - cx) / fx
     right = near * (width - 0.5 - cx) / fx
-    top = near * (cy + 0.5) / fy                 # OpenGL y is up = -y_cv
+    top = near * (cy + 0.5) / fy  # OpenGL y is up = -y_cv
     bottom = -near * (height - 0.5 - cy) / fy
     for gl in (scene.camera[0], scene.camera[1]):
         gl.pos[:] = T[:3, 3]
@@ -146,7 +150,8 @@ class Renderer:
             raise InputError(
                 f"Renderer: image {width}x{height} exceeds the model's offscreen buffer "
                 f"{model.vis.global_.offwidth}x{model.vis.global_.offheight}; set "
-                "<visual><global offwidth=.. offheight=../> (ensure_offscreen_size on a spec).")
+                "<visual><global offwidth=.. offheight=../> (ensure_offscreen_size on a spec)."
+            )
         self.model = model
         self.width = int(width)
         self.height = int(height)
@@ -191,12 +196,15 @@ class Renderer:
             if isinstance(camera, str):
                 cid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
             if not 0 <= int(cid) < self.model.ncam:
-                raise InputError(f"Renderer: camera {camera!r} is not in the model (it has "
-                                 f"{self.model.ncam} cameras); pass a PinholeCamera instead.")
+                raise InputError(
+                    f"Renderer: camera {camera!r} is not in the model (it has "
+                    f"{self.model.ncam} cameras); pass a PinholeCamera instead."
+                )
             cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
             cam.fixedcamid = int(cid)
-        mujoco.mjv_updateScene(self.model, data, self._opt, None, cam,
-                               mujoco.mjtCatBit.mjCAT_ALL.value, self._scene)
+        mujoco.mjv_updateScene(
+            self.model, data, self._opt, None, cam, mujoco.mjtCatBit.mjCAT_ALL.value, self._scene
+        )
         self._camera = camera
         if isinstance(camera, PinholeCamera):
             _set_gl_camera(self._scene, camera, self.width, self.height, self.near, self.far)
@@ -229,8 +237,11 @@ class Renderer:
             mujoco.mjr_readPixels(buf, None, rect, self._ctx)
         finally:
             np.copyto(self._scene.flags, flags)
-        ids = buf[..., 0].astype(np.int64) + (buf[..., 1].astype(np.int64) << 8) + (
-            buf[..., 2].astype(np.int64) << 16)
+        ids = (
+            buf[..., 0].astype(np.int64)
+            + (buf[..., 1].astype(np.int64) << 8)
+            + (buf[..., 2].astype(np.int64) << 16)
+        )
         return np.flipud(lut[np.clip(ids, 0, len(lut) - 1)])
 
     # -- public --------------------------------------------------------------------------------
@@ -254,9 +265,13 @@ class Renderer:
         body = np.where(geom >= 0, self.model.geom_bodyid[np.maximum(geom, 0)], -1)
         return RenderResult(rgb=rgb, depth=depth, geom_id=geom, body_id=body.astype(np.int32))
 
-    def render_silhouettes(self, data: mujoco.MjData, camera,
-                           geom_groups: Sequence[Iterable[int]],
-                           boxes: Sequence | None = None) -> np.ndarray:
+    def render_silhouettes(
+        self,
+        data: mujoco.MjData,
+        camera,
+        geom_groups: Sequence[Iterable[int]],
+        boxes: Sequence | None = None,
+    ) -> np.ndarray:
         """Amodal silhouettes: each set of geoms rendered alone (nothing else in the scene).
 
         Args:
@@ -273,8 +288,9 @@ class Renderer:
         n = scene.ngeom
         lut = self._seg_lut()
         geom_type = int(mujoco.mjtObj.mjOBJ_GEOM)
-        objid = np.array([scene.geoms[i].objid if scene.geoms[i].objtype == geom_type else -1
-                          for i in range(n)])
+        objid = np.array(
+            [scene.geoms[i].objid if scene.geoms[i].objtype == geom_type else -1 for i in range(n)]
+        )
         saved = np.array([scene.geoms[i].pos for i in range(n)], np.float64).reshape(n, 3)
         # Hide a geom by moving it far behind the camera (clipped by the near plane).
         behind = np.asarray(scene.camera[0].pos) - 1e4 * np.asarray(scene.camera[0].forward)
@@ -297,8 +313,9 @@ class Renderer:
                     K = camera.K.copy()
                     K[0, 2] -= u0
                     K[1, 2] -= v0
-                    _set_gl_camera(scene, PinholeCamera(K, camera.T_wc), u1 - u0, v1 - v0,
-                                   self.near, self.far)
+                    _set_gl_camera(
+                        scene, PinholeCamera(K, camera.T_wc), u1 - u0, v1 - v0, self.near, self.far
+                    )
                 rect = mujoco.MjrRect(0, 0, u1 - u0, v1 - v0)
                 out[k, v0:v1, u0:u1] = self._seg_pass(rect, lut) >= 0
                 if (u0, v0, u1, v1) != full:
@@ -309,8 +326,14 @@ class Renderer:
         return out
 
 
-def render_model(model: mujoco.MjModel, data: mujoco.MjData, K: np.ndarray, T_wc: np.ndarray,
-                 width: int, height: int) -> RenderResult:
+def render_model(
+    model: mujoco.MjModel,
+    data: mujoco.MjData,
+    K: np.ndarray,
+    T_wc: np.ndarray,
+    width: int,
+    height: int,
+) -> RenderResult:
     """One-shot render of a compiled model from an OpenCV camera (no camera needed in the model).
 
     Opens and closes a GL context each call; use :class:`Renderer` for many frames.

@@ -14,7 +14,6 @@ def _isolated_cache(tmp_path_factory, monkeypatch):
     monkeypatch.setenv("REAL2SIM_CACHE", str(tmp_path_factory.getbasetemp() / "cache"))
 
 
-
 @pytest.fixture(scope="module")
 def one_torch_thread():
     """One intra-op torch thread for a module: on a shared 2-core machine two OpenMP threads

@@ -16,8 +16,11 @@ import sys
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--kill-at-rename", type=int, default=None)
-    ap.add_argument("--count-renames", action="store_true",
-                    help="print the number of renames on exit (to stderr)")
+    ap.add_argument(
+        "--count-renames",
+        action="store_true",
+        help="print the number of renames on exit (to stderr)",
+    )
     ap.add_argument("rest", nargs=argparse.REMAINDER)
     a = ap.parse_args()
     argv = a.rest[1:] if a.rest[:1] == ["--"] else a.rest
@@ -30,6 +33,7 @@ def main() -> int:
                 os.kill(os.getpid(), signal.SIGKILL)
             calls[0] += 1
             return real[name](*args, **kw)
+
         return f
 
     os.rename, os.replace = wrap("rename"), wrap("replace")

@@ -21,8 +21,14 @@ DEFAULT_BOXES = (  # (centre xyz, size xyz) metres, world frame; resting on the 
 COLORS = ((200, 40, 40), (40, 160, 60), (40, 60, 200))
 
 
-def render_boxes(width=160, height=120, boxes=DEFAULT_BOXES, eye=(-0.45, 0.0, 0.40),
-                 target=(0.0, 0.05, 0.0), table_half=0.35):
+def render_boxes(
+    width=160,
+    height=120,
+    boxes=DEFAULT_BOXES,
+    eye=(-0.45, 0.0, 0.40),
+    target=(0.0, 0.05, 0.0),
+    table_half=0.35,
+):
     """Ray-cast a table (z = 0, |x|,|y| < table_half) and boxes.
 
     Returns:
@@ -68,8 +74,15 @@ def write_capture(folder: Path, with_pose: bool = True, depth_format: str = "png
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     cv2.imwrite(str(folder / "color.png"), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
-    cam = {"fx": K[0, 0], "fy": K[1, 1], "cx": K[0, 2], "cy": K[1, 2],
-           "width": rgb.shape[1], "height": rgb.shape[0], "depth_scale": 0.0001}
+    cam = {
+        "fx": K[0, 0],
+        "fy": K[1, 1],
+        "cx": K[0, 2],
+        "cy": K[1, 2],
+        "width": rgb.shape[1],
+        "height": rgb.shape[0],
+        "depth_scale": 0.0001,
+    }
     if depth_format == "png":
         cv2.imwrite(str(folder / "depth.png"), np.round(depth / 0.0001).astype(np.uint16))
     else:

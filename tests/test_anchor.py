@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from real2sim.reconstruction import EnvironmentPart, ReconstructedObject, Reconstruction
 from real2sim.backends.registry import register_backend
+from real2sim.reconstruction import EnvironmentPart, ReconstructedObject, Reconstruction
 from real2sim.sim.anchor import AnchorConfig, lost_objects, next_anchors
 from real2sim.sim.convert import SimConfig, build_sim_scene
 from real2sim.sim.mjcf import anchor_name
@@ -14,7 +14,9 @@ from real2sim.sim.mjcf import anchor_name
 
 def _box(lo, hi):
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-    return trimesh.creation.box(hi - lo, transform=trimesh.transformations.translation_matrix((lo + hi) / 2))
+    return trimesh.creation.box(
+        hi - lo, transform=trimesh.transformations.translation_matrix((lo + hi) / 2)
+    )
 
 
 def _scene(overhang: bool) -> Reconstruction:
@@ -24,9 +26,12 @@ def _scene(overhang: bool) -> Reconstruction:
     inside = _box([-0.1, -0.05, 0.0], [-0.05, 0.0, 0.06])
     x0 = 0.17 if overhang else 0.02
     edge = _box([x0, 0.05, 0.0], [x0 + 0.10, 0.10, 0.04])
-    return Reconstruction([EnvironmentPart("env_00", table, "support")],
-                          [ReconstructedObject("object_00", inside),
-                           ReconstructedObject("object_01", edge)], "test", 0)
+    return Reconstruction(
+        [EnvironmentPart("env_00", table, "support")],
+        [ReconstructedObject("object_00", inside), ReconstructedObject("object_01", edge)],
+        "test",
+        0,
+    )
 
 
 def _displacement(model, data, seconds: float) -> dict[str, float]:
@@ -45,7 +50,9 @@ def test_next_anchors_takes_the_first_lost_then_all_in_the_last_round():
 
 
 def test_an_object_over_the_edge_is_lost_and_one_on_the_table_is_not():
-    sim = build_sim_scene(_scene(overhang=True), SimConfig(workers=1, anchor=AnchorConfig(enabled=False)))
+    sim = build_sim_scene(
+        _scene(overhang=True), SimConfig(workers=1, anchor=AnchorConfig(enabled=False))
+    )
     try:
         lost = lost_objects(sim.model, 1.0, 0.10)
         assert set(lost) == {"object_01"}
@@ -100,8 +107,9 @@ def test_the_cli_reports_the_anchor_in_scene_json(tmp_path, capsys, flag):
     ``--no-anchor`` writes every object free."""
     import json
 
-    from real2sim.cli import main
     from synthetic_capture import write_capture
+
+    from real2sim.cli import main
 
     cap = write_capture(tmp_path / "in")
     out = tmp_path / "out" / "scene.xml"
@@ -143,7 +151,9 @@ def test_settle_counts_an_anchored_object_as_not_retained():
         sim.cleanup()
 
 
-@pytest.mark.parametrize("mass, inertia", [(1.0, "1e-2 1e-2 1e-2"), (0.004, "1.7e-5 1.7e-5 6.4e-8")])
+@pytest.mark.parametrize(
+    "mass, inertia", [(1.0, "1e-2 1e-2 1e-2"), (0.004, "1.7e-5 1.7e-5 6.4e-8")]
+)
 def test_an_anchor_holds_a_light_body_far_from_the_origin(mass, inertia):
     """A 4 g visible-surface shell 0.65 m from the world origin, no contact: the weld holds it
     within 2 mm for 2 s (with the world as body2 it swung 0.3 m away on that lever)."""
@@ -155,7 +165,8 @@ def test_an_anchor_holds_a_light_body_far_from_the_origin(mass, inertia):
         f'<mujoco><option timestep="0.002" integrator="implicitfast" cone="elliptic" '
         f'impratio="10"/><worldbody><body name="object_00" pos="0.1 0.2 0.6"><freejoint/>'
         f'<inertial pos="0 0 0" mass="{mass}" diaginertia="{inertia}"/><geom type="box" '
-        f'size=".01 .01 .1" contype="0" conaffinity="0"/></body></worldbody></mujoco>')
+        f'size=".01 .01 .1" contype="0" conaffinity="0"/></body></worldbody></mujoco>'
+    )
     add_anchor(root, "object_00")
     model = mujoco.MjModel.from_xml_string(ET.tostring(root, encoding="unicode"))
     data = mujoco.MjData(model)

@@ -8,12 +8,13 @@ import numpy as np
 import pytest
 import torch
 
-from coda_model.configs import get_config
+import real2sim.eval.baselines  # noqa: F401  (registers the coda-* variants)
+from coda_model.configs import STAGES, get_config
 from coda_model.data import build_example
 from coda_model.synthetic import primitive_scene
 from coda_model.train import Trainer
 from real2sim.backends import get_backend
-from real2sim.backends.coda import STAGES, match_names
+from real2sim.backends.coda import match_names
 from real2sim.errors import InputError
 from real2sim.sim.convert import SimConfig, build_sim_scene
 from real2sim.sim.settle import settle
@@ -26,14 +27,25 @@ def test_missing_checkpoint_names_file_and_rebuild_command(tmp_path):
         get_backend("coda", run_dir=tmp_path / "nothing")
 
 
+def test_missing_torch_names_the_coda_extra(monkeypatch):
+    from real2sim.backends import coda
+
+    monkeypatch.setattr(coda, "find_spec", lambda name: None)  # as if torch were not installed
+    with pytest.raises(InputError, match=r'coda extra: pip install -e "\.\[coda\]"'):
+        get_backend("coda")
+
+
 def test_cli_missing_checkpoint_exits_2(tmp_path):
     from synthetic_capture import write_capture
 
     cap = write_capture(tmp_path / "rgbd")
     exe = shutil.which("real2sim") or sys.executable
-    p = subprocess.run([exe, "scene", str(cap), "--backend", "coda", "--out",
-                        str(tmp_path / "o" / "scene.xml")], capture_output=True, text=True,
-                       env={**__import__("os").environ, "REAL2SIM_CODA_RUN": str(tmp_path / "x")})
+    p = subprocess.run(
+        [exe, "scene", str(cap), "--backend", "coda", "--out", str(tmp_path / "o" / "scene.xml")],
+        capture_output=True,
+        text=True,
+        env={**__import__("os").environ, "REAL2SIM_CODA_RUN": str(tmp_path / "x")},
+    )
     assert p.returncode == 2 and "CODA checkpoint incomplete" in p.stderr
     assert not (tmp_path / "o").exists()
 
@@ -71,7 +83,7 @@ def test_coda_backend_samples_convert_to_mjcf(tiny_run):
 
 
 def test_export_ships_ema_weights_that_the_backend_loads_and_checks(tiny_run, tmp_path):
-    from coda_model.cli import main
+    from real2sim.cli import main  # `real2sim export` (coda_model.cli.run_export)
 
     run, gt = tiny_run
     out = tmp_path / "weights" / "cpu"
@@ -85,7 +97,7 @@ def test_export_ships_ema_weights_that_the_backend_loads_and_checks(tiny_run, tm
     # the default float16 export is half the size and still samples a scene
     half = tmp_path / "half"
     assert main(["export", "--run", str(run), "--out", str(half)]) == 0
-    size = lambda d: sum(f.stat().st_size for f in d.rglob("*.safetensors"))  # noqa: E731
+    size = lambda d: sum(f.stat().st_size for f in d.rglob("*.safetensors"))
     assert size(half) < 0.6 * size(out)
     assert get_backend("coda", run_dir=half).reconstruct(gt.observation, seed=3)[0].objects
     # a corrupt shipped file fails loudly, naming the file

@@ -8,7 +8,6 @@ from coda_model.errors import ConfigError
 from coda_model.flows.path import FlowPath, grounded_init, seeded_noise
 from coda_model.flows.solver import ODESolver
 
-
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
@@ -30,8 +29,10 @@ def test_path_endpoints_and_velocity_is_time_derivative():
 def test_path_conversions_round_trip():
     path = FlowPath()
     g = torch.Generator().manual_seed(1)
-    x0, x1 = torch.randn(2, 7, generator=g, dtype=torch.float64), torch.randn(2, 7, generator=g,
-                                                                              dtype=torch.float64)
+    x0, x1 = (
+        torch.randn(2, 7, generator=g, dtype=torch.float64),
+        torch.randn(2, 7, generator=g, dtype=torch.float64),
+    )
     t = torch.tensor([0.2, 0.7], dtype=torch.float64)
     s = path.sample(x0, x1, t)
     torch.testing.assert_close(path.x1_from_velocity(s.x_t, s.dx_t, t), x1)
@@ -42,7 +43,7 @@ def test_training_target_integrates_back_to_data():
     """The exact conditional velocity (x1 - x_t) / (1 - t), the field the network learns for a
     single target, carries any start to x1 with the sampler's update."""
     x1 = torch.tensor([[1.5, -2.0, 0.25]], dtype=torch.float64)
-    v = lambda x, t: (x1 - x) / (1 - t[:, None]).clamp(min=1e-9)  # noqa: E731
+    v = lambda x, t: (x1 - x) / (1 - t[:, None]).clamp(min=1e-9)
     x0 = torch.tensor([[0.3, 0.1, -1.0]], dtype=torch.float64)
     out = ODESolver(v).sample(x0, steps=10, method="euler")
     torch.testing.assert_close(out, x1)
@@ -52,7 +53,7 @@ def test_training_target_integrates_back_to_data():
 def test_solver_convergence_order_on_linear_field(method, order):
     """dx/dt = a x has x(1) = x0 exp(a); the error falls as steps^-order."""
     a = 1.3
-    v = lambda x, t: a * x  # noqa: E731
+    v = lambda x, t: a * x
     x0 = torch.tensor([[1.0, -0.5]], dtype=torch.float64)
     exact = x0 * np.exp(a)
     errs = [float((ODESolver(v).sample(x0, n, method) - exact).abs().max()) for n in (10, 20, 40)]

@@ -2,7 +2,6 @@
 
 import json
 
-import numpy as np
 import pytest
 import torch
 
@@ -11,11 +10,15 @@ from coda_model.configs import available_configs, config_from_dict, config_to_di
 from coda_model.errors import CheckpointError, ConfigError
 from coda_model.flows.feature_matching import FeatureInjector, scatter_to_tokens, site_lookup
 from coda_model.flows.shape_flow import ShapeFlow
-from coda_model.flows.sparse_transformer import (SelfAttention, gather_tokens, morton_code,
-                                                 scatter_tokens, serialization_order)
+from coda_model.flows.sparse_transformer import (
+    SelfAttention,
+    gather_tokens,
+    morton_code,
+    scatter_tokens,
+    serialization_order,
+)
 from coda_model.lora import LoRALinear, apply_lora, merge_lora
 from coda_model.models import build_model, load_model
-
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -34,15 +37,22 @@ def test_config_registry_round_trip():
 
 def test_scatter_hand_computed():
     """R = 2 over [-0.5, 0.5]^3: voxel (i, j, k) holds points with sign pattern of coordinates."""
-    pts = torch.tensor([[[-0.25, -0.25, -0.25],    # voxel (0,0,0)
-                         [-0.1, -0.4, -0.2],       # voxel (0,0,0)
-                         [0.25, 0.25, 0.25],       # voxel (1,1,1)
-                         [0.25, -0.25, 0.25],      # voxel (1,0,1): not a token -> dropped
-                         [0.9, 0.0, 0.0],          # outside B -> dropped
-                         [0.2, 0.2, 0.2]]])        # voxel (1,1,1) but invalid depth
+    pts = torch.tensor(
+        [
+            [
+                [-0.25, -0.25, -0.25],  # voxel (0,0,0)
+                [-0.1, -0.4, -0.2],  # voxel (0,0,0)
+                [0.25, 0.25, 0.25],  # voxel (1,1,1)
+                [0.25, -0.25, 0.25],  # voxel (1,0,1): not a token -> dropped
+                [0.9, 0.0, 0.0],  # outside B -> dropped
+                [0.2, 0.2, 0.2],
+            ]
+        ]
+    )  # voxel (1,1,1) but invalid depth
     valid = torch.tensor([[True, True, True, True, True, False]])
-    feats = torch.tensor([[[1.0, 0.0], [3.0, 2.0], [5.0, 5.0], [7.0, 7.0], [9.0, 9.0],
-                           [100.0, 100.0]]])
+    feats = torch.tensor(
+        [[[1.0, 0.0], [3.0, 2.0], [5.0, 5.0], [7.0, 7.0], [9.0, 9.0], [100.0, 100.0]]]
+    )
     coords = torch.tensor([[[1, 1, 1], [0, 0, 0], [0, 1, 0]]])
     mask = torch.ones(1, 3, dtype=torch.bool)
     table = site_lookup(coords, mask, 2)
@@ -50,7 +60,7 @@ def test_scatter_hand_computed():
     torch.testing.assert_close(count, torch.tensor([[1.0, 2.0, 0.0]]))
     torch.testing.assert_close(mean, torch.tensor([[[5.0, 5.0], [2.0, 1.0], [0.0, 0.0]]]))
     # dense grid: token index = linear voxel index
-    mean_d, count_d = scatter_to_tokens(pts, valid, feats, 2, None, 8)
+    _mean_d, count_d = scatter_to_tokens(pts, valid, feats, 2, None, 8)
     assert count_d[0].tolist() == [2, 0, 0, 0, 0, 1, 0, 1]  # (0,0,0), (1,0,1)=5, (1,1,1)=7
 
 
@@ -99,9 +109,11 @@ def test_sparse_flow_ignores_padding():
     for p in flow.final.parameters():  # non-zero head so outputs are informative
         torch.nn.init.normal_(p, std=0.1)
     from coda_model.encoders.condition import ObservationBatch
+
     s = cfg.condition.image_size
-    obs = ObservationBatch(torch.rand(1, 3, s, s), torch.rand(1, 3, s, s) - 0.5,
-                           torch.ones(1, 1, s, s))
+    obs = ObservationBatch(
+        torch.rand(1, 3, s, s), torch.rand(1, 3, s, s) - 0.5, torch.ones(1, 1, s, s)
+    )
     coords = torch.randint(0, 16, (1, 30, 3))
     x = torch.randn(1, 30, 8)
     t = torch.tensor([0.3])
@@ -125,8 +137,9 @@ def test_lora_leaves_base_weights_unchanged():
     assert n > 0
     lora_params = [p for nme, p in model.named_parameters() if "lora_" in nme]
     assert lora_params and all(p.requires_grad for p in lora_params)
-    assert not any(p.requires_grad for nme, p in model.backbone.named_parameters()
-                   if "lora_" not in nme)
+    assert not any(
+        p.requires_grad for nme, p in model.backbone.named_parameters() if "lora_" not in nme
+    )
     opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=1e-2)
     lin = next(m for m in model.modules() if isinstance(m, LoRALinear))
     x = torch.randn(5, lin.base.in_features)
@@ -137,8 +150,11 @@ def test_lora_leaves_base_weights_unchanged():
         opt.step()
     after = model.backbone.state_dict()
     for k, v in base.items():
-        key = k if k in after else (k.replace(".weight", ".base.weight")
-                                    .replace(".bias", ".base.bias"))
+        key = (
+            k
+            if k in after
+            else (k.replace(".weight", ".base.weight").replace(".bias", ".base.bias"))
+        )
         torch.testing.assert_close(after[key], v)
     assert lin.lora_B.abs().sum() > 0  # the adapter did train
     merged = merge_lora(lin)
@@ -149,8 +165,14 @@ def test_checkpoint_round_trip_and_corruption(tmp_path):
     cfg = get_config("tiny")
     torch.manual_seed(0)
     model = build_model("vae-shape", cfg)
-    save_checkpoint(tmp_path / "vae-shape", "vae-shape", cfg, model.state_dict(),
-                    model.state_dict(), {"step": 3})
+    save_checkpoint(
+        tmp_path / "vae-shape",
+        "vae-shape",
+        cfg,
+        model.state_dict(),
+        model.state_dict(),
+        {"step": 3},
+    )
     loaded = load_model(tmp_path / "vae-shape", "vae-shape", cfg)
     for k, v in model.state_dict().items():
         torch.testing.assert_close(loaded.state_dict()[k], v)
@@ -170,6 +192,7 @@ def test_checkpoint_round_trip_and_corruption(tmp_path):
 
 def test_table2_ablation_configs():
     from coda_model.configs import ABLATIONS, with_ablation
+
     base = get_config("cpu")
     for variant, (i1, m1, i2, m23) in ABLATIONS.items():
         c = get_config(f"cpu-{variant}")

@@ -16,7 +16,6 @@ from coda_model.synthetic import primitive_scene
 from coda_model.synthetic import random_pipeline as _random_pipeline
 from coda_model.train import Trainer
 
-
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 STEPS = {"vae-occ": 150, "vae-shape": 150, "vae-id": 100, "occ": 150, "shape": 100, "id": 100}
@@ -46,11 +45,13 @@ def test_overfit_stage1_and_sample_it_back(scene, tmp_path):
         res = Trainer(stage, cfg, [ex], tmp_path, steps=STEPS[stage], batch_size=2).fit()
         assert res.loss < 0.2 * res.history[0], (stage, res.history[0], res.loss)
     from coda_model.models import load_model
+
     pipe = random_pipeline(cfg)
     pipe.steps = None
     for stage in ("vae-occ", "occ"):
         pipe.models[stage] = load_model(tmp_path / stage, stage)
     from coda_model.observe import prepare_observation
+
     arrays = prepare_observation(gt.observation, cfg)
     omega = pipe.sample_occupancy(pipe.observation_batch(arrays).repeat(3), arrays, [0, 1, 2])
     for o in omega.numpy():
@@ -58,7 +59,7 @@ def test_overfit_stage1_and_sample_it_back(scene, tmp_path):
 
 
 def test_same_seed_same_sample_and_batch_independence(scene):
-    cfg, gt, ex = scene
+    cfg, gt, _ex = scene
     pipe = random_pipeline(cfg)
     a = pipe.run(gt.observation, samples=1, seed=3)[0]
     b = pipe.run(gt.observation, samples=1, seed=3)[0]
@@ -110,19 +111,50 @@ def test_cli_train_smoke(tmp_path):
     import sys
 
     data_dir = tmp_path / "data"
-    p = subprocess.run([sys.executable, "-m", "real2sim.synth", "--layout", "table", "--n", "1",
-                        "--seed", "0", "--views", "1", "--resolution", "160x120", "--out",
-                        str(data_dir)], capture_output=True, text=True)
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "real2sim.cli",
+            "synth",
+            "--layout",
+            "table",
+            "--n",
+            "1",
+            "--seed",
+            "0",
+            "--views",
+            "1",
+            "--resolution",
+            "160x120",
+            "--out",
+            str(data_dir),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert p.returncode == 0, p.stderr
-    cmd = [sys.executable, "-m", "coda_model", "train", "--config", "tiny", "--data",
-           str(data_dir), "--steps", "3"]
-    p = subprocess.run(cmd + ["--stage", "vae-occ", "--out", str(tmp_path / "run")],
-                       capture_output=True, text=True)
+    cmd = [
+        sys.executable,
+        "-m",
+        "real2sim.cli",
+        "train",
+        "--config",
+        "tiny",
+        "--data",
+        str(data_dir),
+        "--steps",
+        "3",
+    ]
+    p = subprocess.run(
+        cmd + ["--stage", "vae-occ", "--out", str(tmp_path / "run")], capture_output=True, text=True
+    )
     assert p.returncode == 0, p.stderr
     out = json.loads(p.stdout.strip().splitlines()[-1])
     assert out["step"] == 3 and (tmp_path / "run" / "vae-occ" / "ema.safetensors").exists()
-    p = subprocess.run(cmd + ["--stage", "occ", "--out", str(tmp_path / "run2")],
-                       capture_output=True, text=True)
+    p = subprocess.run(
+        cmd + ["--stage", "occ", "--out", str(tmp_path / "run2")], capture_output=True, text=True
+    )
     assert p.returncode == 2  # missing autoencoder checkpoints: a clear error, exit code 2
     assert "error:" in p.stderr
 
@@ -132,6 +164,7 @@ def test_overfit_all_six_stages_through_the_pipeline(scene, tmp_path):
     scene mesh, and triangle identities that agree with the ground-truth labels."""
     from coda_model.decode import vertex_codes
     from coda_model.representation import make_codebook, nearest_code
+
     cfg, gt, ex = scene
     for stage, steps in STEPS.items():
         res = Trainer(stage, cfg, [ex], tmp_path, steps=steps, batch_size=2).fit()
@@ -148,8 +181,12 @@ def test_overfit_all_six_stages_through_the_pipeline(scene, tmp_path):
         parts = sum(m.volume for m in s.objects + s.environment)
         assert 0.8 * s.mesh.volume < parts <= 1.01 * s.mesh.volume, (parts, s.mesh.volume)
         centres = ws.normalize(s.mesh.triangles_center)
-        truth = nearest_code(vertex_codes(centres, ex.coords.astype(np.int64), gt_codes,
-                                          cfg.grid.coarse, cfg.grid.fine, cb[0]), cb)
+        truth = nearest_code(
+            vertex_codes(
+                centres, ex.coords.astype(np.int64), gt_codes, cfg.grid.coarse, cfg.grid.fine, cb[0]
+            ),
+            cb,
+        )
         assert (truth == s.face_codes).mean() > 0.9
         assert (s.face_codes[truth > 0] == truth[truth > 0]).mean() > 0.5  # objects, not just env
 
@@ -168,6 +205,7 @@ def test_object_first_mask_conditioning(scene, tmp_path):
     assert np.isfinite(tr.fit().loss)
     pipe = random_pipeline(cfg2, steps=2)
     from coda_model.observe import prepare_observation
+
     arrays = prepare_observation(gt.observation, cfg2)
     flow = pipe.models["occ"]
     with_mask = flow.prepare(pipe.observation_batch(arrays, gt.instance_mask == 1)).cond.tokens
@@ -179,22 +217,37 @@ def test_object_first_mask_conditioning(scene, tmp_path):
 def test_lora_training_on_a_base_checkpoint(scene, tmp_path):
     """LoRA run: base flow weights stay bit-identical, the checkpoint reloads with adapters."""
     from coda_model.models import load_model
-    cfg, gt, ex = scene
-    cfg2 = dataclasses.replace(cfg, occ_flow=dataclasses.replace(cfg.occ_flow, lora_rank=4,
-                                                                 lora_alpha=8.0))
+
+    cfg, _gt, ex = scene
+    cfg2 = dataclasses.replace(
+        cfg, occ_flow=dataclasses.replace(cfg.occ_flow, lora_rank=4, lora_alpha=8.0)
+    )
     vae = {"vae-occ": build_model("vae-occ", cfg2).eval()}
     Trainer("occ", cfg2, [ex], tmp_path / "base", steps=3, batch_size=1, vaes=vae).fit()
     base = load_model(tmp_path / "base" / "occ", "occ")  # the EMA weights LoRA starts from
-    tr = Trainer("occ", cfg2, [ex], tmp_path / "lora", steps=6, batch_size=1, vaes=vae,
-                 lora=True, base=tmp_path / "base" / "occ")
+    tr = Trainer(
+        "occ",
+        cfg2,
+        [ex],
+        tmp_path / "lora",
+        steps=6,
+        batch_size=1,
+        vaes=vae,
+        lora=True,
+        base=tmp_path / "base" / "occ",
+    )
     tr.fit()
     after = tr.model.backbone.state_dict()
     for k, v in base.backbone.state_dict().items():
-        key = k if k in after else (k.replace(".weight", ".base.weight")
-                                    .replace(".bias", ".base.bias"))
+        key = (
+            k
+            if k in after
+            else (k.replace(".weight", ".base.weight").replace(".bias", ".base.bias"))
+        )
         torch.testing.assert_close(after[key], v, rtol=0, atol=0)
     reloaded = load_model(tmp_path / "lora" / "occ", "occ", weights="model")
     assert any("lora_B" in k for k in reloaded.state_dict())
     from coda_model.errors import ConfigError
+
     with pytest.raises(ConfigError, match="lora_rank"):
         Trainer("occ", cfg, [ex], tmp_path / "x", steps=1, vaes=vae, lora=True)

@@ -8,10 +8,15 @@ from coda_model.configs import get_config
 from coda_model.data import SceneCache, SceneExample, build_example
 from coda_model.decode import assemble_field, extract_mesh, split_by_identity, vertex_codes
 from coda_model.errors import DataError
-from coda_model.representation import (blocks_of, make_codebook, nearest_code, object_order,
-                                       signed_distance, voxelize_mesh)
+from coda_model.representation import (
+    blocks_of,
+    make_codebook,
+    nearest_code,
+    object_order,
+    signed_distance,
+    voxelize_mesh,
+)
 from coda_model.synthetic import primitive_scene
-from real2sim.observation import Workspace
 
 
 def test_voxelize_box_and_sphere_volumes():
@@ -91,10 +96,12 @@ def test_cache_round_trip(tmp_path, monkeypatch):
         d = tmp_path / f"scene_{i}" / "view_00"
         d.mkdir(parents=True)
         (d / "camera.json").write_text("{}")
-    import coda_model.data as data
+    from coda_model import data
+
     calls = []
-    monkeypatch.setattr(data, "_load_gt", lambda v: calls.append(v) or primitive_scene(
-        int(v.parent.name[-1])))
+    monkeypatch.setattr(
+        data, "_load_gt", lambda v: calls.append(v) or primitive_scene(int(v.parent.name[-1]))
+    )
     ex = SceneCache(tmp_path, cfg).load_all()
     ex2 = SceneCache(tmp_path, cfg).load_all()
     assert len(calls) == 2 and len(ex) == 2
@@ -118,19 +125,23 @@ def test_decode_ground_truth_blocks_gives_watertight_mesh_and_split():
     assert mesh.is_watertight and mesh.volume > 0
     box = trimesh.creation.box(ws.size)
     box.apply_translation(ws.center)
-    inside = [trimesh.boolean.intersection([m, box], engine="manifold")
-              for m in gt.environment + [o.mesh for o in gt.objects]]
+    inside = [
+        trimesh.boolean.intersection([m, box], engine="manifold")
+        for m in gt.environment + [o.mesh for o in gt.objects]
+    ]
     vol_gt = sum(m.volume for m in inside)
     assert abs(mesh.volume - vol_gt) / vol_gt < 0.05
     cb = make_codebook(cfg.codebook.size)
     codes = cb[ex.labels.astype(np.int64)].transpose(0, 4, 1, 2, 3)
-    vc = vertex_codes(ws.normalize(mesh.vertices), coords, codes, cfg.grid.coarse,
-                      cfg.grid.fine, cb[0])
+    vc = vertex_codes(
+        ws.normalize(mesh.vertices), coords, codes, cfg.grid.coarse, cfg.grid.fine, cb[0]
+    )
     split = split_by_identity(mesh, vc, cb)
     assert split.object_codes == [1, 2, 3] and len(split.environment) == 1
     assert sum(len(m.faces) for m in split.objects + split.environment) == len(mesh.faces)
-    order = object_order(np.array([o.mesh.centroid for o in gt.objects]),
-                         gt.observation.T_wc[:3, 3])
+    order = object_order(
+        np.array([o.mesh.centroid for o in gt.objects]), gt.observation.T_wc[:3, 3]
+    )
     for code, m in zip(split.object_codes, split.objects):
         truth = gt.objects[order[code - 1]].mesh
         assert np.linalg.norm(m.centroid - truth.centroid) < 0.03
@@ -148,7 +159,7 @@ def test_grid_boxes_cover_the_grid_exactly_with_disjoint_boxes():
     boxes = grid_boxes(g)
     cover = np.zeros(g.shape, int)
     for lo, hi in boxes:
-        cover[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]] += 1
+        cover[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]] += 1
     assert (cover == g).all()  # every set cell once, nothing else
 
 
@@ -162,11 +173,13 @@ def test_backend_collision_parts_replace_coacd(tmp_path):
     a = trimesh.creation.box(bounds=[[-0.3, -0.3, -0.04], [0.3, 0.3, 0.0]])
     w1 = trimesh.creation.box(bounds=[[-0.3, -0.3, 0.0], [-0.2, 0.3, 0.3]])
     w2 = trimesh.creation.box(bounds=[[0.2, -0.3, 0.0], [0.3, 0.3, 0.3]])
-    env = EnvironmentPart("env_00", trimesh.util.concatenate([a, w1, w2]), "mesh",
-                          collision=[a, w1, w2])
+    env = EnvironmentPart(
+        "env_00", trimesh.util.concatenate([a, w1, w2]), "mesh", collision=[a, w1, w2]
+    )
     box = trimesh.creation.box(bounds=[[-0.03, -0.03, 0.0], [0.03, 0.03, 0.06]])
-    sim = build_sim_scene(Reconstruction([env], [ReconstructedObject("object_00", box)], "t", 0),
-                          SimConfig(workers=1))
+    sim = build_sim_scene(
+        Reconstruction([env], [ReconstructedObject("object_00", box)], "t", 0), SimConfig(workers=1)
+    )
     try:
         assert len(sim.environment[0].parts) == 3
         from real2sim.sim.settle import settle

@@ -10,19 +10,16 @@ import trimesh
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from real2sim.backends.registry import get_backend  # noqa: E402
-from real2sim.backends.visible_only import VisibleOnlyConfig, thickened_surface  # noqa: E402
-from real2sim.camera import intrinsics_matrix, invert_rigid, look_at  # noqa: E402
-from real2sim.errors import InputError  # noqa: E402
-from real2sim.eval.bop import list_bop_views  # noqa: E402
-from real2sim.eval.dataset import is_bop_dataset, list_views  # noqa: E402
-from real2sim.eval.fscore import point_fscore, sample_surface  # noqa: E402
-from real2sim.eval.raster import rasterize  # noqa: E402
-from real2sim.observation import Observation, Workspace  # noqa: E402
-
-import real2sim.backends.object_first  # noqa: F401,E402
-import real2sim.backends.oracle  # noqa: F401,E402
-import real2sim.backends.visible_only  # noqa: F401,E402
+import real2sim.eval.baselines  # noqa: F401  (registers oracle, visible-only, object-first)
+from real2sim.backends.registry import get_backend
+from real2sim.camera import intrinsics_matrix, invert_rigid, look_at
+from real2sim.errors import InputError
+from real2sim.eval.baselines.visible_only import VisibleOnlyConfig, thickened_surface
+from real2sim.eval.bop import list_bop_views
+from real2sim.eval.dataset import is_bop_dataset, list_views
+from real2sim.eval.fscore import point_fscore, sample_surface
+from real2sim.eval.raster import rasterize
+from real2sim.observation import Observation, Workspace
 
 W, H = 160, 120
 K = intrinsics_matrix(150.0, 150.0, 79.5, 59.5)
@@ -48,8 +45,15 @@ def test_thickened_surface_is_watertight_and_on_the_observation():
 
 
 def test_gt_backends_require_ground_truth():
-    obs = Observation(np.zeros((H, W, 3), np.uint8), np.zeros((H, W), np.float32), K, np.eye(4),
-                      "given", Workspace([0, 0, 1], [1, 1, 1]), source="x.png")
+    obs = Observation(
+        np.zeros((H, W, 3), np.uint8),
+        np.zeros((H, W), np.float32),
+        K,
+        np.eye(4),
+        "given",
+        Workspace([0, 0, 1], [1, 1, 1]),
+        source="x.png",
+    )
     for name in ("object-first", "oracle"):
         with pytest.raises(InputError, match="obs.extras\\['ground_truth'\\]"):
             get_backend(name).reconstruct(obs)
@@ -58,7 +62,7 @@ def test_gt_backends_require_ground_truth():
 # ---------------------------------------------------------------- BOP
 def _write_bop(root, with_masks):
     (root / "models").mkdir(parents=True)
-    box = trimesh.creation.box((80.0, 60.0, 100.0))        # millimetres, model frame
+    box = trimesh.creation.box((80.0, 60.0, 100.0))  # millimetres, model frame
     box.export(root / "models" / "obj_000001.ply")
     sd = root / "test" / "000001"
     for sub in ("rgb", "depth", "mask_visib"):
@@ -74,14 +78,34 @@ def _write_bop(root, with_masks):
     cv2.imwrite(str(sd / "rgb" / "000000.png"), np.full((H, W, 3), 100, np.uint8))
     cv2.imwrite(str(sd / "depth" / "000000.png"), np.round(r.depth * 1e4).astype(np.uint16))
     if with_masks:
-        cv2.imwrite(str(sd / "mask_visib" / "000000_000000.png"),
-                    (r.label == 1).astype(np.uint8) * 255)
-    (sd / "scene_camera.json").write_text(json.dumps({"0": {
-        "cam_K": K.ravel().tolist(), "depth_scale": 0.1,
-        "cam_R_w2c": T_cw[:3, :3].ravel().tolist(), "cam_t_w2c": (T_cw[:3, 3] * 1e3).tolist()}}))
-    (sd / "scene_gt.json").write_text(json.dumps({"0": [{
-        "obj_id": 1, "cam_R_m2c": T_cm[:3, :3].ravel().tolist(),
-        "cam_t_m2c": (T_cm[:3, 3] * 1e3).tolist()}]}))
+        cv2.imwrite(
+            str(sd / "mask_visib" / "000000_000000.png"), (r.label == 1).astype(np.uint8) * 255
+        )
+    (sd / "scene_camera.json").write_text(
+        json.dumps(
+            {
+                "0": {
+                    "cam_K": K.ravel().tolist(),
+                    "depth_scale": 0.1,
+                    "cam_R_w2c": T_cw[:3, :3].ravel().tolist(),
+                    "cam_t_w2c": (T_cw[:3, 3] * 1e3).tolist(),
+                }
+            }
+        )
+    )
+    (sd / "scene_gt.json").write_text(
+        json.dumps(
+            {
+                "0": [
+                    {
+                        "obj_id": 1,
+                        "cam_R_m2c": T_cm[:3, :3].ravel().tolist(),
+                        "cam_t_m2c": (T_cm[:3, 3] * 1e3).tolist(),
+                    }
+                ]
+            }
+        )
+    )
     return obj_w, r.label == 1
 
 

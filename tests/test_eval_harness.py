@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from real2sim.reconstruction import EnvironmentPart, ReconstructedObject, Reconstruction
+import real2sim.eval.baselines  # noqa: F401  (registers "oracle")
 from real2sim.backends.registry import get_backend, register_backend
 from real2sim.camera import intrinsics_matrix, look_at
 from real2sim.errors import InputError
@@ -17,8 +17,7 @@ from real2sim.eval.metrics import EvalConfig, evaluate_view
 from real2sim.eval.raster import rasterize
 from real2sim.eval.tables import full_report
 from real2sim.observation import Observation, Workspace
-
-import real2sim.backends.oracle  # noqa: F401  (registers "oracle")
+from real2sim.reconstruction import EnvironmentPart, ReconstructedObject, Reconstruction
 
 W, H = 160, 120
 K = intrinsics_matrix(150.0, 150.0, 79.5, 59.5)
@@ -37,9 +36,15 @@ def view():
     table, objs = _scene()
     T = look_at([0.0, -0.55, 0.45], [0.0, 0.03, 0.03])
     r = rasterize([table] + objs, [0, 1, 2, 3], K, T, W, H)
-    obs = Observation(rgb=np.full((H, W, 3), 128, np.uint8), depth=r.depth.astype(np.float32),
-                      K=K, T_wc=T, T_wc_source="given",
-                      workspace=Workspace([0, 0, 0.3], [1.0, 1.0, 1.0]), source="test")
+    obs = Observation(
+        rgb=np.full((H, W, 3), 128, np.uint8),
+        depth=r.depth.astype(np.float32),
+        K=K,
+        T_wc=T,
+        T_wc_source="given",
+        workspace=Workspace([0, 0, 0.3], [1.0, 1.0, 1.0]),
+        source="test",
+    )
     refs = []
     for i, m in enumerate(objs):
         vis = r.label == i + 1
@@ -76,7 +81,7 @@ def test_swapped_order_and_hover(view):
     """Predictions in reverse order are matched back; the one lifted by 5 cm is not retained,
     and its complete F@5 drops (it is 5 cm off)."""
     table, objs = _scene()
-    rec = _recon(objs[::-1], table, lift=0)   # object_00 = reference 2, lifted
+    rec = _recon(objs[::-1], table, lift=0)  # object_00 = reference 2, lifted
     res = evaluate_view(view, [rec], EvalConfig())
     by = {t.name: t for t in res.targets}
     assert by["ref_0"].matched == "object_02" and by["ref_1"].matched == "object_01"
@@ -108,15 +113,23 @@ class _Counting:
     def reconstruct(self, obs, seed=0, samples=1):
         type(self).calls += 1
         ref = obs.extras["ground_truth"]
-        objs = [ReconstructedObject(f"object_{i:02d}", o.mesh.copy()) for i, o in
-                enumerate(ref.objects)]
+        objs = [
+            ReconstructedObject(f"object_{i:02d}", o.mesh.copy()) for i, o in enumerate(ref.objects)
+        ]
         rng = np.random.default_rng(seed)
         out = []
-        for k in range(samples):   # hidden back half varies per sample
-            o2 = [ReconstructedObject(o.name, o.mesh.copy().apply_translation(
-                [0, rng.uniform(0, 0.02) * k, 0])) for o in objs]
-            out.append(Reconstruction([EnvironmentPart("env_00", ref.environment[0])], o2,
-                                      self.name, seed + k))
+        for k in range(samples):  # hidden back half varies per sample
+            o2 = [
+                ReconstructedObject(
+                    o.name, o.mesh.copy().apply_translation([0, rng.uniform(0, 0.02) * k, 0])
+                )
+                for o in objs
+            ]
+            out.append(
+                Reconstruction(
+                    [EnvironmentPart("env_00", ref.environment[0])], o2, self.name, seed + k
+                )
+            )
         return out
 
 
@@ -127,7 +140,7 @@ def test_resume_and_atomic_outputs(view, tmp_path):
     r1 = evaluate_backend("test-counting", refs, tmp_path, cfg)
     assert _Counting.calls == 1 and r1[0].warmup
     r2 = evaluate_backend("test-counting", refs, tmp_path, cfg)
-    assert _Counting.calls == 1          # resumed from the per-view JSON
+    assert _Counting.calls == 1  # resumed from the per-view JSON
     assert r2[0].targets[0].complete == r1[0].targets[0].complete
     agg = write_backend_summary("test-counting", r2, tmp_path, cfg)
     d = tmp_path / "test-counting_k3"
@@ -146,3 +159,43 @@ def test_resume_and_atomic_outputs(view, tmp_path):
     cfg2 = HarnessConfig(samples=3, eval=EvalConfig(retention=False, min_visible_pixels=11))
     evaluate_backend("test-counting", refs, tmp_path, cfg2)
     assert _Counting.calls == 2
+
+
+def test_cli_backend_flag_repeated_or_listed_runs_every_backend(monkeypatch, tmp_path):
+    """``--backend a --backend b`` and ``--backend a b`` (and ``a,b``) all run both, in order."""
+    import argparse
+
+    from real2sim.eval import cli
+
+    parser = argparse.ArgumentParser()
+    cli.add_arguments(parser)
+    for argv in (
+        ["--backend", "oracle", "--backend", "visible-only"],
+        ["--backend", "oracle", "visible-only"],
+        ["--backend", "oracle,visible-only"],
+        ["--backend", "oracle", "--backend", "visible-only", "oracle"],
+    ):
+        args = parser.parse_args(["--data", "x", *argv])
+        assert cli._backends(args.backend) == ["oracle", "visible-only"], argv
+    ran = []
+    monkeypatch.setattr(
+        "real2sim.eval.harness.evaluate_backend",
+        lambda name, views, out, cfg, progress=None: ran.append(name) or [],
+    )
+    monkeypatch.setattr("real2sim.eval.dataset.list_views", lambda root, **kw: [])
+    args = parser.parse_args(
+        [
+            "--data",
+            str(tmp_path),
+            "--backend",
+            "oracle",
+            "--backend",
+            "visible-only",
+            "--out",
+            str(tmp_path / "res"),
+        ]
+    )
+    assert cli.run(args) == 0
+    assert ran == ["oracle", "visible-only"]
+    summary = json.loads((tmp_path / "res" / "summary.json").read_text())
+    assert [a["backend"] for a in summary["aggregates"]] == ["oracle", "visible-only"]

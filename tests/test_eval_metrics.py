@@ -7,18 +7,35 @@ import trimesh
 from real2sim.camera import intrinsics_matrix, look_at
 from real2sim.errors import InputError
 from real2sim.eval.association import hungarian_match, iou_matrix, iou_matrix_from_labels
-from real2sim.eval.diversity import (grid_for_meshes, observed_region, occupancy,
-                                     pairwise_disagreement, sample_diversity)
-from real2sim.eval.fscore import (SamplingConfig, point_fscore, sample_surface, surface_fscore,
-                                  surface_fscores)
+from real2sim.eval.diversity import (
+    grid_for_meshes,
+    observed_region,
+    occupancy,
+    pairwise_disagreement,
+    sample_diversity,
+)
+from real2sim.eval.fscore import (
+    SamplingConfig,
+    point_fscore,
+    sample_surface,
+    surface_fscore,
+    surface_fscores,
+)
 from real2sim.eval.groups import occlusion_group
 from real2sim.eval.raster import rasterize
 
 
 def _plate(size=0.2, z=0.0, subdiv=0):
-    m = trimesh.Trimesh([[-size / 2, -size / 2, z], [size / 2, -size / 2, z],
-                         [size / 2, size / 2, z], [-size / 2, size / 2, z]],
-                        [[0, 1, 2], [0, 2, 3]], process=False)
+    m = trimesh.Trimesh(
+        [
+            [-size / 2, -size / 2, z],
+            [size / 2, -size / 2, z],
+            [size / 2, size / 2, z],
+            [-size / 2, size / 2, z],
+        ],
+        [[0, 1, 2], [0, 2, 3]],
+        process=False,
+    )
     for _ in range(subdiv):
         m = m.subdivide()
     return m
@@ -43,7 +60,7 @@ def test_normal_shift_6mm_f5_zero_f10_one():
     s = trimesh.creation.icosphere(4, radius=0.05)
     s6 = trimesh.creation.icosphere(4, radius=0.056)
     f5, f10 = surface_fscores(s6, s, (0.005, 0.01))
-    assert f5.f < 0.05          # facet chords put a few points < 5 mm apart
+    assert f5.f < 0.05  # facet chords put a few points < 5 mm apart
     assert f10.f > 0.98
 
 
@@ -77,8 +94,9 @@ def test_sampling_is_area_weighted_and_seeded():
     np.testing.assert_array_equal(p, sample_surface(m, cfg, seed=3))
     assert not np.array_equal(p, sample_surface(m, cfg, seed=4))
     # two unequal triangles of a split plate get points in proportion to area
-    tri = trimesh.Trimesh([[0, 0, 0], [0.3, 0, 0], [0, 0.1, 0], [0.3, 0.1, 0]],
-                          [[0, 1, 2], [1, 3, 2]], process=False)
+    tri = trimesh.Trimesh(
+        [[0, 0, 0], [0.3, 0, 0], [0, 0.1, 0], [0.3, 0.1, 0]], [[0, 1, 2], [1, 3, 2]], process=False
+    )
     q = sample_surface(tri, SamplingConfig(density=1e6), seed=0)
     assert abs(np.mean(q[:, 0] < 0.15) - 0.5) < 0.01
     assert np.all(np.abs(q[:, 2]) < 1e-12)
@@ -122,8 +140,8 @@ def test_swapped_pair_is_matched_back():
     b = np.zeros((H, W), bool)
     b[60:110, 90:150] = True
     label = np.full((H, W), -1)
-    label[b] = 0   # prediction 0 covers target 1
-    label[a] = 1   # prediction 1 covers target 0
+    label[b] = 0  # prediction 0 covers target 1
+    label[a] = 1  # prediction 1 covers target 0
     iou = iou_matrix_from_labels(label, 2, [a, b])
     np.testing.assert_allclose(iou, [[0, 1], [1, 0]])
     m = hungarian_match(iou)
@@ -134,19 +152,30 @@ def test_swapped_pair_is_matched_back():
 def test_zero_overlap_pairs_rejected():
     iou = np.array([[0.5, 0.0], [0.0, 0.0], [0.0, 0.0]])
     m = hungarian_match(iou)
-    assert [(x.pred, x.target) for x in m] == [(0, 0)]   # target 1 stays unmatched
+    assert [(x.pred, x.target) for x in m] == [(0, 0)]  # target 1 stays unmatched
     assert hungarian_match(np.zeros((0, 3))) == []
 
 
 def test_hungarian_prefers_global_optimum():
-    iou = np.array([[0.6, 0.5], [0.55, 0.0]])   # greedy would take (0,0) and leave 1 unmatched
+    iou = np.array([[0.6, 0.5], [0.55, 0.0]])  # greedy would take (0,0) and leave 1 unmatched
     m = hungarian_match(iou)
     assert {(x.pred, x.target) for x in m} == {(0, 1), (1, 0)}
 
 
 # ---------------------------------------------------------------- groups
-@pytest.mark.parametrize("v,g", [(1.0, "easy"), (0.75, "easy"), (0.7499, "mid"), (0.40, "mid"),
-                                 (0.3999, "hard"), (0.10, "hard"), (0.0999, None), (1.02, "easy")])
+@pytest.mark.parametrize(
+    "v,g",
+    [
+        (1.0, "easy"),
+        (0.75, "easy"),
+        (0.7499, "mid"),
+        (0.40, "mid"),
+        (0.3999, "hard"),
+        (0.10, "hard"),
+        (0.0999, None),
+        (1.02, "easy"),
+    ],
+)
 def test_occlusion_groups(v, g):
     assert occlusion_group(v) == g
 
@@ -167,7 +196,7 @@ def test_identical_samples_have_zero_disagreement():
 
 def test_hidden_variation_shows_in_d_hid_not_d_vis():
     """Two completions share the observed front but differ behind it."""
-    T = look_at([0, -0.8, 0.0001], [0, 0, 0])   # looking along +y
+    T = look_at([0, -0.8, 0.0001], [0, 0, 0])  # looking along +y
     short = trimesh.creation.box((0.1, 0.06, 0.1)).apply_translation([0, -0.02, 0])
     long = trimesh.creation.box((0.1, 0.16, 0.1)).apply_translation([0, 0.03, 0])
     depth = _front_depth([short], T)
@@ -187,16 +216,16 @@ def test_pairwise_disagreement_values_and_regions():
     assert np.isnan(pairwise_disagreement([a, b], np.zeros(4, bool)))
     grid = grid_for_meshes([trimesh.creation.box((0.05, 0.05, 0.05))], 0.01)
     occ = occupancy(trimesh.creation.box((0.05, 0.05, 0.05)), grid)
-    assert 4 ** 3 <= occ.sum() <= 7 ** 3
+    assert 4**3 <= occ.sum() <= 7**3
     vis = observed_region(grid, np.zeros((H, W)), K, look_at([0, -1, 0.0001], [0, 0, 0]))
-    assert not vis.any()   # invalid depth everywhere: nothing is observed
+    assert not vis.any()  # invalid depth everywhere: nothing is observed
 
 
 def test_sampling_counts_follow_density_with_clamps():
     cfg = SamplingConfig()
-    assert cfg.count(0.01) == 10_000          # 1e6 points / m^2
+    assert cfg.count(0.01) == 10_000  # 1e6 points / m^2
     assert cfg.count(1e-6) == cfg.min_points
-    assert cfg.count(5.0) == cfg.max_points   # only environment-sized surfaces hit the cap
+    assert cfg.count(5.0) == cfg.max_points  # only environment-sized surfaces hit the cap
 
 
 def test_point_fscore_matches_brute_force():

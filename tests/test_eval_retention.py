@@ -4,8 +4,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from real2sim.eval.retention import (is_retained, retention_fraction, settle_compiled,
-                                     settle_model)
+from real2sim.eval.retention import is_retained, retention_fraction, settle_compiled, settle_model
 
 XML = """
 <mujoco>

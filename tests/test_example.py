@@ -11,10 +11,13 @@ from real2sim.sim.settle import settle
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "data"
 
 
-@pytest.mark.parametrize("name,min_objects,min_retention", [
-    ("table_example", 5, 0.8),   # measured 5/6: a cylinder lying across a bowl's rim tips over
-    ("shelf_example", 5, 0.7),   # measured 8/10
-])
+@pytest.mark.parametrize(
+    "name,min_objects,min_retention",
+    [
+        ("table_example", 5, 0.8),  # measured 5/6: a cylinder lying across a bowl's rim tips over
+        ("shelf_example", 5, 0.7),  # measured 8/10
+    ],
+)
 def test_example_scene_compiles_and_settles(tmp_path, name, min_objects, min_retention):
     obs = load_observation(EXAMPLES / name)
     res = make_scene(obs, tmp_path / "scene.xml")

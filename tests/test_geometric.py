@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 import trimesh
+from synthetic_capture import DEFAULT_BOXES, render_boxes, write_capture
 
 from real2sim.backends import get_backend
 from real2sim.backends.geometric.completion import (
@@ -13,7 +14,6 @@ from real2sim.backends.geometric.completion import (
     reflected_footprint,
 )
 from real2sim.io import load_rgbd_folder
-from synthetic_capture import DEFAULT_BOXES, render_boxes, write_capture
 
 
 @pytest.fixture(scope="module")
@@ -38,7 +38,7 @@ def test_environment_is_the_table(recon):
 
 
 def test_each_box_is_one_object_with_its_pixels(recon):
-    obs, rec = recon
+    _obs, rec = recon
     assert len(rec.objects) == len(DEFAULT_BOXES)
     inst = render_boxes()[4]
     matched = set()
@@ -75,10 +75,12 @@ def test_objects_rest_on_the_support_and_do_not_overlap(recon):
 
 def test_carving_removes_seen_free_space_and_keeps_hidden_space():
     """Rule (3): a voxel in front of the observed surface is carved; one behind it is kept."""
-    rgb, depth, K, T_wc, inst = render_boxes(boxes=(DEFAULT_BOXES[0],))
+    _rgb, depth, K, T_wc, inst = render_boxes(boxes=(DEFAULT_BOXES[0],))
     from real2sim.camera import backproject_depth, transform_points
 
-    pw = transform_points(T_wc, backproject_depth(depth, K).reshape(-1, 3)).reshape(depth.shape + (3,))
+    pw = transform_points(T_wc, backproject_depth(depth, K).reshape(-1, 3)).reshape(
+        depth.shape + (3,)
+    )
     pts = pw[inst == 1]
     cfg = CompletionConfig(voxel=0.005)
     occ, origin, vox = candidate_voxels(ObjectEvidence(pts, 0.0), depth, K, T_wc, cfg)
@@ -98,8 +100,13 @@ def test_voronoi_split_between_touching_objects():
     depth = np.zeros((10, 10), np.float32)  # no carving evidence at all
     T_wc = np.eye(4)
     T_wc[:3, 3] = [0, 0, 5]
-    meshes = complete_objects([ObjectEvidence(a, 0.0), ObjectEvidence(b, 0.0)], depth,
-                              np.diag([10.0, 10.0, 1.0]), T_wc, CompletionConfig(voxel=0.005))
+    meshes = complete_objects(
+        [ObjectEvidence(a, 0.0), ObjectEvidence(b, 0.0)],
+        depth,
+        np.diag([10.0, 10.0, 1.0]),
+        T_wc,
+        CompletionConfig(voxel=0.005),
+    )
     assert meshes[0].bounds[1, 0] < meshes[1].bounds[0, 0] + 0.011
 
 
@@ -184,10 +191,12 @@ def test_reflection_restores_the_hidden_back_of_a_disc_and_a_corner_on_box():
 def test_reflection_adds_no_volume_where_the_camera_sees_the_support():
     """A box whose whole top is visible is not grown: its reflected cells in front of it have
     a visible foot (the table), so they stay empty (also without carving's margin)."""
-    rgb, depth, K, T_wc, inst = render_boxes(boxes=(DEFAULT_BOXES[0],))
+    _rgb, depth, K, T_wc, inst = render_boxes(boxes=(DEFAULT_BOXES[0],))
     from real2sim.camera import backproject_depth, transform_points
 
-    pw = transform_points(T_wc, backproject_depth(depth, K).reshape(-1, 3)).reshape(depth.shape + (3,))
+    pw = transform_points(T_wc, backproject_depth(depth, K).reshape(-1, 3)).reshape(
+        depth.shape + (3,)
+    )
     ev = ObjectEvidence(pw[inst == 1], 0.0)
     with_r, o1, v = candidate_voxels(ev, depth, K, T_wc, CompletionConfig(reflect=True))
     without, o2, _ = candidate_voxels(ev, depth, K, T_wc, CompletionConfig(reflect=False))
@@ -199,13 +208,16 @@ def test_reflection_adds_no_volume_where_the_camera_sees_the_support():
 
 
 def _board(half_x=0.15, half_y=0.33):
-    from real2sim.backends.geometric.environment import EnvPlane
+    from real2sim.backends.geometric.planes import EnvPlane
     from real2sim.geometry.plane import Plane
 
-    corners = np.array([[-half_x, -half_y, 0], [half_x, -half_y, 0], [half_x, half_y, 0],
-                        [-half_x, half_y, 0]], float)
-    return EnvPlane(Plane(np.array([0, 0, 1.0]), 0.0, np.zeros(0, bool)), "support", corners,
-                    np.zeros(0, int))
+    corners = np.array(
+        [[-half_x, -half_y, 0], [half_x, -half_y, 0], [half_x, half_y, 0], [-half_x, half_y, 0]],
+        float,
+    )
+    return EnvPlane(
+        Plane(np.array([0, 0, 1.0]), 0.0, np.zeros(0, bool)), "support", corners, np.zeros(0, int)
+    )
 
 
 def test_structure_pieces_are_told_from_objects():
@@ -213,7 +225,8 @@ def test_structure_pieces_are_told_from_objects():
     inner face at the board's side; a long bin wall) are structure; a box face seen head-on in
     the middle of the board or beside its side panel, an object's front crescent at the front
     edge and the side panel's L moved to the middle of the board are not."""
-    from real2sim.backends.geometric import GeometricConfig, is_structure_piece
+    from real2sim.backends.geometric.config import GeometricConfig
+    from real2sim.backends.geometric.structure import is_structure_piece
 
     cfg, board, cam = GeometricConfig(), _board(), np.array([-0.9, 0.0])
     rng = np.random.default_rng(0)
@@ -229,7 +242,9 @@ def test_structure_pieces_are_told_from_objects():
     assert not is_structure_piece(sheet(-0.06, 0.25, 0.06), board, cam, cfg)  # box by the side
     assert not is_structure_piece(back, None, cam, cfg)  # no support: only long sheets
     assert is_structure_piece(sheet(0.0, -0.1, 0.25), None, cam, cfg)  # a bin's wall
-    assert not is_structure_piece(sheet(0.0, -0.1, 0.16, height=0.24), None, cam, cfg)  # a cereal box
+    assert not is_structure_piece(
+        sheet(0.0, -0.1, 0.16, height=0.24), None, cam, cfg
+    )  # a cereal box
     # L: front edge (2.5 cm, facing -x) and inner face (6 cm deep, facing -y) of a side panel
     z = 0.2 * rng.uniform(size=400)
     front = np.stack([np.full(400, -0.15), 0.305 + 0.025 * rng.uniform(size=400), z], -1)
@@ -240,7 +255,9 @@ def test_structure_pieces_are_told_from_objects():
     # a 6 cm cylinder's visible crescent at the front edge: thin in plan, but at the front
     a = np.linspace(np.pi / 2, 3 * np.pi / 2, 200)
     arc = np.stack([-0.11 + 0.03 * np.cos(a), 0.03 * np.sin(a)], -1)
-    crescent = np.concatenate([np.column_stack([arc, np.full(200, h)]) for h in np.linspace(0, 0.12, 10)])
+    crescent = np.concatenate(
+        [np.column_stack([arc, np.full(200, h)]) for h in np.linspace(0, 0.12, 10)]
+    )
     assert not is_structure_piece(crescent, board, cam, cfg)
     # too low to be a panel (a flat lid lying on the board seen edge-on)
     assert not is_structure_piece(back * [1, 1, 0.2], board, cam, cfg)
@@ -250,14 +267,14 @@ def test_an_object_cut_by_a_board_keeps_its_larger_piece():
     """A segment straddling a board (a board seen edge-on merged into an object) is cut by the
     board's slab; the larger piece stays, as one watertight body (two pieces would get convex
     parts spanning the board)."""
+    from real2sim.backends.geometric.clearance import clear_of_environment
     from real2sim.reconstruction import EnvironmentPart, ReconstructedObject
-    from real2sim.backends.geometric import _clear_of_environment
 
     T = trimesh.transformations.translation_matrix
     board = trimesh.creation.box((0.3, 0.3, 0.02), transform=T((0, 0, 0.20)))
     obj = trimesh.creation.box((0.05, 0.05, 0.12), transform=T((0, 0, 0.23)))  # 0.17 .. 0.29
     objs = [ReconstructedObject("object_00", obj)]
-    _clear_of_environment(objs, [EnvironmentPart("env_00", board, "support")])
+    clear_of_environment(objs, [EnvironmentPart("env_00", board, "support")])
     assert len(objs) == 1
     m = objs[0].mesh
     assert m.is_watertight and m.body_count == 1
@@ -265,11 +282,14 @@ def test_an_object_cut_by_a_board_keeps_its_larger_piece():
 
 
 def test_small_pieces_next_to_an_object_join_it_and_isolated_small_objects_stay():
+    from real2sim.backends.geometric.config import FragmentConfig
+    from real2sim.backends.geometric.fragments import join_fragments
     from real2sim.reconstruction import ReconstructedObject
-    from real2sim.backends.geometric import _join_fragments
 
     def box(extents, centre, name):
-        mesh = trimesh.creation.box(extents, transform=trimesh.transformations.translation_matrix(centre))
+        mesh = trimesh.creation.box(
+            extents, transform=trimesh.transformations.translation_matrix(centre)
+        )
         mask = np.zeros((4, 4), bool)
         mask[int(name[-1]), 0] = True
         return ReconstructedObject(name, mesh, pixel_mask=mask)
@@ -278,10 +298,10 @@ def test_small_pieces_next_to_an_object_join_it_and_isolated_small_objects_stay(
     piece = box((0.015, 0.015, 0.015), (0.0625, 0, 0.05), "object_1")  # 5 mm off its face
     alone = box((0.015, 0.015, 0.015), (0.3, 0, 0.0075), "object_2")  # 3.4 cm3, 24 cm away
     bigger_piece = box((0.02, 0.02, 0.02), (-0.065, 0, 0.05), "object_3")  # 8 cm3: an object
-    out = _join_fragments([big, piece, alone, bigger_piece], volume=5e-6, gap=0.01)
+    out = join_fragments([big, piece, alone, bigger_piece], FragmentConfig(volume=5e-6, gap=0.01))
     assert [o.name for o in out] == ["object_0", "object_2", "object_3"]
     assert out[0].mesh.is_watertight
-    assert out[0].mesh.volume == pytest.approx(0.1 ** 3 + 0.015 ** 3)
+    assert out[0].mesh.volume == pytest.approx(0.1**3 + 0.015**3)
     assert out[0].pixel_mask[1, 0] and out[0].pixel_mask[0, 0] and out[0].pixels == 2
 
 
@@ -303,7 +323,8 @@ def _bin_points(rng, lo=(0.0, 0.0), size=(0.3, 0.24), height=0.12, yaw=0.4):
 
 
 def test_a_bin_segment_is_a_container_and_a_heap_of_objects_is_not():
-    from real2sim.backends.geometric import GeometricConfig, is_container
+    from real2sim.backends.geometric.config import GeometricConfig
+    from real2sim.backends.geometric.structure import is_container
 
     cfg = GeometricConfig()
     rng = np.random.default_rng(0)
@@ -311,7 +332,9 @@ def test_a_bin_segment_is_a_container_and_a_heap_of_objects_is_not():
     # a small box (walls 12 cm apart) is too small to be a bin
     assert not is_container(_bin_points(rng, size=(0.12, 0.2)), 0.0, cfg)
     # a heap: the tops and faces of objects spread over a 30 x 24 cm footprint
-    heap = np.c_[rng.uniform(0, 0.3, 2000), rng.uniform(0, 0.24, 2000), rng.uniform(0.05, 0.15, 2000)]
+    heap = np.c_[
+        rng.uniform(0, 0.3, 2000), rng.uniform(0, 0.24, 2000), rng.uniform(0.05, 0.15, 2000)
+    ]
     assert not is_container(heap, 0.0, cfg)
 
 
@@ -322,7 +345,9 @@ def _open_bin(size=(0.3, 0.24, 0.12), wall=0.01, floor=0.01):
     T = trimesh.transformations.translation_matrix
     w, d, h = size
     outer = trimesh.creation.box((w, d, h), transform=T((0, 0, h / 2)))
-    inner = trimesh.creation.box((w - 2 * wall, d - 2 * wall, h), transform=T((0, 0, floor + h / 2)))
+    inner = trimesh.creation.box(
+        (w - 2 * wall, d - 2 * wall, h), transform=T((0, 0, floor + h / 2))
+    )
     return from_manifold(to_manifold(outer) - to_manifold(inner))
 
 
@@ -330,75 +355,158 @@ def test_an_object_inside_a_free_bin_stands_on_its_floor_not_on_its_top():
     """The stacking test looks straight down from the object's base: a box on a bin's floor (1 cm
     up, far below the bin's 12 cm top) stands on the bin; one hovering 4 cm over the floor, or
     standing beside the bin, does not."""
+    from real2sim.backends.geometric.config import SupportConfig
+    from real2sim.backends.geometric.support import rests_on_other_object
     from real2sim.reconstruction import ReconstructedObject
-    from real2sim.backends.geometric import _stacked
+
+    cfg = SupportConfig(stack_gap=0.015)
 
     T = trimesh.transformations.translation_matrix
     bin_ = ReconstructedObject("object_00", _open_bin())
 
     def box(centre):
-        return ReconstructedObject("object_01", trimesh.creation.box((0.06, 0.06, 0.06), transform=T(centre)))
+        return ReconstructedObject(
+            "object_01", trimesh.creation.box((0.06, 0.06, 0.06), transform=T(centre))
+        )
 
     on_floor = box((0.05, 0.02, 0.01 + 0.03))
     hovering = box((0.05, 0.02, 0.05 + 0.03))
     beside = box((0.3, 0.0, 0.03))
-    assert _stacked(on_floor, [bin_, on_floor], 0.015)
-    assert not _stacked(hovering, [bin_, hovering], 0.015)
-    assert not _stacked(beside, [bin_, beside], 0.015)
+    assert rests_on_other_object(on_floor, [bin_, on_floor], cfg)
+    assert not rests_on_other_object(hovering, [bin_, hovering], cfg)
+    assert not rests_on_other_object(beside, [bin_, beside], cfg)
     # on top of another box: its top is within the gap under the base
-    below = ReconstructedObject("object_02", trimesh.creation.box((0.1, 0.1, 0.05), transform=T((0.3, 0, 0.025))))
+    below = ReconstructedObject(
+        "object_02", trimesh.creation.box((0.1, 0.1, 0.05), transform=T((0.3, 0, 0.025)))
+    )
     above = box((0.3, 0.0, 0.055 + 0.03))
-    assert _stacked(above, [below, above], 0.015)
+    assert rests_on_other_object(above, [below, above], cfg)
 
 
 def test_occupied_fraction_measures_the_volume_other_objects_fill():
+    from real2sim.backends.geometric.support import occupied_fraction
     from real2sim.reconstruction import ReconstructedObject
-    from real2sim.backends.geometric import _occupied_fraction
 
     T = trimesh.transformations.translation_matrix
     slab = trimesh.creation.box((0.2, 0.1, 0.02), transform=T((0, 0, -0.01)))
-    half = ReconstructedObject("a", trimesh.creation.box((0.1, 0.1, 0.1), transform=T((0.05, 0, 0))))
+    half = ReconstructedObject(
+        "a", trimesh.creation.box((0.1, 0.1, 0.1), transform=T((0.05, 0, 0)))
+    )
     far = ReconstructedObject("b", trimesh.creation.box((0.1, 0.1, 0.1), transform=T((1.0, 0, 0))))
-    assert _occupied_fraction(slab, [far]) == 0.0
-    assert _occupied_fraction(slab, [half, far]) == pytest.approx(0.5, abs=1e-6)
+    assert occupied_fraction(slab, [far]) == 0.0
+    assert occupied_fraction(slab, [half, far]) == pytest.approx(0.5, abs=1e-6)
 
 
 def test_no_support_is_inferred_inside_other_objects():
     """A floating object whose space below other objects fill (a box leaning on the wall of a bin
     that was segmented as one free object) gets no inferred slab there: a fixed slab inside the
     bin would throw it off the table. One over free space gets its slab."""
+    from real2sim.backends.geometric.config import GeometricConfig
+    from real2sim.backends.geometric.support import inferred_support
     from real2sim.reconstruction import ReconstructedObject
-    from real2sim.backends.geometric import GeometricConfig, _inferred_support
 
     T = trimesh.transformations.translation_matrix
     bin_ = [ReconstructedObject("object_00", _open_bin())]  # walls at x = +-0.15 (1 cm)
-    leaning = trimesh.creation.box((0.1, 0.06, 0.06), transform=T((-0.15, 0.0, 0.10)))  # on the wall
-    assert _inferred_support(leaning, [], GeometricConfig(), bin_) is None
-    alone = _inferred_support(leaning, [], GeometricConfig())
+    leaning = trimesh.creation.box(
+        (0.1, 0.06, 0.06), transform=T((-0.15, 0.0, 0.10))
+    )  # on the wall
+    assert inferred_support(leaning, [], GeometricConfig(), bin_) is None
+    alone = inferred_support(leaning, [], GeometricConfig())
     assert alone.mesh.bounds[1, 2] == pytest.approx(0.07)  # top at the object's base
     free = trimesh.creation.box((0.1, 0.06, 0.06), transform=T((0.5, 0.0, 0.10)))
-    support = _inferred_support(free, [], GeometricConfig(), bin_)
-    np.testing.assert_allclose(support.mesh.bounds, [[0.44, -0.04, 0.05], [0.56, 0.04, 0.07]], atol=1e-9)
+    support = inferred_support(free, [], GeometricConfig(), bin_)
+    np.testing.assert_allclose(
+        support.mesh.bounds, [[0.44, -0.04, 0.05], [0.56, 0.04, 0.07]], atol=1e-9
+    )
 
 
 def test_the_slab_continues_under_an_object_at_the_workspace_edge():
     """A table slab is clipped to B, except under the objects resting on it: a cup standing
     across B's edge keeps the slab under its footprint (a real capture's cup fell off the cut
     table), and nowhere else does the slab leave B."""
-    from real2sim.backends.geometric.environment import EnvironmentConfig, grow_under, slab_mesh
-    from real2sim.observation import Workspace
+    from real2sim.backends.geometric.config import EnvironmentConfig
+    from real2sim.backends.geometric.slabs import grow_under, slab_mesh
     from real2sim.geometry.manifold import from_manifold, to_manifold
+    from real2sim.observation import Workspace
 
     board = _board(half_x=0.5, half_y=0.5)
     B = Workspace(center=np.array([0.0, 0.0, 0.2]), size=np.array([0.6, 0.6, 0.6]))  # x, y in +-0.3
     rng = np.random.default_rng(0)
-    cup = np.c_[rng.uniform(0.27, 0.35, 200), rng.uniform(-0.04, 0.04, 200), rng.uniform(0, 0.1, 200)]
+    cup = np.c_[
+        rng.uniform(0.27, 0.35, 200), rng.uniform(-0.04, 0.04, 200), rng.uniform(0, 0.1, 200)
+    ]
     cfg = EnvironmentConfig()
     plain = slab_mesh(grow_under(board, cup), B, cfg)
     kept = slab_mesh(grow_under(board, cup), B, cfg, keep=[cup])
     assert plain.bounds[1, 0] == pytest.approx(0.3)
     assert kept.is_watertight and kept.bounds[1, 0] == pytest.approx(cup[:, 0].max() + 0.01)
-    past = trimesh.creation.box(bounds=[[0.31, -1, -1], [1, 1, 1]])  # past B's edge: the cup's footprint
+    past = trimesh.creation.box(
+        bounds=[[0.31, -1, -1], [1, 1, 1]]
+    )  # past B's edge: the cup's footprint
     beyond = from_manifold(to_manifold(kept) ^ to_manifold(past))
-    np.testing.assert_allclose(beyond.bounds[:, 1], [cup[:, 1].min() - 0.01, cup[:, 1].max() + 0.01], atol=1e-6)
+    np.testing.assert_allclose(
+        beyond.bounds[:, 1], [cup[:, 1].min() - 0.01, cup[:, 1].max() + 0.01], atol=1e-6
+    )
     assert slab_mesh(board, None, cfg).bounds[1, 0] == pytest.approx(0.51)
+
+
+def test_classify_segment_applies_the_rules_in_order():
+    """Size first (fixed "mesh"), then structure ("wall", even when thinner than min_thickness),
+    then container, then the thickness test (dropped); anything else is a free object."""
+    from real2sim.backends.geometric.config import GeometricConfig
+    from real2sim.backends.geometric.structure import classify_segment
+
+    cfg, cam = GeometricConfig(), np.array([-0.9, 0.0])
+    T = trimesh.transformations.translation_matrix
+    rng = np.random.default_rng(0)
+
+    def box(extents, centre=(0.0, 0.0, 0.0)):
+        return trimesh.creation.box(extents, transform=T(centre))
+
+    assert classify_segment(np.zeros((100, 3)), None, None, cam, cfg) is None  # nothing completed
+    # a 6 cm cube seen whole: points on all its faces
+    cube = box((0.06, 0.06, 0.06), (0, 0, 0.03))
+    assert classify_segment(cube.sample(500, seed=1), cube, None, cam, cfg) == "object"
+    # a 5 mm lid: too low for structure, too small for a bin, thinner than 1 cm
+    lid = box((0.1, 0.1, 0.005), (0, 0, 0.0025))
+    assert classify_segment(lid.sample(500, seed=2), lid, None, cam, cfg) is None
+    # a long, low sheet (a bin's wall, 25 x 15 cm, 5 mm thick): structure before thickness
+    u, v = rng.uniform(size=(2, 600))
+    sheet = np.stack([np.zeros(600), -0.1 + 0.25 * u, 0.15 * v], -1)
+    wall = box((0.005, 0.25, 0.15), (0, 0.025, 0.075))
+    assert classify_segment(sheet, wall, None, cam, cfg) == "wall"
+    # a bin seen from above (30 x 24 x 12 cm): a container; the same points completed into a
+    # mesh over max_object_size (0.45 m) are fixed "mesh" first
+    bin_pts = _bin_points(rng)
+    assert classify_segment(bin_pts, _open_bin(), None, cam, cfg) == "container"
+    big = box((0.5, 0.3, 0.12), (0, 0, 0.06))
+    assert classify_segment(bin_pts, big, None, cam, cfg) == "mesh"
+
+
+def test_geometric_config_rejects_bad_values_and_keeps_replace_working():
+    from dataclasses import replace
+
+    from real2sim.backends.geometric.config import (
+        EnvironmentConfig,
+        FilterConfig,
+        GeometricConfig,
+        SupportConfig,
+    )
+    from real2sim.errors import InputError
+
+    with pytest.raises(
+        InputError,
+        match=r"SupportConfig.max_occupied = 1.5: expected a number "
+        r"in \[0, 1\]",
+    ):
+        GeometricConfig(support=SupportConfig(max_occupied=1.5))
+    with pytest.raises(InputError, match=r"EnvironmentConfig.cell = 0: expected a number > 0"):
+        EnvironmentConfig(cell=0)
+    with pytest.raises(InputError, match=r"FilterConfig.min_pixels = 2.5: expected an integer"):
+        FilterConfig(min_pixels=2.5)
+    with pytest.raises(InputError, match=r"GeometricConfig.support = None"):
+        GeometricConfig(support=None)
+    cfg = GeometricConfig()
+    assert replace(cfg, environment=replace(cfg.environment, seed=3)).environment.seed == 3
+    with pytest.raises(InputError, match="EnvironmentConfig.min_fill"):
+        replace(cfg.environment, min_fill=float("nan"))

@@ -6,11 +6,11 @@ import shutil
 import cv2
 import numpy as np
 import pytest
+from synthetic_capture import render_boxes, write_capture
 
 from real2sim.camera import rigidity_error
 from real2sim.errors import InputError
 from real2sim.io import load_bop_frame, load_loose, load_observation, load_rgbd_folder
-from synthetic_capture import render_boxes, write_capture
 
 
 @pytest.fixture(scope="module")
@@ -36,7 +36,7 @@ def _edit_camera(folder, **changes):
 
 def test_folder_loads_with_given_pose(capture):
     obs = load_rgbd_folder(capture)
-    rgb, depth, K, T_wc, _ = render_boxes()
+    rgb, depth, _K, T_wc, _ = render_boxes()
     assert obs.T_wc_source == "given"
     np.testing.assert_allclose(obs.T_wc, T_wc, atol=1e-9)
     np.testing.assert_allclose(obs.depth, depth, atol=1e-4)  # 0.1 mm quantisation
@@ -54,7 +54,7 @@ def test_estimated_frame_puts_table_at_z0_with_z_up(tmp_path):
     obs = load_rgbd_folder(f)
     assert obs.T_wc_source == "estimated"
     assert rigidity_error(obs.T_wc) < 1e-9
-    _, depth, K, T_true, inst = render_boxes()
+    _, depth, _K, T_true, inst = render_boxes()
     pw = obs.points_world()
     table = (depth > 0) & (inst == 0)
     np.testing.assert_allclose(pw[table][:, 2], 0, atol=2e-3)
@@ -67,8 +67,12 @@ def test_estimated_frame_puts_table_at_z0_with_z_up(tmp_path):
 
 def test_loose_files(capture):
     cam = json.loads((capture / "camera.json").read_text())
-    obs = load_loose(capture / "color.png", capture / "depth.png",
-                     f"{cam['fx']},{cam['fy']},{cam['cx']},{cam['cy']}", depth_scale=0.0001)
+    obs = load_loose(
+        capture / "color.png",
+        capture / "depth.png",
+        f"{cam['fx']},{cam['fy']},{cam['cx']},{cam['cy']}",
+        depth_scale=0.0001,
+    )
     assert obs.T_wc_source == "estimated"
     np.testing.assert_allclose(obs.depth, render_boxes()[1], atol=1e-4)
 
@@ -81,9 +85,18 @@ def test_bop_frame(tmp_path, capture):
     cv2.imwrite(str(scene / "rgb" / "000012.png"), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
     cv2.imwrite(str(scene / "depth" / "000012.png"), np.round(depth * 10000).astype(np.uint16))
     T_cw = np.linalg.inv(T_wc)
-    (scene / "scene_camera.json").write_text(json.dumps({"12": {
-        "cam_K": K.ravel().tolist(), "depth_scale": 0.1,
-        "cam_R_w2c": T_cw[:3, :3].ravel().tolist(), "cam_t_w2c": (T_cw[:3, 3] * 1000).tolist()}}))
+    (scene / "scene_camera.json").write_text(
+        json.dumps(
+            {
+                "12": {
+                    "cam_K": K.ravel().tolist(),
+                    "depth_scale": 0.1,
+                    "cam_R_w2c": T_cw[:3, :3].ravel().tolist(),
+                    "cam_t_w2c": (T_cw[:3, 3] * 1000).tolist(),
+                }
+            }
+        )
+    )
     obs = load_bop_frame(scene, 12)
     np.testing.assert_allclose(obs.T_wc, T_wc, atol=1e-9)
     np.testing.assert_allclose(obs.depth, depth, atol=1e-4)
@@ -94,6 +107,7 @@ def test_bop_frame(tmp_path, capture):
 
 
 # ---- bad input: each case names the file and the fix --------------------------------------
+
 
 def test_missing_folder(tmp_path):
     with pytest.raises(InputError, match="not found"):
@@ -190,7 +204,9 @@ def test_wrong_depth_scale(capture, tmp_path):
         load_rgbd_folder(d)
 
 
-@pytest.mark.parametrize("fx,msg", [(-100.0, "positive"), (0.5, "implausible"), (1e7, "implausible")])
+@pytest.mark.parametrize(
+    "fx,msg", [(-100.0, "positive"), (0.5, "implausible"), (1e7, "implausible")]
+)
 def test_bad_intrinsics(capture, tmp_path, fx, msg):
     d = _copy(capture, tmp_path)
     _edit_camera(d, fx=fx, fy=fx)
@@ -229,8 +245,9 @@ def test_no_support_plane(tmp_path):
     d.mkdir()
     np.save(d / "depth.npy", depth)
     cv2.imwrite(str(d / "color.png"), np.zeros((120, 160, 3), np.uint8))
-    (d / "camera.json").write_text(json.dumps({"fx": 150, "fy": 150, "cx": 80, "cy": 60,
-                                               "width": 160, "height": 120}))
+    (d / "camera.json").write_text(
+        json.dumps({"fx": 150, "fy": 150, "cx": 80, "cy": 60, "width": 160, "height": 120})
+    )
     with pytest.raises(InputError, match="no support plane"):
         load_rgbd_folder(d)
 

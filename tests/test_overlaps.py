@@ -23,22 +23,26 @@ def test_overlaps_with_the_fixed_environment_are_left_to_mujoco():
 
 
 def test_resting_and_slightly_overlapping_bodies_are_left_alone():
-    other = ('<body name="object_01" pos="0.059 0 0.03"><freejoint/>'
-             '<geom name="object_01_c00" type="box" size="0.03 0.03 0.03" mass="0.2"/></body>')
+    other = (
+        '<body name="object_01" pos="0.059 0 0.03"><freejoint/>'
+        '<geom name="object_01_c00" type="box" size="0.03 0.03 0.03" mass="0.2"/></body>'
+    )
     assert separation(_model(0.03)) == {}
     assert separation(_model(0.03, other)) == {}  # 1 mm: MuJoCo resolves it gently
 
 
 def test_two_overlapping_free_bodies_share_the_push_by_mass_and_stop_overlapping():
-    other = ('<body name="object_01" pos="0.05 0 0.03"><freejoint/>'
-             '<geom name="object_01_c00" type="box" size="0.03 0.03 0.03" mass="0.6"/></body>')
+    other = (
+        '<body name="object_01" pos="0.05 0 0.03"><freejoint/>'
+        '<geom name="object_01_c00" type="box" size="0.03 0.03 0.03" mass="0.6"/></body>'
+    )
     m = _model(0.03, other)  # 1 cm overlap along x
     moved = separation(m)
     a, b = moved["object_00"][0], moved["object_01"][0]
     assert a < 0 < b and abs(a) > 2 * abs(b)  # the lighter body moves more
     for n, dx in moved.items():
         j = m.jnt_qposadr[m.body_jntadr[m.body(n).id]]
-        m.qpos0[j:j + 3] += dx
+        m.qpos0[j : j + 3] += dx
     d = mujoco.MjData(m)
     mujoco.mj_forward(m, d)
     assert min((c.dist for c in d.contact[: d.ncon]), default=0.0) > -0.0025
@@ -48,8 +52,10 @@ def test_a_push_never_drives_a_body_into_the_environment():
     # a bin's floor (free, heavy) overlaps the top of a small object standing on the table:
     # the small one is pushed neither down into the table (its shortest way out) nor at all;
     # the bin's floor takes the whole push, up
-    floor = ('<body name="object_01" pos="0 0 0.06"><freejoint/>'
-             '<geom name="object_01_c00" type="box" size="0.1 0.1 0.01" mass="2.0"/></body>')
+    floor = (
+        '<body name="object_01" pos="0 0 0.06"><freejoint/>'
+        '<geom name="object_01_c00" type="box" size="0.1 0.1 0.01" mass="2.0"/></body>'
+    )
     m = _model(0.0305, floor)  # small box z 0.0005..0.0605, floor z 0.05..0.07
     moved = separation(m)
     assert "object_00" not in moved or moved["object_00"][2] > -1e-6
@@ -59,8 +65,10 @@ def test_a_push_never_drives_a_body_into_the_environment():
 
 
 def test_overlaps_deeper_than_max_move_are_not_moved():
-    other = ('<body name="object_01" pos="0.05 0 0.03"><freejoint/>'
-             '<geom name="object_01_c00" type="box" size="0.03 0.03 0.03" mass="0.6"/></body>')
+    other = (
+        '<body name="object_01" pos="0.05 0 0.03"><freejoint/>'
+        '<geom name="object_01_c00" type="box" size="0.03 0.03 0.03" mass="0.6"/></body>'
+    )
     assert separation(_model(0.03, other), max_move=0.002) == {}
 
 
@@ -70,16 +78,22 @@ def test_grid_boxes_cover_exactly_the_cells():
     boxes = grid_boxes(g)
     cover = np.zeros_like(g, int)
     for lo, hi in boxes:
-        cover[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]] += 1
+        cover[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]] += 1
     np.testing.assert_array_equal(cover, g.astype(int))  # disjoint and complete
 
 
 def test_mesh_boxes_follow_a_concave_part_without_bulging():
     """A U-shaped bin wall: boxes stay inside the solid (to half a cell) and fill its inside,
     unlike its convex hull, which fills the U."""
-    parts = [trimesh.creation.box((0.3, 0.02, 0.15), transform=trimesh.transformations.translation_matrix(t))
-             for t in ((0, -0.14, 0.075), (0, 0.14, 0.075), (-0.14, 0, 0.075))]
-    side = trimesh.creation.box((0.02, 0.3, 0.15), transform=trimesh.transformations.translation_matrix((-0.14, 0, 0.075)))
+    parts = [
+        trimesh.creation.box(
+            (0.3, 0.02, 0.15), transform=trimesh.transformations.translation_matrix(t)
+        )
+        for t in ((0, -0.14, 0.075), (0, 0.14, 0.075), (-0.14, 0, 0.075))
+    ]
+    side = trimesh.creation.box(
+        (0.02, 0.3, 0.15), transform=trimesh.transformations.translation_matrix((-0.14, 0, 0.075))
+    )
     u = trimesh.boolean.union(parts[:2] + [side], engine="manifold")
     boxes = mesh_boxes(u, pitch=0.005)
     pts = np.concatenate([b.sample(200, seed=1) for b in boxes])

@@ -60,7 +60,8 @@ def _edge_scene(panel_top: float):
 
 
 def test_board_seen_edge_on_is_inferred_from_its_front_edge():
-    from real2sim.backends.geometric.environment import EnvironmentConfig, detect_planes
+    from real2sim.backends.geometric.config import EnvironmentConfig
+    from real2sim.backends.geometric.planes import detect_planes
 
     pts, cam = _edge_scene(0.33)
     planes = detect_planes(pts, cam, EnvironmentConfig(min_plane_points=300))
@@ -73,7 +74,8 @@ def test_board_seen_edge_on_is_inferred_from_its_front_edge():
 
 
 def test_horizontal_cut_through_a_vertical_panel_is_no_board():
-    from real2sim.backends.geometric.environment import EnvironmentConfig, detect_planes
+    from real2sim.backends.geometric.config import EnvironmentConfig
+    from real2sim.backends.geometric.planes import detect_planes
 
     pts, cam = _edge_scene(0.6)  # a 0.6 m tall front panel: every height band is a line
     planes = detect_planes(pts, cam, EnvironmentConfig(min_plane_points=300))

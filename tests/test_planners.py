@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -55,10 +56,21 @@ def test_fk_matches_mujoco(robot, shelf):
         q = robot.random_q(rng)
         _set_arm(model, data, robot, q)
         mujoco.mj_kinematics(model, data)
-        for link in ("panda_link1", "panda_link4", "panda_link7", "panda_hand", "panda_hand_tcp", "panda_rightfinger"):
+        for link in (
+            "panda_link1",
+            "panda_link4",
+            "panda_link7",
+            "panda_hand",
+            "panda_hand_tcp",
+            "panda_rightfinger",
+        ):
             T = robot.frame_pose(q, link)
             b = model.body(link).id
-            err = max(err, np.abs(T[:3, 3] - data.xpos[b]).max(), np.abs(T[:3, :3] - data.xmat[b].reshape(3, 3)).max())
+            err = max(
+                err,
+                np.abs(T[:3, 3] - data.xpos[b]).max(),
+                np.abs(T[:3, :3] - data.xmat[b].reshape(3, 3)).max(),
+            )
     assert err < 1e-6
 
 
@@ -93,7 +105,11 @@ def test_fcl_agrees_with_mujoco_on_robot_scene_contacts(robot, shelf):
     data = mujoco.MjData(model)
     sample = scene_from_model(mujoco.MjModel.from_xml_path(str(shelf[0])))
     ck = CollisionChecker(robot, [sample], target=None)
-    robot_bodies = {model.body(n).id for n in [model.body(i).name for i in range(model.nbody)] if n.startswith("panda_")}
+    robot_bodies = {
+        model.body(n).id
+        for n in [model.body(i).name for i in range(model.nbody)]
+        if n.startswith("panda_")
+    }
     rng = np.random.default_rng(2)
     agree, n_coll, total = 0, 0, 300
     for _ in range(total):
@@ -102,7 +118,9 @@ def test_fcl_agrees_with_mujoco_on_robot_scene_contacts(robot, shelf):
         _set_arm(model, data, robot, q)
         mujoco.mj_forward(model, data)
         mj = any(
-            (model.geom_bodyid[c.geom1] in robot_bodies) != (model.geom_bodyid[c.geom2] in robot_bodies) and c.dist < 0
+            (model.geom_bodyid[c.geom1] in robot_bodies)
+            != (model.geom_bodyid[c.geom2] in robot_bodies)
+            and c.dist < 0
             for c in data.contact[: data.ncon]
         )
         fc = bool(ck.sample_collisions(q)[0]) if not ck.self_collision(q) else None
@@ -132,7 +150,9 @@ def test_world_builds_every_geom_type():
     data = mujoco.MjData(model)
     s = scene_from_model(model)
     names = sorted(g.name for g in s.geoms)
-    assert "env_00_v" not in names and "object_00_c00" in names and len(names) == 6  # the probe has contype 0
+    assert (
+        "env_00_v" not in names and "object_00_c00" in names and len(names) == 6
+    )  # the probe has contype 0
     geoms = list(s.geoms)
     probe = fcl.CollisionObject(fcl.Sphere(0.03), fcl.Transform())
     rng = np.random.default_rng(3)
@@ -174,9 +194,13 @@ def test_ompl_plans_around_obstacle_and_seeded_setup():
         return not (abs(q[0]) < 0.2 and q[1] < 0.8)
 
     lo, hi = -np.ones(2), np.ones(2)
-    pb = build_motion_problem([-0.6, 0], [0.6, 0], lo, hi, valid, MotionConfig(time_limit=2.0, resolution=0.01))
+    pb = build_motion_problem(
+        [-0.6, 0], [0.6, 0], lo, hi, valid, MotionConfig(time_limit=2.0, resolution=0.01)
+    )
     W = solve_motion(pb)
-    assert path_valid(valid, W, 0.01) and np.allclose(W[0], [-0.6, 0]) and np.allclose(W[-1], [0.6, 0])
+    assert (
+        path_valid(valid, W, 0.01) and np.allclose(W[0], [-0.6, 0]) and np.allclose(W[-1], [0.6, 0])
+    )
     S = shortcut(W, valid, 0.01, 50, np.random.default_rng(0))
     assert path_valid(valid, S, 0.01) and path_length(S) <= path_length(W) + 1e-9
     with pytest.raises(PlanningError):
@@ -203,9 +227,15 @@ def test_robust_validity_and_chance_constraint(robot, shelf):
     # sample B: one extra box at the wrist of the home configuration
     q = robot.home.copy()
     p = robot.frame_pose(q, "panda_link6")[:3, 3]
-    xml = open(shelf[0]).read().replace(
-        "</worldbody>", f'<body name="env_01"><geom name="env_01_c00" type="box" size="0.03 0.03 0.03" '
-                        f'pos="{p[0]} {p[1]} {p[2]}"/></body></worldbody>')
+    xml = (
+        Path(shelf[0])
+        .read_text()
+        .replace(
+            "</worldbody>",
+            f'<body name="env_01"><geom name="env_01_c00" type="box" size="0.03 0.03 0.03" '
+            f'pos="{p[0]} {p[1]} {p[2]}"/></body></worldbody>',
+        )
+    )
     b = scene_from_model(mujoco.MjModel.from_xml_string(xml.replace('meshdir="assets"', "")), "B")
     assert CollisionChecker(robot, [a]).state_valid(q)
     robust = CollisionChecker(robot, [a, b])
@@ -225,8 +255,22 @@ def test_unknown_target_lists_names(robot, shelf):
 
 def test_cli_unknown_target_exit_code(shelf, tmp_path):
     out = tmp_path / "plan.json"
-    r = subprocess.run([sys.executable, "-m", "planners", str(shelf[0]), "--target", "mug", "--out", str(out)],
-                       capture_output=True, text=True, timeout=120)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "real2sim.cli",
+            "plan",
+            str(shelf[0]),
+            "--target",
+            "mug",
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode == 2
     assert "Unknown target 'mug'" in r.stderr and "object_01" in r.stderr
     assert not out.exists()
@@ -239,10 +283,16 @@ def test_resolve_scene_files(tmp_path):
         (tmp_path / f"scene_{k:02d}.xml").write_text("<mujoco/>")
     (tmp_path / "scene.xml").write_text("<mujoco/>")
     (tmp_path / "scene_panda.xml").write_text("<mujoco/>")
-    assert [f.name for f in resolve_scene_files(tmp_path)] == ["scene_00.xml", "scene_01.xml", "scene_02.xml"]
+    assert [f.name for f in resolve_scene_files(tmp_path)] == [
+        "scene_00.xml",
+        "scene_01.xml",
+        "scene_02.xml",
+    ]
     assert [f.name for f in resolve_scene_files(tmp_path / "scene.xml")] == ["scene.xml"]
     assert len(resolve_scene_files(tmp_path / "scene.xml", ["scene_0*.xml"])) == 3
-    (tmp_path / "scene.json").write_text(json.dumps({"samples": [{"xml": "scene_01.xml", "seed": 1}]}))
+    (tmp_path / "scene.json").write_text(
+        json.dumps({"samples": [{"xml": "scene_01.xml", "seed": 1}]})
+    )
     assert [f.name for f in resolve_scene_files(tmp_path)] == ["scene_01.xml"]
     with pytest.raises(PlanningError, match="No scene files match"):
         resolve_scene_files(tmp_path, ["nothing_*.xml"])
@@ -251,15 +301,34 @@ def test_resolve_scene_files(tmp_path):
 def test_cli_enclosed_target_is_unreachable(tmp_path):
     """A target inside a closed box: exit 3 with a clear message, no plan.json."""
     scene = write_shelf_scene(tmp_path / "scene.xml")
-    xml = scene.read_text().replace("</worldbody>", """<body name="env_01">
+    xml = scene.read_text().replace(
+        "</worldbody>",
+        """<body name="env_01">
       <geom name="env_01_c00" type="box" pos="0.02 0 0.225" size="0.045 0.045 0.002" euler="0 1.5708 0"/>
       <geom name="env_01_c01" type="box" pos="0.02 0 0.30" size="0.05 0.05 0.002"/>
       <geom name="env_01_c02" type="box" pos="0.02 0.045 0.225" size="0.05 0.002 0.075"/>
-      <geom name="env_01_c03" type="box" pos="0.02 -0.045 0.225" size="0.05 0.002 0.075"/></body></worldbody>""")
+      <geom name="env_01_c03" type="box" pos="0.02 -0.045 0.225" size="0.05 0.002 0.075"/></body></worldbody>""",
+    )
     scene.write_text(xml)
     out = tmp_path / "plan.json"
-    r = subprocess.run([sys.executable, "-m", "planners", str(scene), "--target", "object_01", "--out", str(out),
-                        "--time-limit", "5"], capture_output=True, text=True, timeout=120)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "real2sim.cli",
+            "plan",
+            str(scene),
+            "--target",
+            "object_01",
+            "--out",
+            str(out),
+            "--time-limit",
+            "5",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode in (3, 4), r.stderr[-1500:]
     assert "object_01" in r.stderr and not out.exists()
 
@@ -317,13 +386,19 @@ def test_robust_union_check_agrees_with_per_sample_checks(robot, shelf):
     """Robust mode checks the robot once against the union of the samples' obstacles; that must
     give exactly what checking each sample does, free and with a held target."""
     a = load_scene(shelf[0])
-    xml = open(shelf[0]).read()
+    xml = Path(shelf[0]).read_text()
     rng = np.random.default_rng(5)
-    extra = "".join(f'<body name="env_9{i}"><geom name="env_9{i}_c00" type="box" size="0.05 0.05 0.05" '
-                    f'pos="{x:.3f} {y:.3f} {z:.3f}"/></body>'
-                    for i, (x, y, z) in enumerate(rng.uniform([0.2, -0.4, 0.1], [0.6, 0.4, 0.8], (4, 3))))
-    b = scene_from_model(mujoco.MjModel.from_xml_string(
-        xml.replace("</worldbody>", extra + "</worldbody>").replace('meshdir="assets"', "")), "B")
+    extra = "".join(
+        f'<body name="env_9{i}"><geom name="env_9{i}_c00" type="box" size="0.05 0.05 0.05" '
+        f'pos="{x:.3f} {y:.3f} {z:.3f}"/></body>'
+        for i, (x, y, z) in enumerate(rng.uniform([0.2, -0.4, 0.1], [0.6, 0.4, 0.8], (4, 3)))
+    )
+    b = scene_from_model(
+        mujoco.MjModel.from_xml_string(
+            xml.replace("</worldbody>", extra + "</worldbody>").replace('meshdir="assets"', "")
+        ),
+        "B",
+    )
     target = next(g.body for g in a.geoms if g.body.startswith("object_"))
     ck = CollisionChecker(robot, [a, b], target)
     n_hit = 0

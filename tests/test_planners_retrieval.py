@@ -6,6 +6,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -35,14 +36,20 @@ def setup(tmp_path_factory):
 
 
 def _with_box(scene_xml, p, half=0.04):
-    xml = open(scene_xml).read().replace(
-        "</worldbody>", f'<body name="env_09"><geom name="env_09_c00" type="box" size="{half} {half} {half}" '
-                        f'pos="{p[0]} {p[1]} {p[2]}"/></body></worldbody>')
+    xml = (
+        Path(scene_xml)
+        .read_text()
+        .replace(
+            "</worldbody>",
+            f'<body name="env_09"><geom name="env_09_c00" type="box" size="{half} {half} {half}" '
+            f'pos="{p[0]} {p[1]} {p[2]}"/></body></worldbody>',
+        )
+    )
     return scene_from_model(mujoco.MjModel.from_xml_string(xml), "with_box")
 
 
 def test_plan_is_complete_and_dense_recheck_is_free(setup):
-    d, scene, robot, sample, plan = setup
+    _d, _scene, robot, sample, plan = setup
     names = [p.name for p in plan.phases]
     assert names == ["transit", "approach", "grasp", "lift", "retreat", "transfer"]
     assert np.all(np.diff(plan.times) > 0)
@@ -58,22 +65,34 @@ def test_plan_is_complete_and_dense_recheck_is_free(setup):
     for i in range(1, len(plan.times)):
         t = plan.times[i]
         phase = next(n for n, (a, b) in spans.items() if a < t <= b + 1e-9)
-        ck.set_mode({"transit": "free", "approach": "free", "grasp": "lift", "lift": "lift"}.get(phase, "attached"))
+        ck.set_mode(
+            {"transit": "free", "approach": "free", "grasp": "lift", "lift": "lift"}.get(
+                phase, "attached"
+            )
+        )
         a, b = plan.positions[i - 1], plan.positions[i]
         n = max(1, int(np.ceil(np.abs(b - a).max() / 0.002)))
         for k in range(n + 1):
-            assert not ck.sample_collisions(a + (b - a) * k / n)[0], f"collision in {phase} at t={t:.2f}"
+            assert not ck.sample_collisions(a + (b - a) * k / n)[0], (
+                f"collision in {phase} at t={t:.2f}"
+            )
     json.dumps(plan.to_dict())  # serialisable
 
 
 def test_robust_planner_refuses_path_colliding_in_one_sample(setup):
-    d, scene, robot, sample, plan = setup
+    _d, scene, robot, sample, plan = setup
     transit = plan.phases[0].path
     # an obstacle on the wrist of the single-sample plan's transit motion, half way along
-    mid = transit[0] + 0.5 * (transit[-1] - transit[0]) if len(transit) == 2 else transit[len(transit) // 2]
+    mid = (
+        transit[0] + 0.5 * (transit[-1] - transit[0])
+        if len(transit) == 2
+        else transit[len(transit) // 2]
+    )
     other = _with_box(scene, robot.frame_pose(mid, "panda_link5")[:3, 3])
     ck_b = CollisionChecker(robot, [other], TARGET)
-    assert not path_valid(ck_b.state_valid, transit, 0.01), "the test obstacle must block the first plan"
+    assert not path_valid(ck_b.state_valid, transit, 0.01), (
+        "the test obstacle must block the first plan"
+    )
     robust = CollisionChecker(robot, [sample, other], TARGET)
     assert not path_valid(robust.state_valid, transit, 0.01)
     cfg = RetrievalConfig(motion=MotionConfig(time_limit=20.0))
@@ -83,7 +102,7 @@ def test_robust_planner_refuses_path_colliding_in_one_sample(setup):
 
 
 def test_execution_in_mujoco_extracts_target(setup):
-    d, scene, robot, sample, plan = setup
+    d, scene, _robot, _sample, plan = setup
     composed = compose_robot_scene(scene, d / "composed.xml")
     res = execute_plan(str(composed), plan.to_dict())
     assert res.target_in_hand and res.extracted, res
@@ -92,14 +111,35 @@ def test_execution_in_mujoco_extracts_target(setup):
 
 
 def test_cli_writes_plan_and_preview(setup, tmp_path):
-    d, scene, robot, sample, plan = setup
+    _d, scene, robot, _sample, _plan = setup
     out, png = tmp_path / "plan.json", tmp_path / "plan.png"
     env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
-    r = subprocess.run([sys.executable, "-m", "planners", str(scene), "--target", TARGET, "--out", str(out),
-                        "--preview", str(png), "--time-limit", "20"], capture_output=True, text=True, timeout=300, env=env)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "real2sim.cli",
+            "plan",
+            str(scene),
+            "--target",
+            TARGET,
+            "--out",
+            str(out),
+            "--preview",
+            str(png),
+            "--time-limit",
+            "20",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=env,
+    )
     assert r.returncode == 0, r.stderr[-2000:]
     p = json.loads(out.read_text())
-    assert p["joint_names"] == list(robot.spec.arm_joints) and len(p["times"]) == len(p["positions"])
+    assert p["joint_names"] == list(robot.spec.arm_joints) and len(p["times"]) == len(
+        p["positions"]
+    )
     assert p["target"] == TARGET and len(p["clearance_per_sample"]) == 1 and "grasp" in p
     assert png.exists() and png.stat().st_size > 10_000
 
@@ -107,14 +147,35 @@ def test_cli_writes_plan_and_preview(setup, tmp_path):
 @pytest.mark.slow
 def test_same_seed_same_plan_and_planner_choice(setup, tmp_path):
     """Two processes, same seed: identical plans (OMPL seeded once per process). RRT* also plans."""
-    d, scene, robot, sample, plan = setup
+    _d, scene, _robot, _sample, _plan = setup
     outs = []
     for k, planner in enumerate(("rrtconnect", "rrtconnect", "rrtstar")):
         out = tmp_path / f"plan_{k}.json"
-        r = subprocess.run([sys.executable, "-m", "planners", str(scene), "--target", TARGET, "--out", str(out),
-                            "--seed", "3", "--planner", planner, "--time-limit", "30"],
-                           capture_output=True, text=True, timeout=600)
+        r = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "real2sim.cli",
+                "plan",
+                str(scene),
+                "--target",
+                TARGET,
+                "--out",
+                str(out),
+                "--seed",
+                "3",
+                "--planner",
+                planner,
+                "--time-limit",
+                "30",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
         assert r.returncode == 0, r.stderr[-1500:]
         outs.append(json.loads(out.read_text()))
-    np.testing.assert_array_equal(np.asarray(outs[0]["positions"]), np.asarray(outs[1]["positions"]))
+    np.testing.assert_array_equal(
+        np.asarray(outs[0]["positions"]), np.asarray(outs[1]["positions"])
+    )
     assert outs[2]["stats"]["planner"] == "rrtstar"

@@ -10,6 +10,7 @@ visible either. A later run then succeeds and leaves no temporary entry behind.
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
 import multiprocessing as mp
 import os
@@ -22,7 +23,6 @@ import time
 from pathlib import Path
 
 import pytest
-
 from synthetic_capture import DEFAULT_BOXES, write_capture
 
 HERE = Path(__file__).parent
@@ -46,8 +46,12 @@ def hidden(d: Path) -> list[str]:
 def snapshot(out_dir: Path) -> dict:
     """What identifies a complete output: source, XML text, asset names."""
     man = json.loads((out_dir / "scene.json").read_text())
-    return {"source": man["input"]["source"], "xml": (out_dir / "scene.xml").read_text(),
-            "assets": sorted(os.listdir(out_dir / "assets")), "files": sorted(man["files"])}
+    return {
+        "source": man["input"]["source"],
+        "xml": (out_dir / "scene.xml").read_text(),
+        "assets": sorted(os.listdir(out_dir / "assets")),
+        "files": sorted(man["files"]),
+    }
 
 
 def check_output(out_dir: Path, refs: dict) -> str:
@@ -83,8 +87,11 @@ def inputs(tmp_path_factory):
     for cap in (a, b):
         out = root / f"ref_{cap.name}"
         t0 = time.perf_counter()
-        subprocess.run(_cli() + ["scene", str(cap), "--out", str(out / "scene.xml")], check=True,
-                       capture_output=True)
+        subprocess.run(
+            _cli() + ["scene", str(cap), "--out", str(out / "scene.xml")],
+            check=True,
+            capture_output=True,
+        )
         refs[str(cap)] = snapshot(out)
         refs[f"seconds_{cap.name}"] = time.perf_counter() - t0
     assert refs[str(a)]["xml"] != refs[str(b)]["xml"]
@@ -104,8 +111,11 @@ def _recover_and_check(out: Path, b: Path, refs: dict, samples: int = 1) -> None
     from real2sim.io import load_observation
     from real2sim.scene import make_scene
 
-    before = {e: sorted(os.listdir(out / e)) if (out / e).is_dir() else None
-              for e in os.listdir(out)} if out.exists() else None
+    before = (
+        {e: sorted(os.listdir(out / e)) if (out / e).is_dir() else None for e in os.listdir(out)}
+        if out.exists()
+        else None
+    )
     try:
         make_scene(load_observation(b), out / "scene.xml", samples=samples)
     except Exception as e:
@@ -120,9 +130,22 @@ def _kill_at_each_rename(a, b, refs, root, name, previous=True, samples=1) -> li
     seen = []
     for k in range(60):
         out = _fresh_previous(root, a, name) if previous else root / f"{name}_{k}"
-        p = subprocess.run(CHILD + ["--kill-at-rename", str(k), "--", "scene", str(b), "--out",
-                                    str(out / "scene.xml"), "--samples", str(samples)],
-                           capture_output=True, text=True)
+        p = subprocess.run(
+            CHILD
+            + [
+                "--kill-at-rename",
+                str(k),
+                "--",
+                "scene",
+                str(b),
+                "--out",
+                str(out / "scene.xml"),
+                "--samples",
+                str(samples),
+            ],
+            capture_output=True,
+            text=True,
+        )
         state = check_output(out, refs)
         if p.returncode == 0:  # k is past the last rename: the run completed
             assert state == str(b)
@@ -148,8 +171,11 @@ def test_kill_at_every_publishing_step_with_samples(inputs):
     """As above for ``--samples 2`` (scene_00.xml, scene_01.xml, assets/s00, assets/s01)."""
     a, b, refs, root = inputs
     out = root / "ref_k2"
-    subprocess.run(_cli() + ["scene", str(b), "--out", str(out / "scene.xml"), "--samples", "2"],
-                   check=True, capture_output=True)
+    subprocess.run(
+        _cli() + ["scene", str(b), "--out", str(out / "scene.xml"), "--samples", "2"],
+        check=True,
+        capture_output=True,
+    )
     refs = {**refs, str(b): snapshot(out)}
     seen = _kill_at_each_rename(a, b, refs, root, "steps_k2", samples=2)
     assert len(seen) >= 8 and seen[0] == str(a) and set(seen[1:]) == {"none"}, seen
@@ -168,8 +194,11 @@ def _kill_at_random(a, b, refs, root, n_kills: int, seed: int) -> dict:
     for i in range(n_kills):
         out = _fresh_previous(root, a, "random")
         delay = rng.uniform(0.3 * duration, 1.3 * duration)  # start-up, work and publication
-        proc = subprocess.Popen(_cli() + ["scene", str(b), "--out", str(out / "scene.xml")],
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        proc = subprocess.Popen(
+            _cli() + ["scene", str(b), "--out", str(out / "scene.xml")],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
         time.sleep(delay)
         proc.send_signal(signal.SIGKILL)
         proc.wait()
@@ -195,13 +224,20 @@ def test_kill_at_random_times_many(inputs):
 
 # ---- concurrent writers ----------------------------------------------------------------------
 
+
 def test_two_concurrent_runs_one_wins_cleanly(inputs):
     a, b, refs, root = inputs
     for rnd in range(2):
         out = root / f"race_{rnd}"
-        procs = [subprocess.Popen(_cli() + ["scene", str(c), "--out", str(out / "scene.xml")],
-                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-                 for c in (a, b)]
+        procs = [
+            subprocess.Popen(
+                _cli() + ["scene", str(c), "--out", str(out / "scene.xml")],
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+            )
+            for c in (a, b)
+        ]
         res = [(p.wait(), p.stderr.read()) for p in procs]
         for rc, err in res:
             assert rc in (0, 2), err
@@ -238,16 +274,18 @@ def test_lock_is_mutually_exclusive(tmp_path):
     got = [log.get(timeout=5) for _ in ps]
     held = sorted((t0, t1) for _, t0, t1 in got if t0 is not None)
     assert len(held) >= 1
-    for (s0, e0), (s1, e1) in zip(held, held[1:]):
+    for (s0, e0), (s1, e1) in itertools.pairwise(held):
         assert s1 >= e0, f"two holders at once: {held}"
     assert not (tmp_path / ".scene.lock").exists()
 
 
 def test_lock_of_killed_holder_is_taken_over(tmp_path):
     """A holder killed with SIGKILL leaves its lock file; the next run takes it over."""
-    code = ("import os,sys,signal; from pathlib import Path; from real2sim.output import "
-            "output_lock\nwith output_lock(Path(sys.argv[1]), 'scene'):\n"
-            "    os.kill(os.getpid(), signal.SIGKILL)")
+    code = (
+        "import os,sys,signal; from pathlib import Path; from real2sim.output import "
+        "output_lock\nwith output_lock(Path(sys.argv[1]), 'scene'):\n"
+        "    os.kill(os.getpid(), signal.SIGKILL)"
+    )
     p = subprocess.run([sys.executable, "-c", code, str(tmp_path)])
     assert p.returncode == -signal.SIGKILL
     assert (tmp_path / ".scene.lock").exists()
@@ -260,30 +298,38 @@ def test_lock_of_killed_holder_is_taken_over(tmp_path):
 
 def test_flock_holder_is_refused(inputs, tmp_path):
     """While another process holds the lock, ``real2sim scene`` refuses and writes nothing."""
-    a, b, refs, root = inputs
+    a, _b, refs, _root = inputs
     out = tmp_path / "held"
-    code = ("import sys,time; from pathlib import Path; from real2sim.output import output_lock\n"
-            "with output_lock(Path(sys.argv[1]), 'scene'):\n"
-            "    print('locked', flush=True); time.sleep(30)")
-    holder = subprocess.Popen([sys.executable, "-c", code, str(out)], stdout=subprocess.PIPE,
-                              text=True)
+    code = (
+        "import sys,time; from pathlib import Path; from real2sim.output import output_lock\n"
+        "with output_lock(Path(sys.argv[1]), 'scene'):\n"
+        "    print('locked', flush=True); time.sleep(30)"
+    )
+    holder = subprocess.Popen(
+        [sys.executable, "-c", code, str(out)], stdout=subprocess.PIPE, text=True
+    )
     try:
         assert holder.stdout.readline().strip() == "locked"
-        p = subprocess.run(_cli() + ["scene", str(a), "--out", str(out / "scene.xml")],
-                           capture_output=True, text=True)
+        p = subprocess.run(
+            _cli() + ["scene", str(a), "--out", str(out / "scene.xml")],
+            capture_output=True,
+            text=True,
+        )
         assert p.returncode == 2 and "Another real2sim process" in p.stderr, p.stderr
         assert f"pid {holder.pid}" in p.stderr
         assert visible(out) == []
     finally:
         holder.kill()
         holder.wait()
-    p = subprocess.run(_cli() + ["scene", str(a), "--out", str(out / "scene.xml")],
-                       capture_output=True, text=True)
+    p = subprocess.run(
+        _cli() + ["scene", str(a), "--out", str(out / "scene.xml")], capture_output=True, text=True
+    )
     assert p.returncode == 0, p.stderr
     assert check_output(out, refs) == str(a)
 
 
 # ---- long runs resume after a kill -------------------------------------------------------------
+
 
 def _tree_digest(root: Path, skip=("synth_shard_",)) -> dict:
     out = {}
@@ -295,8 +341,24 @@ def _tree_digest(root: Path, skip=("synth_shard_",)) -> dict:
 
 
 def _synth_cmd(out: Path, n: int) -> list[str]:
-    return _cli() + ["synth", "--layout", "table", "--n", str(n), "--seed", "3", "--views", "1",
-                     "--resolution", "64x48", "--workers", "1", "--no-progress", "--out", str(out)]
+    return _cli() + [
+        "synth",
+        "--layout",
+        "table",
+        "--n",
+        str(n),
+        "--seed",
+        "3",
+        "--views",
+        "1",
+        "--resolution",
+        "64x48",
+        "--workers",
+        "1",
+        "--no-progress",
+        "--out",
+        str(out),
+    ]
 
 
 def _kill_when(proc, cond, timeout=120.0):
@@ -317,10 +379,12 @@ def test_synth_resumes_after_kill(tmp_path):
     p = subprocess.run(_synth_cmd(ref, n), capture_output=True, text=True)
     assert p.returncode == 0, p.stderr
     out = tmp_path / "killed"
-    proc = subprocess.Popen(_synth_cmd(out, n), stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
-    _kill_when(proc, lambda: len([d for d in out.glob("scene_*") if not d.name.startswith(".")])
-               >= 1)
+    proc = subprocess.Popen(
+        _synth_cmd(out, n), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
+    _kill_when(
+        proc, lambda: len([d for d in out.glob("scene_*") if not d.name.startswith(".")]) >= 1
+    )
     done = {d.name: d.stat().st_mtime_ns for d in out.glob("scene_*")}
     assert 1 <= len(done) < n, done
     p = subprocess.run(_synth_cmd(out, n), capture_output=True, text=True)
@@ -338,8 +402,12 @@ def test_two_concurrent_synth_runs_do_not_mix(tmp_path):
     ref = tmp_path / "ref"
     assert subprocess.run(_synth_cmd(ref, 3), capture_output=True).returncode == 0
     out = tmp_path / "both"
-    procs = [subprocess.Popen(_synth_cmd(out, 3), stdout=subprocess.DEVNULL,
-                              stderr=subprocess.PIPE, text=True) for _ in range(2)]
+    procs = [
+        subprocess.Popen(
+            _synth_cmd(out, 3), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
+        )
+        for _ in range(2)
+    ]
     res = [(p.wait(), p.stderr.read()) for p in procs]
     assert all(rc in (0, 2) for rc, _ in res) and any(rc == 0 for rc, _ in res), res
     assert "Traceback" not in "".join(err for _, err in res)
@@ -355,8 +423,16 @@ def test_eval_resumes_after_kill(tmp_path):
     subprocess.run(_synth_cmd(data, 4), check=True, capture_output=True)
 
     def cmd(out):
-        return _cli() + ["eval", "--data", str(data), "--backend", "geometric", "--out", str(out),
-                         "--no-retention"]
+        return _cli() + [
+            "eval",
+            "--data",
+            str(data),
+            "--backend",
+            "geometric",
+            "--out",
+            str(out),
+            "--no-retention",
+        ]
 
     ref = tmp_path / "ref"
     p = subprocess.run(cmd(ref), capture_output=True, text=True)
@@ -382,18 +458,38 @@ def test_eval_resumes_after_kill(tmp_path):
 
 def _drop_timings(d):
     if isinstance(d, dict):
-        return {k: _drop_timings(v) for k, v in d.items()
-                if not any(w in k for w in ("time", "timing", "second", "warmup"))}
+        return {
+            k: _drop_timings(v)
+            for k, v in d.items()
+            if not any(w in k for w in ("time", "timing", "second", "warmup"))
+        }
     if isinstance(d, list):
         return [_drop_timings(v) for v in d]
     return d
 
 
 def _train(data: Path, run: Path, steps: int, kill_at_rename: int | None = None):
-    argv = ["-v", "train", "--stage", "vae-occ", "--config", "cpu", "--data", str(data), "--out",
-            str(run), "--steps", str(steps), "--threads", "1"]
-    cmd = CHILD + ["--kill-at-rename", str(kill_at_rename), "--", *argv] \
-        if kill_at_rename is not None else _cli() + argv
+    argv = [
+        "-v",
+        "train",
+        "--stage",
+        "vae-occ",
+        "--config",
+        "cpu",
+        "--data",
+        str(data),
+        "--out",
+        str(run),
+        "--steps",
+        str(steps),
+        "--threads",
+        "1",
+    ]
+    cmd = (
+        CHILD + ["--kill-at-rename", str(kill_at_rename), "--", *argv]
+        if kill_at_rename is not None
+        else _cli() + argv
+    )
     return subprocess.run(cmd, capture_output=True, text=True, timeout=600)
 
 

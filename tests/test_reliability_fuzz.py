@@ -17,9 +17,11 @@ def test_fuzz_loaders_quick():
 
     s = run_fuzz(200, seed=20261213, log=lambda *_: None)
     assert s["inputs"] == 200
-    assert s["crashes"] == 0, f"non-Real2SimError exceptions for inputs {s['crash_inputs']} " \
-                              "(replay: python tests/fuzz/fuzz_loaders.py --seed 20261213 " \
-                              "--only N -v)"
+    assert s["crashes"] == 0, (
+        f"non-Real2SimError exceptions for inputs {s['crash_inputs']} "
+        "(replay: python tests/fuzz/fuzz_loaders.py --seed 20261213 "
+        "--only N -v)"
+    )
     # the mutations reach both outcomes: some inputs still load, most are rejected
     assert s["accepted"] > 0 and s["rejected"] > s["accepted"]
 

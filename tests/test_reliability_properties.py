@@ -16,16 +16,26 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from real2sim.camera import (backproject_depth, backproject_pixels, intrinsics_matrix,
-                             invert_rigid, look_at, project_points, rigidity_error,
-                             transform_points)
+from real2sim.camera import (
+    backproject_depth,
+    backproject_pixels,
+    intrinsics_matrix,
+    invert_rigid,
+    look_at,
+    project_points,
+    rigidity_error,
+    transform_points,
+)
 from real2sim.errors import ConversionError
 from real2sim.geometry.plane import fit_plane_ransac
 from real2sim.observation import Workspace
 
-FAST = settings(max_examples=40, deadline=None,
-                suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
-finite = dict(allow_nan=False, allow_infinity=False)
+FAST = settings(
+    max_examples=40,
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+)
+finite = {"allow_nan": False, "allow_infinity": False}
 
 
 @st.composite
@@ -34,9 +44,13 @@ def rotations(draw):
     q = np.array(draw(st.lists(st.floats(-1, 1, **finite), min_size=4, max_size=4)))
     assume(np.linalg.norm(q) > 0.1)
     w, x, y, z = q / np.linalg.norm(q)
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 @st.composite
@@ -58,12 +72,15 @@ def intrinsics(draw):
     return intrinsics_matrix(f, f * aspect, cx, cy), w, h
 
 
-points3 = lambda n_min=1, n_max=50, lim=10.0: arrays(  # noqa: E731
-    np.float64, st.tuples(st.integers(n_min, n_max), st.just(3)),
-    elements=st.floats(-lim, lim, **finite))
+points3 = lambda n_min=1, n_max=50, lim=10.0: arrays(
+    np.float64,
+    st.tuples(st.integers(n_min, n_max), st.just(3)),
+    elements=st.floats(-lim, lim, **finite),
+)
 
 
 # ---- camera and frames ---------------------------------------------------------------------
+
 
 @FAST
 @given(intrinsics(), st.data())
@@ -105,8 +122,9 @@ def test_rigid_transform_round_trip(T, p):
     np.testing.assert_allclose(transform_points(Ti, transform_points(T, p)), p, atol=1e-9)
     # distances are preserved
     q = transform_points(T, p)
-    np.testing.assert_allclose(np.linalg.norm(q - q[:1], axis=1),
-                               np.linalg.norm(p - p[:1], axis=1), atol=1e-9)
+    np.testing.assert_allclose(
+        np.linalg.norm(q - q[:1], axis=1), np.linalg.norm(p - p[:1], axis=1), atol=1e-9
+    )
 
 
 @FAST
@@ -137,8 +155,7 @@ def test_look_at_is_rigid_and_looks_at_target(ends, roll):
 
 
 @FAST
-@given(points3(1, 3, 5.0), arrays(np.float64, 3, elements=st.floats(0.01, 10, **finite)),
-       points3())
+@given(points3(1, 3, 5.0), arrays(np.float64, 3, elements=st.floats(0.01, 10, **finite)), points3())
 def test_workspace_normalize_round_trip(center, size, p):
     B = Workspace(center[0], size)
     q = B.normalize(p)
@@ -148,6 +165,7 @@ def test_workspace_normalize_round_trip(center, size, p):
 
 
 # ---- plane fitting -------------------------------------------------------------------------
+
 
 @st.composite
 def plane_clouds(draw):
@@ -159,8 +177,12 @@ def plane_clouds(draw):
     R = draw(rotations())
     xy = rng.uniform(-0.5, 0.5, (n_in, 2))
     inl = np.column_stack([xy, rng.normal(0, 0.001, n_in).clip(-0.003, 0.003)])
-    out = np.column_stack([rng.uniform(-0.5, 0.5, (n_out, 2)),
-                           rng.choice([-1, 1], n_out) * rng.uniform(0.05, 0.5, n_out)])
+    out = np.column_stack(
+        [
+            rng.uniform(-0.5, 0.5, (n_out, 2)),
+            rng.choice([-1, 1], n_out) * rng.uniform(0.05, 0.5, n_out),
+        ]
+    )
     pts = np.vstack([inl, out]) @ R.T + rng.uniform(-2, 2, 3)
     return pts, R[:, 2], seed
 
@@ -183,7 +205,7 @@ def test_plane_fit_order_invariant(cloud, rnd):
 @FAST
 @given(plane_clouds(), rigid_transforms())
 def test_plane_fit_moves_with_rigid_motion(cloud, T):
-    pts, normal, seed = cloud
+    pts, _normal, seed = cloud
     a = fit_plane_ransac(pts, seed=seed)
     b = fit_plane_ransac(transform_points(T, pts), seed=seed)
     assert a is not None and b is not None
@@ -196,14 +218,29 @@ def test_plane_fit_moves_with_rigid_motion(cloud, T):
 
 # ---- mesh repair ---------------------------------------------------------------------------
 
+
 @st.composite
 def messy_meshes(draw):
     """Triangle meshes of every kind of damage: holes, flipped/duplicate/degenerate faces,
     soups, flat and tiny and huge ones."""
     seed = draw(st.integers(0, 2**32 - 1))
     rng = np.random.default_rng(seed)
-    kind = draw(st.sampled_from(["hull", "box_holes", "flipped", "soup", "flat", "duplicate",
-                                 "two_boxes", "sphere_holes", "tiny", "huge"]))
+    kind = draw(
+        st.sampled_from(
+            [
+                "hull",
+                "box_holes",
+                "flipped",
+                "soup",
+                "flat",
+                "duplicate",
+                "two_boxes",
+                "sphere_holes",
+                "tiny",
+                "huge",
+            ]
+        )
+    )
     scale = {"tiny": 1e-4, "huge": 50.0}.get(kind, draw(st.floats(0.01, 1.0)))
     if kind in ("hull", "tiny", "huge"):
         m = trimesh.convex.convex_hull(rng.normal(size=(draw(st.integers(4, 60)), 3)))
@@ -219,8 +256,9 @@ def messy_meshes(draw):
         m = trimesh.Trimesh(m.vertices, f, process=False)
     elif kind == "soup":
         n = draw(st.integers(1, 40))
-        m = trimesh.Trimesh(rng.normal(size=(3 * n, 3)), np.arange(3 * n).reshape(n, 3),
-                            process=False)
+        m = trimesh.Trimesh(
+            rng.normal(size=(3 * n, 3)), np.arange(3 * n).reshape(n, 3), process=False
+        )
     elif kind == "flat":
         v = np.column_stack([rng.normal(size=(20, 2)), np.zeros(20)])
         m = trimesh.Trimesh(v, rng.integers(0, 20, (30, 3)), process=False)
@@ -298,18 +336,31 @@ def reconstructions(draw):
     def convex(n_pts, scale, centre):
         return trimesh.convex.convex_hull(rng.normal(size=(n_pts, 3)) * scale + centre)
 
-    env = [EnvironmentPart(f"env_{i:02d}", trimesh.creation.box(
-        rng.uniform(0.05, 1.0, 3), trimesh.transformations.translation_matrix(
-            rng.uniform(-1, 1, 3))), kind=draw(NAME_CHARS),
-        rgba=rng.uniform(0, 1, 4)) for i in range(draw(st.integers(0, 3)))]
+    env = [
+        EnvironmentPart(
+            f"env_{i:02d}",
+            trimesh.creation.box(
+                rng.uniform(0.05, 1.0, 3),
+                trimesh.transformations.translation_matrix(rng.uniform(-1, 1, 3)),
+            ),
+            kind=draw(NAME_CHARS),
+            rgba=rng.uniform(0, 1, 4),
+        )
+        for i in range(draw(st.integers(0, 3)))
+    ]
     objs = []
     for i in range(draw(st.integers(0, 5))):
         scale = draw(st.floats(0.002, 0.3))
-        objs.append(ReconstructedObject(
-            f"object_{i:02d}", convex(draw(st.integers(4, 40)), scale, rng.uniform(-1, 1, 3)),
-            rgba=rng.uniform(0, 1, 4)))
-    return Reconstruction(env, objs, backend=draw(NAME_CHARS), seed=seed,
-                          info={"note": draw(NAME_CHARS)})
+        objs.append(
+            ReconstructedObject(
+                f"object_{i:02d}",
+                convex(draw(st.integers(4, 40)), scale, rng.uniform(-1, 1, 3)),
+                rgba=rng.uniform(0, 1, 4),
+            )
+        )
+    return Reconstruction(
+        env, objs, backend=draw(NAME_CHARS), seed=seed, info={"note": draw(NAME_CHARS)}
+    )
 
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -320,8 +371,9 @@ def test_mjcf_always_compiles(recon, density, friction):
     from real2sim.sim.convert import SimConfig, build_sim_scene
     from real2sim.sim.mjcf import ContactConfig
 
-    cfg = SimConfig(density=density, contact=ContactConfig(friction=(friction, 0.005, 1e-4)),
-                    workers=1)
+    cfg = SimConfig(
+        density=density, contact=ContactConfig(friction=(friction, 0.005, 1e-4)), workers=1
+    )
     try:
         sim = build_sim_scene(recon, cfg)
     except ConversionError as e:
@@ -342,10 +394,20 @@ def test_mjcf_always_compiles(recon, density, friction):
 
 
 @settings(max_examples=40, deadline=None)
-@given(st.lists(st.tuples(NAME_CHARS, st.booleans(), st.floats(1e-4, 100.0),
-                          arrays(np.float64, 3, elements=st.floats(1e-7, 1.0, **finite)),
-                          arrays(np.float64, 4, elements=st.floats(0, 1, **finite))),
-                min_size=1, max_size=6, unique_by=lambda t: t[0]))
+@given(
+    st.lists(
+        st.tuples(
+            NAME_CHARS,
+            st.booleans(),
+            st.floats(1e-4, 100.0),
+            arrays(np.float64, 3, elements=st.floats(1e-7, 1.0, **finite)),
+            arrays(np.float64, 4, elements=st.floats(0, 1, **finite)),
+        ),
+        min_size=1,
+        max_size=6,
+        unique_by=lambda t: t[0],
+    )
+)
 def test_mjcf_tree_with_odd_names_compiles(bodies):
     """Names with XML metacharacters, tiny and large masses and inertias: still compiles."""
     import xml.etree.ElementTree as ET
@@ -354,10 +416,19 @@ def test_mjcf_tree_with_odd_names_compiles(bodies):
 
     from real2sim.sim import mjcf
 
-    root = mjcf.new_mjcf("fuzz <&> \"model\"", "assets")
+    root = mjcf.new_mjcf('fuzz <&> "model"', "assets")
     for name, free, mass, inertia_diag, rgba in bodies:
-        body = mjcf.add_body(root, name, np.zeros(3), [], None, rgba, free=free, mass=mass,
-                             inertia=np.eye(3) * inertia_diag.max())
+        body = mjcf.add_body(
+            root,
+            name,
+            np.zeros(3),
+            [],
+            None,
+            rgba,
+            free=free,
+            mass=mass,
+            inertia=np.eye(3) * inertia_diag.max(),
+        )
         ET.SubElement(body, "geom", type="box", size="0.05 0.05 0.05", rgba=mjcf._fmt(rgba))
     m = mujoco.MjModel.from_xml_string(mjcf.to_string(root))
     assert m.nbody == len(bodies) + 1

@@ -2,7 +2,7 @@
 
 * ``visible-only`` returns no environment, so every object of its scenes falls freely (19.6 m
   in 2 s): its ``reconstruct`` uses ``environment_model(...).parts``, which is always empty
-  (the slabs come from ``build_slabs``). Owner: real2sim/backends/visible_only.py (eval).
+  (the slabs come from ``build_slabs``). Owner: real2sim/eval/baselines/visible_only.py.
 * ``geometric`` on generated shelves missed upper boards: objects standing on them fell to the
   board below or off the shelf (9-15 m). Fixed: boards seen edge-on are inferred from their
   front edge, side-panel sheets are no longer objects, and the plane point threshold scales
@@ -10,7 +10,7 @@
 * ``geometric`` on generated bins (MuJoCo 4.1): supports inferred inside a bin or heap segmented
   as one free object threw it and its contents off the table (container 10, 14, 80). Fixed: the
   stacking test looks down from the object's base, and no support is inferred where other
-  objects fill the slab. Owner: real2sim/backends/geometric/__init__.py.
+  objects fill the slab. Owner: real2sim/backends/geometric/support.py.
 """
 
 from __future__ import annotations
@@ -22,7 +22,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from synthetic_capture import write_capture
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -30,11 +29,10 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 
 def test_visible_only_scene_has_its_environment(tmp_path):
+    import real2sim.eval.baselines  # noqa: F401  (registers visible-only)
     from real2sim.backends.registry import get_backend
-    from real2sim.eval.cli import register_eval_backends
     from real2sim.io import load_observation
 
-    register_eval_backends()
     obs = load_observation(write_capture(tmp_path / "cap"))
     assert len(get_backend("geometric").reconstruct(obs)[0].environment) >= 1
     assert len(get_backend("visible-only").reconstruct(obs)[0].environment) >= 1
@@ -56,16 +54,20 @@ def test_soak_simulation_measures_motion(tmp_path):
 
     assert anchors(out.with_suffix(".json")) == {"anchored": 0, "anchored_max_moved_m": None}
     bad = tmp_path / "bad.xml"
-    bad.write_text("<mujoco><worldbody><body><freejoint/><geom type='box' size='.1 .1 .1'/>"
-                   "</body></worldbody></mujoco>")  # nothing under it: falls 19.6 m in 2 s
+    bad.write_text(
+        "<mujoco><worldbody><body><freejoint/><geom type='box' size='.1 .1 .1'/>"
+        "</body></worldbody></mujoco>"
+    )  # nothing under it: falls 19.6 m in 2 s
     r = simulate(bad)
     assert r["explode"] and abs(r["max_disp_m"] - 0.5 * 9.81 * 4) < 0.3
     assert r["fell_below_environment"] == 1
     sunk = tmp_path / "sunk.xml"  # a box 3 cm into the floor, and one 1 cm into it
-    sunk.write_text("<mujoco><worldbody><geom type='plane' size='1 1 .1'/>"
-                    "<body pos='0 0 .07'><freejoint/><geom type='box' size='.1 .1 .1'/></body>"
-                    "<body pos='0 0 .26'><freejoint/><geom type='box' size='.1 .1 .1'/></body>"
-                    "</worldbody></mujoco>")
+    sunk.write_text(
+        "<mujoco><worldbody><geom type='plane' size='1 1 .1'/>"
+        "<body pos='0 0 .07'><freejoint/><geom type='box' size='.1 .1 .1'/></body>"
+        "<body pos='0 0 .26'><freejoint/><geom type='box' size='.1 .1 .1'/></body>"
+        "</worldbody></mujoco>"
+    )
     r = simulate(sunk)
     assert r["penetration_env_mm"] == pytest.approx(30, abs=0.5)
     assert r["penetration_objects_mm"] == pytest.approx(10, abs=0.5)
@@ -101,10 +103,34 @@ def test_soak_bins_get_no_support_inside_them(tmp_path, index):
     from soak import anchors, run_scene, simulate
 
     data = tmp_path / "data"
-    subprocess.run([sys.executable, "-m", "real2sim.synth", "--layout", "container", "--n",
-                    str(index + 1), "--shard", f"{index}/{index + 1}", "--seed", "0", "--views", "1",
-                    "--flat", "--resolution", "320x240", "--out", str(data), "--workers", "1",
-                    "--no-progress"], check=True, capture_output=True)
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "real2sim.cli",
+            "synth",
+            "--layout",
+            "container",
+            "--n",
+            str(index + 1),
+            "--shard",
+            f"{index}/{index + 1}",
+            "--seed",
+            "0",
+            "--views",
+            "1",
+            "--flat",
+            "--resolution",
+            "320x240",
+            "--out",
+            str(data),
+            "--workers",
+            "1",
+            "--no-progress",
+        ],
+        check=True,
+        capture_output=True,
+    )
     view = data / f"scene_{index:06d}"
     out = tmp_path / "scene" / "scene.xml"
     r = run_scene(view, "geometric", out, tmp_path / "cache")

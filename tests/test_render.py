@@ -4,17 +4,22 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
+import mujoco
+import numpy as np
+import pytest
 
-from real2sim.camera import (intrinsics_matrix, invert_rigid, look_at,  # noqa: E402
-                             project_points, transform_points)
-from real2sim.errors import InputError  # noqa: E402
-from real2sim.render import PinholeCamera, Renderer, add_camera, render_model  # noqa: E402
+from real2sim.camera import (
+    intrinsics_matrix,
+    invert_rigid,
+    look_at,
+    project_points,
+    transform_points,
+)
+from real2sim.errors import InputError
+from real2sim.render import PinholeCamera, Renderer, add_camera, render_model
 
 W, H = 320, 240
-K = intrinsics_matrix(290.0, 275.0, 150.3, 130.7)   # off-centre principal point, fx != fy
+K = intrinsics_matrix(290.0, 275.0, 150.3, 130.7)  # off-centre principal point, fx != fy
 T_WC = look_at(np.array([0.55, -0.35, 0.8]), np.array([0.0, 0.0, 0.1]), roll=0.3)
 BALL = np.array([0.05, 0.02, 0.12])
 R_BALL = 0.01
@@ -53,17 +58,17 @@ def test_sphere_renders_where_K_predicts(model, camera):
     cam = "cam" if camera == "cam" else PinholeCamera(K, T_WC)
     with Renderer(m, W, H) as r:
         res = r.render(d, cam)
-    uv, z, pc = _predicted()
+    uv, _z, pc = _predicted()
     ys, xs = np.nonzero(res.body_id == m.body("ball").id)
     assert len(xs) > 10
     # The centroid of a small sphere's image is within a fraction of a pixel of K's projection.
     np.testing.assert_allclose([xs.mean(), ys.mean()], uv, atol=0.35)
     # Depth at the pixel nearest the projected centre: analytic ray-sphere intersection z.
-    u, v = int(round(uv[0])), int(round(uv[1]))
+    u, v = round(uv[0]), round(uv[1])
     ray = np.array([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], 1.0])
     dn = ray / np.linalg.norm(ray)
     b = dn @ pc
-    t = b - np.sqrt(b * b - (pc @ pc - R_BALL ** 2))
+    t = b - np.sqrt(b * b - (pc @ pc - R_BALL**2))
     z_hit = t * dn[2]
     assert abs(res.depth[v, u] - z_hit) < 5e-4
     assert res.depth.dtype == np.float32 and res.rgb.dtype == np.uint8
@@ -112,8 +117,8 @@ def test_silhouettes_are_amodal(model):
     for k, body in enumerate(["ball", "box"]):
         visible = res.body_id == m.body(body).id
         assert visible.sum() > 0
-        assert (sil[k] | ~visible).all()          # visible pixels are inside the silhouette
-    np.testing.assert_array_equal(res.depth, again.depth)   # the scene is restored afterwards
+        assert (sil[k] | ~visible).all()  # visible pixels are inside the silhouette
+    np.testing.assert_array_equal(res.depth, again.depth)  # the scene is restored afterwards
 
 
 def test_too_large_image_is_an_input_error(model):

@@ -3,24 +3,29 @@
 import numpy as np
 import pytest
 import trimesh
+from synthetic_capture import write_capture
 
 from real2sim.backends import get_backend
-from real2sim.reconstruction import EnvironmentPart, ReconstructedObject, Reconstruction
 from real2sim.errors import ConversionError
 from real2sim.io import load_rgbd_folder
+from real2sim.reconstruction import EnvironmentPart, ReconstructedObject, Reconstruction
 from real2sim.sim.convert import SimConfig, build_sim_scene
 from real2sim.sim.decompose import CoacdConfig, decompose_all
 from real2sim.sim.mass import mass_properties
 from real2sim.sim.repair import repair_mesh
 from real2sim.sim.settle import settle
-from synthetic_capture import write_capture
 
 
 def _table_and_box(z_offset=0.0):
-    table = trimesh.creation.box((0.6, 0.6, 0.04), transform=trimesh.transformations.translation_matrix([0, 0, -0.02]))
-    box = trimesh.creation.box((0.05, 0.05, 0.08), transform=trimesh.transformations.translation_matrix([0, 0, 0.04 + z_offset]))
-    return Reconstruction([EnvironmentPart("env_00", table, "support")],
-                          [ReconstructedObject("object_00", box)], "test", 0)
+    move = trimesh.transformations.translation_matrix
+    table = trimesh.creation.box((0.6, 0.6, 0.04), transform=move([0, 0, -0.02]))
+    box = trimesh.creation.box((0.05, 0.05, 0.08), transform=move([0, 0, 0.04 + z_offset]))
+    return Reconstruction(
+        [EnvironmentPart("env_00", table, "support")],
+        [ReconstructedObject("object_00", box)],
+        "test",
+        0,
+    )
 
 
 def test_repair_closes_a_mesh_with_a_hole():
@@ -51,14 +56,18 @@ def test_mass_properties_of_a_box():
     box = trimesh.creation.box((0.1, 0.2, 0.3))
     mp = mass_properties(box, 1000.0)
     assert mp.mass == pytest.approx(6.0)
-    np.testing.assert_allclose(np.diag(mp.inertia),
-                               6.0 / 12 * np.array([0.2**2 + 0.3**2, 0.1**2 + 0.3**2, 0.1**2 + 0.2**2]))
+    np.testing.assert_allclose(
+        np.diag(mp.inertia),
+        6.0 / 12 * np.array([0.2**2 + 0.3**2, 0.1**2 + 0.3**2, 0.1**2 + 0.2**2]),
+    )
 
 
 def test_convex_mesh_gets_one_hull_concave_gets_several():
     box = trimesh.creation.box((0.1, 0.1, 0.1))
     outer = trimesh.creation.box((0.1, 0.1, 0.1))
-    inner = trimesh.creation.box((0.08, 0.08, 0.1), transform=trimesh.transformations.translation_matrix([0, 0, 0.02]))
+    inner = trimesh.creation.box(
+        (0.08, 0.08, 0.1), transform=trimesh.transformations.translation_matrix([0, 0, 0.02])
+    )
     from real2sim.geometry.manifold import from_manifold, to_manifold
 
     cup = from_manifold(to_manifold(outer) - to_manifold(inner))
@@ -124,8 +133,9 @@ def test_bundles_of_killed_processes_are_swept(tmp_path, monkeypatch):
     import tempfile
 
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
-    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
-                          capture_output=True, text=True).stdout.strip()
+    dead = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True
+    ).stdout.strip()
     stale = tmp_path / f"real2sim-bundle-{dead}-abc123"
     (stale / "assets").mkdir(parents=True)
     unrelated = tmp_path / "real2sim-bundle-xyz"  # not ours to judge: no pid in the name
@@ -147,9 +157,12 @@ def test_overlapping_objects_are_pushed_apart_before_writing():
     table = trimesh.creation.box((0.6, 0.6, 0.04), transform=T([0, 0, -0.02]))
     a = trimesh.creation.box((0.05, 0.05, 0.08), transform=T([0, 0, 0.04]))
     b = trimesh.creation.box((0.05, 0.05, 0.08), transform=T([0.035, 0, 0.04]))
-    rec = Reconstruction([EnvironmentPart("env_00", table, "support")],
-                         [ReconstructedObject("object_00", a), ReconstructedObject("object_01", b)],
-                         "test", 0)
+    rec = Reconstruction(
+        [EnvironmentPart("env_00", table, "support")],
+        [ReconstructedObject("object_00", a), ReconstructedObject("object_01", b)],
+        "test",
+        0,
+    )
     sim = build_sim_scene(rec, SimConfig(workers=1))
     try:
         dx = sim.separated["object_01"][0] - sim.separated["object_00"][0]
@@ -171,3 +184,19 @@ def test_overlapping_objects_are_pushed_apart_before_writing():
         assert sim.separated == {}
     finally:
         sim.cleanup()
+
+
+def test_conversion_imports_no_backend_model_or_planner():
+    """``real2sim.sim`` sits under the backends: importing the conversion (and the main job's
+    module, ``real2sim.scene``) loads no backend, no torch and no planners."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, real2sim.sim.convert, real2sim.scene; print(sorted(m for m in sys.modules "
+        "if m.split('.')[0] in ('torch', 'planners', 'coda_model') "
+        "or m.startswith('real2sim.backends')))"
+    )
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.strip() == "[]", p.stdout

@@ -5,8 +5,8 @@ import mujoco
 import numpy as np
 import trimesh
 
-from real2sim.reconstruction import EnvironmentPart, ReconstructedObject, Reconstruction
 from real2sim.geometry.stability import foot_part, parts_supported, section_points
+from real2sim.reconstruction import EnvironmentPart, ReconstructedObject, Reconstruction
 from real2sim.sim.anchor import AnchorConfig
 from real2sim.sim.convert import SimConfig, build_sim_scene
 from real2sim.sim.settle import settle
@@ -14,8 +14,9 @@ from real2sim.sim.settle import settle
 
 def _box(lo, hi) -> trimesh.Trimesh:
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-    return trimesh.creation.box(extents=hi - lo,
-                                transform=trimesh.transformations.translation_matrix((lo + hi) / 2))
+    return trimesh.creation.box(
+        extents=hi - lo, transform=trimesh.transformations.translation_matrix((lo + hi) / 2)
+    )
 
 
 def _tipped_base() -> trimesh.Trimesh:
@@ -34,9 +35,9 @@ def _rotation_after_drop(parts: list[trimesh.Trimesh], seconds: float = 1.0) -> 
         verts = " ".join(f"{x:.6f}" for x in (p.vertices - [0, 0, z0]).ravel())
         assets.append(f'<mesh name="m{i}" vertex="{verts}"/>')
         geoms.append(f'<geom type="mesh" mesh="m{i}" density="500"/>')
-    m = mujoco.MjModel.from_xml_string(f"""<mujoco><asset>{''.join(assets)}</asset>
+    m = mujoco.MjModel.from_xml_string(f"""<mujoco><asset>{"".join(assets)}</asset>
       <worldbody><geom type="plane" size="1 1 0.1"/>
-      <body><freejoint/>{''.join(geoms)}</body></worldbody></mujoco>""")
+      <body><freejoint/>{"".join(geoms)}</body></worldbody></mujoco>""")
     d = mujoco.MjData(m)
     q0 = d.qpos[3:7].copy()
     for _ in range(int(seconds / m.opt.timestep)):
@@ -47,7 +48,7 @@ def _rotation_after_drop(parts: list[trimesh.Trimesh], seconds: float = 1.0) -> 
 def test_a_body_on_a_flat_base_needs_no_foot():
     box = _box([0, 0, 0], [0.05, 0.08, 0.2])
     assert parts_supported([box], box.center_mass)
-    foot, h = foot_part(box, box.center_mass)
+    _foot, h = foot_part(box, box.center_mass)
     assert h == 0.0  # its own base carries it
 
 
@@ -94,11 +95,16 @@ def test_section_points_lie_on_the_cut():
 
 def test_conversion_gives_a_tipping_object_a_foot_and_it_stays_put():
     table = _box([-0.3, -0.3, -0.04], [0.3, 0.3, 0.0])
-    rec = Reconstruction([EnvironmentPart("env_00", table, "support")],
-                         [ReconstructedObject("object_00", _tipped_base())], "test", 0)
+    rec = Reconstruction(
+        [EnvironmentPart("env_00", table, "support")],
+        [ReconstructedObject("object_00", _tipped_base())],
+        "test",
+        0,
+    )
     for feet, stays in ((True, True), (False, False)):
-        sim = build_sim_scene(rec, SimConfig(workers=1, base_feet=feet,
-                                             anchor=AnchorConfig(enabled=False)))
+        sim = build_sim_scene(
+            rec, SimConfig(workers=1, base_feet=feet, anchor=AnchorConfig(enabled=False))
+        )
         try:
             res = settle(sim.model, 1.0)
             assert res.retention == (1.0 if stays else 0.0), feet

@@ -4,23 +4,25 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import argparse  # noqa: E402
+import argparse
+import functools
+import operator
 
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
-import trimesh  # noqa: E402
+import numpy as np
+import pytest
+import trimesh
 
-from real2sim.camera import intrinsics_matrix  # noqa: E402
-from real2sim.errors import InputError  # noqa: E402
-from real2sim.synth import cli  # noqa: E402
-from real2sim.synth.config import SensorConfig, SynthConfig  # noqa: E402
-from real2sim.synth.dataset import parse_shard, shard_indices  # noqa: E402
-from real2sim.synth.families import FAMILIES, make_object  # noqa: E402
-from real2sim.synth.layouts import LAYOUTS, PANDA_BASE_POSE, make_environment  # noqa: E402
-from real2sim.synth.mesh_library import MeshLibrary  # noqa: E402
-from real2sim.synth.objects import sample_objects  # noqa: E402
-from real2sim.synth.sensor import apply_sensor_model  # noqa: E402
-from real2sim.synth.splits import Split  # noqa: E402
+from real2sim.camera import intrinsics_matrix
+from real2sim.errors import InputError
+from real2sim.synth import cli
+from real2sim.synth.config import SensorConfig, SynthConfig
+from real2sim.synth.dataset import parse_shard, shard_indices
+from real2sim.synth.families import FAMILIES, make_object
+from real2sim.synth.layouts import LAYOUTS, PANDA_BASE_POSE, make_environment
+from real2sim.synth.mesh_library import MeshLibrary
+from real2sim.synth.objects import sample_objects
+from real2sim.synth.sensor import apply_sensor_model
+from real2sim.synth.splits import Split
 
 
 @pytest.mark.parametrize("family", sorted(FAMILIES))
@@ -36,7 +38,7 @@ def test_every_family_is_watertight_household_sized_and_covered_by_its_parts(fam
         inside = np.zeros(len(pts), bool)
         for h in hulls:
             inside |= h.nearest.signed_distance(pts) > -1e-5
-        assert inside.all()                      # the collision parts contain the mesh
+        assert inside.all()  # the collision parts contain the mesh
 
 
 def test_families_are_deterministic_and_varied():
@@ -72,10 +74,11 @@ def test_layouts_put_content_in_panda_reach():
         for s in range(20):
             env = make_environment(layout, np.random.default_rng(s))
             for r in env.regions:
-                corners = np.array([[x, y, r.z] for x in (r.lo[0], r.hi[0])
-                                    for y in (r.lo[1], r.hi[1])])
+                corners = np.array(
+                    [[x, y, r.z] for x in (r.lo[0], r.hi[0]) for y in (r.lo[1], r.hi[1])]
+                )
                 d = np.linalg.norm(corners - shoulder, axis=1)
-                assert d.max() < 0.9, (layout, d)     # arm reach 0.855 m + part of the hand
+                assert d.max() < 0.9, (layout, d)  # arm reach 0.855 m + part of the hand
                 dx = corners[:, 0] - base[0]
                 assert dx.min() > 0.2 and dx.max() < 0.8, (layout, dx)
             assert all(m.is_watertight for m in (p.mesh() for p in env.parts))
@@ -87,12 +90,13 @@ def _write_meshes(folder):
     folder.mkdir()
     trimesh.creation.box(extents=[2.0, 1.0, 0.5]).export(folder / "brick.stl")
     open_cyl = trimesh.creation.cylinder(radius=0.5, height=2.0)
-    open_cyl.update_faces(open_cyl.face_normals[:, 2] < 0.5)   # remove the top cap: not watertight
+    open_cyl.update_faces(open_cyl.face_normals[:, 2] < 0.5)  # remove the top cap: not watertight
     open_cyl.remove_unreferenced_vertices()
     open_cyl.export(folder / "cup.obj")
     (folder / "broken.ply").write_bytes(b"ply\nformat ascii 1.0\nelement vertex 3\ngarbage")
     trimesh.Trimesh([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]], [[0, 1, 2], [1, 3, 2]]).export(
-        folder / "flat.stl")
+        folder / "flat.stl"
+    )
     (folder / "notes.txt").write_text("not a mesh")
 
 
@@ -132,12 +136,12 @@ def test_sensor_noise_grows_with_depth_and_drops_pixels():
     assert errs[1] > 3 * errs[0]
     # dark surfaces and depth edges lose pixels
     depth = np.full((h, w), 1.0, np.float32)
-    depth[:, w // 2:] = 1.5
+    depth[:, w // 2 :] = 1.5
     dark = rgb.copy()
-    dark[:h // 2] = 5
+    dark[: h // 2] = 5
     noisy = apply_sensor_model(depth, dark, K, cfg, np.random.default_rng(0))
-    assert (noisy[:h // 2] == 0).mean() > 0.2 > (noisy[h // 2:, :w // 3] == 0).mean()
-    assert (noisy[h // 2:, w // 2 - 1:w // 2 + 1] == 0).mean() > 0.3
+    assert (noisy[: h // 2] == 0).mean() > 0.2 > (noisy[h // 2 :, : w // 3] == 0).mean()
+    assert (noisy[h // 2 :, w // 2 - 1 : w // 2 + 1] == 0).mean() > 0.3
     again = apply_sensor_model(depth, dark, K, cfg, np.random.default_rng(0))
     np.testing.assert_array_equal(noisy, again)
 
@@ -149,7 +153,7 @@ def test_incidence_of_a_tilted_plane_is_analytic():
     v, u = np.mgrid[0:120, 0:160].astype(np.float64)
     r = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], -1)
     n = np.array([0.3, -0.5, 1.0])
-    z = 1.0 / (r @ n)                              # plane n . P = 1
+    z = 1.0 / (r @ n)  # plane n . P = 1
     expect = np.abs(r @ n) / np.linalg.norm(n) / np.linalg.norm(r, axis=-1)
     got = _normals_incidence(z.astype(np.float32), K)
     np.testing.assert_allclose(got[2:-2, 2:-2], expect[2:-2, 2:-2], atol=1e-3)
@@ -157,7 +161,7 @@ def test_incidence_of_a_tilted_plane_is_analytic():
 
 def test_shards_partition_the_indices():
     parts = [shard_indices(10, (i, 3)) for i in range(3)]
-    assert sorted(sum(parts, [])) == list(range(10))
+    assert sorted(functools.reduce(operator.iadd, parts, [])) == list(range(10))
     assert parse_shard("2/4") == (2, 4) and parse_shard(None) == (0, 1)
     for bad in ("4/4", "a/b", "1", "-1/2"):
         with pytest.raises(InputError, match="--shard"):
@@ -181,21 +185,45 @@ def _args(*argv):
     return p.parse_args(list(argv))
 
 
-def test_cli_returns_nonzero_on_bad_arguments(tmp_path, caplog):
-    assert cli.main(["--n", "1", "--out", str(tmp_path / "o"), "--layout", "kitchen"]) == 2
-    assert "--layout" in caplog.text
-    assert cli.main(["--n", "1", "--out", str(tmp_path / "o"), "--shard", "3/2"]) == 2
-    assert cli.main(["--n", "1", "--out", str(tmp_path / "o"), "--objects",
-                     str(tmp_path / "nothing")]) == 2
-    assert "--objects" in caplog.text
+def test_cli_returns_nonzero_on_bad_arguments(tmp_path, capsys):
+    from real2sim.cli import main
+
+    def synth(*argv):  # `real2sim synth --n 1 --out DIR ARGV`
+        return main(["synth", "--n", "1", "--out", str(tmp_path / "o"), *argv])
+
+    assert synth("--layout", "kitchen") == 2
+    assert "--layout" in capsys.readouterr().err
+    assert synth("--shard", "3/2") == 2
+    assert synth("--objects", str(tmp_path / "nothing")) == 2
+    assert "--objects" in capsys.readouterr().err
 
 
 def test_cli_runs_end_to_end_and_resumes(tmp_path):
     out = tmp_path / "o"
     _write_meshes(tmp_path / "meshes")
-    argv = ["--layout", "container", "--n", "2", "--seed", "5", "--out", str(out), "--views", "1",
-            "--resolution", "96x72", "--occupancy-resolution", "16", "--workers", "1",
-            "--no-progress", "--max-objects", "6", "--objects", str(tmp_path / "meshes")]
+    argv = [
+        "--layout",
+        "container",
+        "--n",
+        "2",
+        "--seed",
+        "5",
+        "--out",
+        str(out),
+        "--views",
+        "1",
+        "--resolution",
+        "96x72",
+        "--occupancy-resolution",
+        "16",
+        "--workers",
+        "1",
+        "--no-progress",
+        "--max-objects",
+        "6",
+        "--objects",
+        str(tmp_path / "meshes"),
+    ]
     assert cli.run(_args(*argv)) == 0
     scenes = sorted(p.name for p in out.iterdir() if p.is_dir())
     assert scenes == ["scene_000000", "scene_000001"]
@@ -207,13 +235,16 @@ def test_cli_runs_end_to_end_and_resumes(tmp_path):
     manifest = json.loads((out / "synth_shard_0of1.json").read_text())
     assert manifest["counts"]["skipped"] == 2
     assert [s[0] for s in manifest["skipped_meshes"]] == ["broken.ply", "flat.stl"]
-    fams = [o["family"] for d in ("scene_000000", "scene_000001")
-            for o in json.loads((out / d / "gt" / "scene.json").read_text())["objects"]]
+    fams = [
+        o["family"]
+        for d in ("scene_000000", "scene_000001")
+        for o in json.loads((out / d / "gt" / "scene.json").read_text())["objects"]
+    ]
     assert any(f.startswith("mesh:") for f in fams) and not all(f.startswith("mesh:") for f in fams)
 
 
 def test_an_unexpected_error_in_one_scene_does_not_end_the_run(tmp_path, monkeypatch):
-    import real2sim.synth.dataset as dataset
+    from real2sim.synth import dataset
 
     real = dataset.render_views
 
@@ -223,8 +254,15 @@ def test_an_unexpected_error_in_one_scene_does_not_end_the_run(tmp_path, monkeyp
         return real(scene, config, rng)
 
     monkeypatch.setattr(dataset, "render_views", flaky)
-    cfg = SynthConfig(layout="table", width=64, height=48, views=1, min_objects=5, max_objects=5,
-                      occupancy_resolution=8)
+    cfg = SynthConfig(
+        layout="table",
+        width=64,
+        height=48,
+        views=1,
+        min_objects=5,
+        max_objects=5,
+        occupancy_resolution=8,
+    )
     res = sorted(dataset.run_synth(cfg, tmp_path, 2, seed=0, workers=1), key=lambda r: r.index)
     assert [r.status for r in res] == ["failed", "written"]
     assert "driver hiccup" in res[0].message
@@ -241,6 +279,6 @@ def test_textures_are_deterministic_and_tile_seamlessly():
         assert a.dtype == np.uint8 and a.shape[2] == 3 and a.std() > 2
         if kind != "checker":
             f = a.astype(float)
-            seam = np.abs(f[:, 0] - f[:, -1]).mean()           # wrap-around neighbours
+            seam = np.abs(f[:, 0] - f[:, -1]).mean()  # wrap-around neighbours
             inner = np.abs(f[:, 1:] - f[:, :-1]).mean()
             assert seam < 2.5 * inner + 1

@@ -4,27 +4,37 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import hashlib  # noqa: E402
-from pathlib import Path  # noqa: E402
+import hashlib
+from pathlib import Path
 
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
+import mujoco
+import numpy as np
+import pytest
 
-from real2sim.camera import invert_rigid, project_points, transform_points  # noqa: E402
-from real2sim.synth.config import SensorConfig, SynthConfig  # noqa: E402
-from real2sim.synth.dataset import run_synth  # noqa: E402
-from real2sim.synth.ground_truth import load_ground_truth, scene_spec, view_dirs  # noqa: E402
-from real2sim.synth.physics import displacement_after  # noqa: E402
+from real2sim.camera import invert_rigid, project_points, transform_points
+from real2sim.synth.config import SensorConfig, SynthConfig
+from real2sim.synth.dataset import run_synth
+from real2sim.synth.ground_truth import load_ground_truth, scene_spec, view_dirs
+from real2sim.synth.physics import displacement_after
 
-CFG = SynthConfig(layout="mixed", width=160, height=120, views=2, min_objects=5, max_objects=7,
-                  occupancy_resolution=32)
+CFG = SynthConfig(
+    layout="mixed",
+    width=160,
+    height=120,
+    views=2,
+    min_objects=5,
+    max_objects=7,
+    occupancy_resolution=32,
+)
 N = 3
 
 
 def _tree_digest(root: Path) -> dict:
-    return {p.relative_to(root).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(root.rglob("*")) if p.is_file() and not p.name.startswith("synth_")}
+    return {
+        p.relative_to(root).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(root.rglob("*"))
+        if p.is_file() and not p.name.startswith("synth_")
+    }
 
 
 @pytest.fixture(scope="module")
@@ -54,8 +64,8 @@ def test_same_seed_same_bytes(out, tmp_path):
 
 
 def test_settled_objects_stay_at_rest(views):
-    gts, dirs = views
-    for d in dirs[::CFG.views]:
+    _gts, dirs = views
+    for d in dirs[:: CFG.views]:
         m = scene_spec(d, 64, 64).compile()
         data = mujoco.MjData(m)
         gt = load_ground_truth(d)
@@ -65,7 +75,7 @@ def test_settled_objects_stay_at_rest(views):
             mesh.apply_transform(invert_rigid(o.pose))
             local.append(mesh)
         moved, _ = displacement_after(m, data, len(local), 1.0, local)
-        assert moved.max() < 0.002, (d, moved)    # no mesh vertex moves more than 2 mm
+        assert moved.max() < 0.002, (d, moved)  # no mesh vertex moves more than 2 mm
 
 
 def test_object_counts_and_watertight_meshes(views):
@@ -81,10 +91,10 @@ def test_masks_consistent_with_depth(views):
     for gt in views[0]:
         inst, dc = gt.instance_mask, gt.depth_clean
         assert inst.max() <= len(gt.objects)
-        assert (dc[inst > 0] > 0).all()                      # every object pixel has depth
+        assert (dc[inst > 0] > 0).all()  # every object pixel has depth
         for o in gt.objects:
             vis = inst == o.instance_id
-            assert (o.amodal_mask | ~vis).all()              # visible part inside amodal mask
+            assert (o.amodal_mask | ~vis).all()  # visible part inside amodal mask
             area = o.amodal_mask.sum()
             expect = vis.sum() / area if area else 0.0
             assert abs(o.visible_fraction - expect) < 1e-6
@@ -94,8 +104,9 @@ def test_masks_consistent_with_depth(views):
             obs = gt.observation
             v, u = np.nonzero(vis)
             z = dc[v, u].astype(np.float64)
-            pc = np.stack([(u - obs.K[0, 2]) / obs.K[0, 0] * z,
-                           (v - obs.K[1, 2]) / obs.K[1, 1] * z, z], 1)
+            pc = np.stack(
+                [(u - obs.K[0, 2]) / obs.K[0, 0] * z, (v - obs.K[1, 2]) / obs.K[1, 1] * z, z], 1
+            )
             pw = transform_points(obs.T_wc, pc)
             dist = np.abs(o.mesh.nearest.signed_distance(pw[:200]))
             assert np.median(dist) < 0.003, (o.name, np.median(dist))
@@ -110,12 +121,12 @@ def test_gt_meshes_project_onto_their_masks(views):
             if o.amodal_mask.sum() < 30:
                 continue
             pc = transform_points(invert_rigid(obs.T_wc), o.mesh.vertices)
-            uv, z = project_points(pc, obs.K)
+            uv, _z = project_points(pc, obs.K)
             sil = np.zeros(o.amodal_mask.shape, np.uint8)
             for tri in np.round(uv[o.mesh.faces] * 16).astype(np.int32):
                 cv2.fillConvexPoly(sil, tri, 1, lineType=cv2.LINE_8, shift=4)
             a, b = sil > 0, o.amodal_mask
-            assert (o.visible_mask & ~a).sum() <= 2, o.name   # instance pixels on the mesh
+            assert (o.visible_mask & ~a).sum() <= 2, o.name  # instance pixels on the mesh
             # The rendered silhouette lies inside the projected mesh (boundary pixels included),
             # and the projection's interior lies inside the silhouette.
             assert (a & b).sum() / b.sum() > 0.97, o.name
@@ -134,11 +145,11 @@ def test_noisy_depth_is_close_to_clean_depth(views):
         assert both.mean() > 0.5
         err = np.abs(d[both] - c[both])
         assert np.median(err) < 0.01
-        assert (d > 0).sum() < (c > 0).sum()                 # the sensor model drops pixels
+        assert (d > 0).sum() < (c > 0).sum()  # the sensor model drops pixels
 
 
 def test_occupancy_covers_objects_and_loader_workspace(views):
-    for gt in views[0][::CFG.views]:
+    for gt in views[0][:: CFG.views]:
         ws = gt.observation.workspace
         R = gt.occupancy.shape[0]
         for o in gt.objects:
@@ -148,8 +159,9 @@ def test_occupancy_covers_objects_and_loader_workspace(views):
                 lab = gt.occupancy_labels[tuple(idx)]
                 # the centre voxel is this object unless the mesh is hollow there (bowl, ring)
                 near = gt.occupancy_labels[tuple(np.clip(idx - 1, 0, R - 1))]
-                assert gt.occupancy[tuple(idx)] or near > 0 or o.family in ("bowl", "torus",
-                                                                           "mug"), o.family
+                assert (
+                    gt.occupancy[tuple(idx)] or near > 0 or o.family in ("bowl", "torus", "mug")
+                ), o.family
                 assert lab in (0, 1, 1 + o.instance_id) or lab > 1
         assert gt.occupancy.mean() < 0.5
 
@@ -170,7 +182,7 @@ def test_resume_skips_finished_scenes(out):
 
 
 def test_no_half_written_scene_survives(tmp_path, monkeypatch):
-    import real2sim.synth.writer as writer
+    from real2sim.synth import writer
 
     def boom(*a, **k):
         raise RuntimeError("disk full")
@@ -178,23 +190,33 @@ def test_no_half_written_scene_survives(tmp_path, monkeypatch):
     monkeypatch.setattr(writer, "write_view", boom)
     res = list(run_synth(CFG, tmp_path, 1, seed=3, workers=1))
     assert res[0].status == "failed" and "disk full" in res[0].message
-    assert list(tmp_path.iterdir()) == []          # the temp folder was removed
+    assert list(tmp_path.iterdir()) == []  # the temp folder was removed
 
 
 def test_sensor_model_can_be_disabled(tmp_path):
-    cfg = SynthConfig(layout="table", width=96, height=72, views=1, min_objects=5, max_objects=5,
-                      occupancy_resolution=16, sensor=SensorConfig(enabled=False))
+    cfg = SynthConfig(
+        layout="table",
+        width=96,
+        height=72,
+        views=1,
+        min_objects=5,
+        max_objects=5,
+        occupancy_resolution=16,
+        sensor=SensorConfig(enabled=False),
+    )
     list(run_synth(cfg, tmp_path, 1, seed=0, workers=1, flat=True))
     gt = load_ground_truth(tmp_path / "scene_000000")
     np.testing.assert_allclose(gt.observation.depth, gt.depth_clean, atol=6e-4)
 
 
 def test_worker_processes_give_the_same_bytes_and_stale_temp_folders_go(out, tmp_path):
-    (tmp_path / ".tmp_scene_000000_99999").mkdir()          # left by a killed run
+    (tmp_path / ".tmp_scene_000000_99999").mkdir()  # left by a killed run
     (tmp_path / ".tmp_scene_000000_99999" / "color.png").write_bytes(b"half")
     res = list(run_synth(CFG, tmp_path, 2, seed=3, workers=2))
     assert sorted(r.status for r in res) == ["written", "written"]
-    assert sorted(p.name for p in tmp_path.iterdir() if p.is_dir()) == ["scene_000000",
-                                                                        "scene_000001"]
+    assert sorted(p.name for p in tmp_path.iterdir() if p.is_dir()) == [
+        "scene_000000",
+        "scene_000001",
+    ]
     a, b = _tree_digest(out), _tree_digest(tmp_path)
     assert all(a[k] == b[k] for k in b)

@@ -3,4 +3,4 @@
 from coda_model.autoencoders.cell_vae import CellVAE, IdentityVAE, ShapeVAE
 from coda_model.autoencoders.occupancy_vae import OccupancyVAE
 
-__all__ = ["OccupancyVAE", "CellVAE", "ShapeVAE", "IdentityVAE"]
+__all__ = ["CellVAE", "IdentityVAE", "OccupancyVAE", "ShapeVAE"]

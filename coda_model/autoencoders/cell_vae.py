@@ -31,7 +31,7 @@ class CellVAE(nn.Module):
         super().__init__()
         self.cfg = cfg
         self.in_channels, self.block = in_channels, block
-        d = in_channels * block ** 3
+        d = in_channels * block**3
         self.encoder = _mlp(d, cfg.hidden, cfg.layers, 2 * cfg.latent_channels)
         self.decoder = _mlp(cfg.latent_channels, cfg.hidden, cfg.layers, d)
         self.stats = LatentNormalizer(cfg.latent_channels)
@@ -88,8 +88,12 @@ class ShapeVAE(CellVAE):
         l1 = (w * (pred - target).abs()).sum() / w.sum()
         kl = kl_divergence(mu, logvar)
         sign = ((pred > 0) == (target > 0)).float().mean()
-        return {"loss": l1 + self.cfg.kl_weight * kl, "l1": l1.detach(), "kl": kl.detach(),
-                "sign_acc": sign.detach()}
+        return {
+            "loss": l1 + self.cfg.kl_weight * kl,
+            "l1": l1.detach(),
+            "kl": kl.detach(),
+            "sign_acc": sign.detach(),
+        }
 
 
 class IdentityVAE(CellVAE):
@@ -101,14 +105,16 @@ class IdentityVAE(CellVAE):
     def _post(self, raw):
         return torch.sigmoid(raw)
 
-    def loss(self, codes: torch.Tensor, weight: torch.Tensor,
-             generator: torch.Generator | None = None) -> dict:
+    def loss(
+        self, codes: torch.Tensor, weight: torch.Tensor, generator: torch.Generator | None = None
+    ) -> dict:
         """codes (N, 6, b, b, b) targets, weight (N, b, b, b) (1 near the surface, else 0)."""
         mu, logvar, raw = self._sample(codes, generator)
         w = weight.reshape(weight.shape[0], 1, -1).expand(-1, self.in_channels, -1)
         w = w.reshape(w.shape[0], -1)
         target = self._flat(codes)
-        bce = (F.binary_cross_entropy_with_logits(raw, target, reduction="none") * w).sum() \
-            / w.sum().clamp(min=1)
+        bce = (
+            F.binary_cross_entropy_with_logits(raw, target, reduction="none") * w
+        ).sum() / w.sum().clamp(min=1)
         kl = kl_divergence(mu, logvar)
         return {"loss": bce + self.cfg.kl_weight * kl, "bce": bce.detach(), "kl": kl.detach()}

@@ -18,8 +18,9 @@ class LatentNormalizer(nn.Module):
     def fit(self, latents: torch.Tensor) -> None:
         """latents (M, C) raw encoder means."""
         self.mean.copy_(latents.mean(0))
-        self.std.copy_(latents.std(0).clamp(min=1e-4) if len(latents) > 1
-                       else torch.ones_like(self.std))
+        self.std.copy_(
+            latents.std(0).clamp(min=1e-4) if len(latents) > 1 else torch.ones_like(self.std)
+        )
 
     def normalize(self, z: torch.Tensor, channel_dim: int = -1) -> torch.Tensor:
         shape = [1] * z.dim()

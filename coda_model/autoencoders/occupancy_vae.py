@@ -19,7 +19,7 @@ def patchify(x: torch.Tensor, p: int) -> torch.Tensor:
     """(B, R, R, R) -> (B, p^3, r, r, r) with r = R / p."""
     b, r = x.shape[0], x.shape[1] // p
     x = x.reshape(b, r, p, r, p, r, p).permute(0, 2, 4, 6, 1, 3, 5)
-    return x.reshape(b, p ** 3, r, r, r)
+    return x.reshape(b, p**3, r, r, r)
 
 
 def unpatchify(x: torch.Tensor, p: int) -> torch.Tensor:
@@ -40,12 +40,21 @@ class OccupancyVAE(nn.Module):
     def __init__(self, cfg: OccupancyVAEConfig):
         super().__init__()
         self.cfg = cfg
-        p3, h = cfg.patch ** 3, cfg.hidden
-        self.encoder = nn.Sequential(nn.Conv3d(p3, h, 1), nn.SiLU(), *_mixer(h, cfg.mixing),
-                                     nn.Conv3d(h, 2 * cfg.latent_channels, 1))
-        self.decoder = nn.Sequential(nn.Conv3d(cfg.latent_channels, h, 3, 1, 1), nn.SiLU(),
-                                     *_mixer(h, cfg.mixing), nn.Conv3d(h, h, 1), nn.SiLU(),
-                                     nn.Conv3d(h, p3, 1))
+        p3, h = cfg.patch**3, cfg.hidden
+        self.encoder = nn.Sequential(
+            nn.Conv3d(p3, h, 1),
+            nn.SiLU(),
+            *_mixer(h, cfg.mixing),
+            nn.Conv3d(h, 2 * cfg.latent_channels, 1),
+        )
+        self.decoder = nn.Sequential(
+            nn.Conv3d(cfg.latent_channels, h, 3, 1, 1),
+            nn.SiLU(),
+            *_mixer(h, cfg.mixing),
+            nn.Conv3d(h, h, 1),
+            nn.SiLU(),
+            nn.Conv3d(h, p3, 1),
+        )
         self.stats = LatentNormalizer(cfg.latent_channels)
 
     def forward(self, omega: torch.Tensor, generator: torch.Generator | None = None) -> dict:
@@ -80,10 +89,15 @@ class OccupancyVAE(nn.Module):
         logits = self._logits(mu + (0.5 * logvar).exp() * eps)
         target = omega.float()
         bce = F.binary_cross_entropy_with_logits(
-            logits, target, pos_weight=torch.tensor(self.cfg.pos_weight, device=mu.device))
+            logits, target, pos_weight=torch.tensor(self.cfg.pos_weight, device=mu.device)
+        )
         kl = kl_divergence(mu, logvar)
         with torch.no_grad():
             pred, tgt = logits > 0, target > 0.5
             iou = (pred & tgt).sum() / (pred | tgt).sum().clamp(min=1)
-        return {"loss": bce + self.cfg.kl_weight * kl, "bce": bce.detach(), "kl": kl.detach(),
-                "iou": iou.detach()}
+        return {
+            "loss": bce + self.cfg.kl_weight * kl,
+            "bce": bce.detach(),
+            "kl": kl.detach(),
+            "iou": iou.detach(),
+        }

@@ -34,14 +34,17 @@ class ObservationBatch:
     valid: torch.Tensor
     mask: torch.Tensor | None = None
 
-    def to(self, device) -> "ObservationBatch":
-        return ObservationBatch(self.rgb.to(device), self.points.to(device),
-                                self.valid.to(device),
-                                None if self.mask is None else self.mask.to(device))
+    def to(self, device) -> ObservationBatch:
+        return ObservationBatch(
+            self.rgb.to(device),
+            self.points.to(device),
+            self.valid.to(device),
+            None if self.mask is None else self.mask.to(device),
+        )
 
-    def repeat(self, k: int) -> "ObservationBatch":
+    def repeat(self, k: int) -> ObservationBatch:
         """Repeat every observation k times along the batch (K samples of one scene)."""
-        r = lambda x: None if x is None else x.repeat_interleave(k, dim=0)  # noqa: E731
+        r = lambda x: None if x is None else x.repeat_interleave(k, dim=0)
         return ObservationBatch(r(self.rgb), r(self.points), r(self.valid), r(self.mask))
 
 
@@ -61,16 +64,16 @@ class Condition:
     pixel_points: torch.Tensor
     pixel_valid: torch.Tensor
 
-    def repeat(self, k: int) -> "Condition":
+    def repeat(self, k: int) -> Condition:
         """Each batch element k times (K samples of one observation share one encoding)."""
-        r = lambda x: x.repeat_interleave(k, dim=0)  # noqa: E731
-        return Condition(r(self.tokens), r(self.pixel_feats), r(self.pixel_points),
-                         r(self.pixel_valid))
+        r = lambda x: x.repeat_interleave(k, dim=0)
+        return Condition(
+            r(self.tokens), r(self.pixel_feats), r(self.pixel_points), r(self.pixel_valid)
+        )
 
 
 def _patchify(cin: int, width: int, patch: int) -> nn.Sequential:
-    return nn.Sequential(nn.Conv2d(cin, width, patch, patch), nn.GELU(),
-                         nn.Conv2d(width, width, 1))
+    return nn.Sequential(nn.Conv2d(cin, width, patch, patch), nn.GELU(), nn.Conv2d(width, width, 1))
 
 
 class ConditionEncoder(nn.Module):
@@ -94,14 +97,16 @@ class ConditionEncoder(nn.Module):
             img_tok = img_tok + self.mask(obs.mask).flatten(2).transpose(1, 2)  # (B, T, D)
         pts_in = torch.cat([obs.points * obs.valid, obs.valid], dim=1)  # (B, 4, S, S)
         pt_tok = self.pointmap(pts_in).flatten(2).transpose(1, 2)  # (B, T, D)
-        tokens = torch.cat([img_tok + self.pos + self.kind[0], pt_tok + self.pos + self.kind[1]],
-                           dim=1)  # (B, 2T, D)
+        tokens = torch.cat(
+            [img_tok + self.pos + self.kind[0], pt_tok + self.pos + self.kind[1]], dim=1
+        )  # (B, 2T, D)
         # dense features and the 3D point of each feature pixel (nearest pixel, no depth mixing)
         pts = obs.points[:, :, ::stride, ::stride]  # (B, 3, h, w)
         val = obs.valid[:, :, ::stride, ::stride] > 0.5  # (B, 1, h, w)
         if pixels.shape[-2:] != pts.shape[-2:]:
-            pixels = F.interpolate(pixels, size=pts.shape[-2:], mode="bilinear",
-                                   align_corners=False)
+            pixels = F.interpolate(
+                pixels, size=pts.shape[-2:], mode="bilinear", align_corners=False
+            )
         return Condition(
             tokens=self.norm(tokens),
             pixel_feats=pixels.flatten(2).transpose(1, 2),  # (B, P, C_pix)

@@ -22,8 +22,9 @@ IMAGENET_STD = (0.229, 0.224, 0.225)
 
 
 def _conv(cin: int, cout: int, stride: int) -> nn.Sequential:
-    return nn.Sequential(nn.Conv2d(cin, cout, 3, stride, 1), nn.GroupNorm(min(8, cout), cout),
-                         nn.GELU())
+    return nn.Sequential(
+        nn.Conv2d(cin, cout, 3, stride, 1), nn.GroupNorm(min(8, cout), cout), nn.GELU()
+    )
 
 
 class CNNImageEncoder(nn.Module):
@@ -31,11 +32,11 @@ class CNNImageEncoder(nn.Module):
 
     def __init__(self, cfg: ConditionConfig):
         super().__init__()
-        levels = int(round(math.log2(cfg.patch)))
-        if 2 ** levels != cfg.patch:
+        levels = round(math.log2(cfg.patch))
+        if 2**levels != cfg.patch:
             raise ConfigError(f"The CNN image encoder needs a power-of-two patch, got {cfg.patch}.")
-        self.dense_level = int(round(math.log2(cfg.pixel_stride)))
-        chans = [min(cfg.width, 16 * 2 ** i) for i in range(levels + 1)]
+        self.dense_level = round(math.log2(cfg.pixel_stride))
+        chans = [min(cfg.width, 16 * 2**i) for i in range(levels + 1)]
         self.stem = _conv(3, chans[0], 1)
         self.down = nn.ModuleList(_conv(chans[i], chans[i + 1], 2) for i in range(levels))
         self.to_tokens = nn.Conv2d(chans[-1], cfg.width, 1)
@@ -52,8 +53,9 @@ class CNNImageEncoder(nn.Module):
             feats.append(x)  # (B, c_i, S / 2^i, S / 2^i)
         tokens = self.to_tokens(x).flatten(2).transpose(1, 2)  # (B, T, D)
         fine = feats[self.dense_level]
-        pixels = self.lateral(fine) + F.interpolate(self.top(x), size=fine.shape[-2:],
-                                                    mode="bilinear", align_corners=False)
+        pixels = self.lateral(fine) + F.interpolate(
+            self.top(x), size=fine.shape[-2:], mode="bilinear", align_corners=False
+        )
         return tokens, pixels  # (B, T, D), (B, C_pix, h, w)
 
 
@@ -70,9 +72,11 @@ class DinoImageEncoder(nn.Module):
             raise ConfigError(
                 "condition.image_encoder='dinov2' needs condition.dino_repo: a local clone of "
                 "https://github.com/facebookresearch/dinov2 (and condition.dino_weights, a .pth "
-                "file). No hub download is attempted. Use image_encoder='cnn' otherwise.")
-        backbone = torch.hub.load(cfg.dino_repo, cfg.dino_model, source="local",
-                                  pretrained=not cfg.dino_weights)
+                "file). No hub download is attempted. Use image_encoder='cnn' otherwise."
+            )
+        backbone = torch.hub.load(
+            cfg.dino_repo, cfg.dino_model, source="local", pretrained=not cfg.dino_weights
+        )
         if cfg.dino_weights:
             backbone.load_state_dict(torch.load(cfg.dino_weights, map_location="cpu"))
         backbone.requires_grad_(False).eval()
@@ -95,10 +99,13 @@ class DinoImageEncoder(nn.Module):
             out = self.backbone.forward_features((rgb - self.mean) / self.std)
             patches = out["x_norm_patchtokens"]  # (B, T, C_dino)
         b, t, c = patches.shape
-        side = int(round(math.sqrt(t)))
+        side = round(math.sqrt(t))
         grid = patches.transpose(1, 2).reshape(b, c, side, side)
-        pixels = self.to_pixels(F.interpolate(grid, size=(self.out_hw, self.out_hw),
-                                              mode="bilinear", align_corners=False))
+        pixels = self.to_pixels(
+            F.interpolate(
+                grid, size=(self.out_hw, self.out_hw), mode="bilinear", align_corners=False
+            )
+        )
         return self.to_tokens(patches), pixels  # (B, T, D), (B, C_pix, h, w)
 
 

@@ -6,5 +6,13 @@ from coda_model.flows.path import FlowPath, PathSample, grounded_init, seeded_no
 from coda_model.flows.shape_flow import ShapeFlow
 from coda_model.flows.solver import ODESolver
 
-__all__ = ["FlowPath", "PathSample", "grounded_init", "seeded_noise", "ODESolver",
-           "OccupancyFlow", "ShapeFlow", "IdentityFlow"]
+__all__ = [
+    "FlowPath",
+    "IdentityFlow",
+    "ODESolver",
+    "OccupancyFlow",
+    "PathSample",
+    "ShapeFlow",
+    "grounded_init",
+    "seeded_noise",
+]

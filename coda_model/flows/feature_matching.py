@@ -10,6 +10,9 @@ an exact zero).
 
 from __future__ import annotations
 
+import copy
+import itertools
+
 import torch
 from torch import nn
 
@@ -37,17 +40,22 @@ def site_lookup(coords: torch.Tensor, mask: torch.Tensor, resolution: int) -> to
         coords: (B, N, 3) int64 voxel coordinates of the tokens.
         mask: (B, N) bool valid tokens.
     """
-    b, n, _ = coords.shape
-    table = torch.full((b, resolution ** 3), -1, dtype=torch.long, device=coords.device)
+    b, _n, _ = coords.shape
+    table = torch.full((b, resolution**3), -1, dtype=torch.long, device=coords.device)
     lin = (coords[..., 0] * resolution + coords[..., 1]) * resolution + coords[..., 2]  # (B, N)
     bi, ni = torch.nonzero(mask, as_tuple=True)
     table[bi, lin[bi, ni]] = ni
     return table
 
 
-def scatter_to_tokens(points: torch.Tensor, valid: torch.Tensor, feats: torch.Tensor,
-                      resolution: int, table: torch.Tensor | None, n_tokens: int
-                      ) -> tuple[torch.Tensor, torch.Tensor]:
+def scatter_to_tokens(
+    points: torch.Tensor,
+    valid: torch.Tensor,
+    feats: torch.Tensor,
+    resolution: int,
+    table: torch.Tensor | None,
+    n_tokens: int,
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Average pixel features per token voxel.
 
     Args:
@@ -63,7 +71,7 @@ def scatter_to_tokens(points: torch.Tensor, valid: torch.Tensor, feats: torch.Te
         mean: (B, N, C) averaged features (0 for tokens without pixels);
         count: (B, N) float number of pixels per token.
     """
-    b, p, c = feats.shape
+    b, _p, c = feats.shape
     ijk, inside = voxel_of_points(points, resolution)
     lin = (ijk[..., 0] * resolution + ijk[..., 1]) * resolution + ijk[..., 2]  # (B, P)
     tok = lin if table is None else torch.gather(table, 1, lin)  # (B, P)
@@ -90,11 +98,19 @@ class FeatureInjector(nn.Module):
     def __init__(self, pixel_channels: int, match_channels: int, width: int, depth: int):
         super().__init__()
         self.reduce = nn.Linear(pixel_channels, match_channels)
-        self.proj = nn.ModuleList(nn.Linear(match_channels, width, bias=False)
-                                  for _ in range(depth))
+        self.proj = nn.ModuleList(
+            nn.Linear(match_channels, width, bias=False) for _ in range(depth)
+        )
 
-    def match(self, points: torch.Tensor, valid: torch.Tensor, pixel_feats: torch.Tensor,
-              resolution: int, table: torch.Tensor | None, n_tokens: int) -> torch.Tensor:
+    def match(
+        self,
+        points: torch.Tensor,
+        valid: torch.Tensor,
+        pixel_feats: torch.Tensor,
+        resolution: int,
+        table: torch.Tensor | None,
+        n_tokens: int,
+    ) -> torch.Tensor:
         """(B, P, C_pix) pixel features -> (B, N, C_m) matched per-token features (0 = none)."""
         reduced = self.reduce(pixel_feats)  # (B, P, C_m)
         mean, count = scatter_to_tokens(points, valid, reduced, resolution, table, n_tokens)
@@ -103,3 +119,15 @@ class FeatureInjector(nn.Module):
     def forward(self, block: int, x: torch.Tensor, matched: torch.Tensor) -> torch.Tensor:
         """x (B, N, D) + block-specific projection of matched (B, N, C_m)."""
         return x + self.proj[block](matched)  # (B, N, D)
+
+
+def without_feature_matching(flow: nn.Module) -> nn.Module:
+    """``flow`` (a flow network with an ``injector``) with feature matching switched off.
+
+    A new module tree sharing every parameter and buffer of ``flow`` (no weights are copied),
+    whose ``injector`` is None; ``flow`` itself keeps its injector.
+    """
+    shared = {id(t): t for t in itertools.chain(flow.parameters(), flow.buffers())}
+    out = copy.deepcopy(flow, shared)
+    out.injector = None
+    return out

@@ -17,7 +17,8 @@ class IdentityFlow(SparseFlow):
         ca, cz = cfg.id_vae.latent_channels, cfg.shape_vae.latent_channels
         super().__init__(cfg, cfg.id_flow, ca + cz, ca)
 
-    def forward(self, x: torch.Tensor, t: torch.Tensor, ctx: SparseContext,
-                z: torch.Tensor) -> torch.Tensor:
+    def forward(
+        self, x: torch.Tensor, t: torch.Tensor, ctx: SparseContext, z: torch.Tensor
+    ) -> torch.Tensor:
         """x (B, N, C_a) noisy A, z (B, N, C_z) shape latent, t (B,) -> (B, N, C_a)."""
         return self.velocity(torch.cat([x, z], dim=-1), t, ctx)  # (B, N, C_a)

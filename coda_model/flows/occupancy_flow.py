@@ -11,8 +11,7 @@ from torch import nn
 from coda_model.configs import CodaConfig
 from coda_model.encoders.condition import Condition, ConditionEncoder, ObservationBatch
 from coda_model.flows.feature_matching import FeatureInjector
-from coda_model.flows.sparse_transformer import (Backbone, FinalLayer, TimestepEmbedder,
-                                                 sincos_3d)
+from coda_model.flows.sparse_transformer import Backbone, FinalLayer, TimestepEmbedder, sincos_3d
 
 
 @dataclass
@@ -46,13 +45,18 @@ class OccupancyFlow(nn.Module):
         self.channels = cfg.occ_vae.latent_channels
         self.cond = ConditionEncoder(cfg.condition)
         self.inp = nn.Linear(self.channels, f.width)
-        self.register_buffer("pos", sincos_3d(latent_grid_coords(self.r)[None], f.width, self.r),
-                             persistent=False)
+        self.register_buffer(
+            "pos", sincos_3d(latent_grid_coords(self.r)[None], f.width, self.r), persistent=False
+        )
         self.t_embed = TimestepEmbedder(f.width)
-        self.backbone = Backbone(f.width, f.depth, f.heads, f.mlp_ratio, cfg.condition.width,
-                                 window=f.window)
-        self.injector = (FeatureInjector(cfg.condition.pixel_channels, f.match_channels, f.width,
-                                         f.depth) if f.feature_matching else None)
+        self.backbone = Backbone(
+            f.width, f.depth, f.heads, f.mlp_ratio, cfg.condition.width, window=f.window
+        )
+        self.injector = (
+            FeatureInjector(cfg.condition.pixel_channels, f.match_channels, f.width, f.depth)
+            if f.feature_matching
+            else None
+        )
         self.final = FinalLayer(f.width, self.channels)
 
     def prepare(self, obs: ObservationBatch | None, cond: Condition | None = None) -> DenseContext:
@@ -60,8 +64,9 @@ class OccupancyFlow(nn.Module):
         cond = self.cond(obs) if cond is None else cond
         matched = None
         if self.injector is not None:
-            matched = self.injector.match(cond.pixel_points, cond.pixel_valid, cond.pixel_feats,
-                                          self.r, None, self.r ** 3)  # (B, r^3, C_m)
+            matched = self.injector.match(
+                cond.pixel_points, cond.pixel_valid, cond.pixel_feats, self.r, None, self.r**3
+            )  # (B, r^3, C_m)
         return DenseContext(cond, matched, self.backbone.keys_values(cond.tokens))
 
     def forward(self, x: torch.Tensor, t: torch.Tensor, ctx: DenseContext) -> torch.Tensor:

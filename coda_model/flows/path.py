@@ -69,8 +69,12 @@ class FlowPath:
         return x_t + (t_next - t) * v
 
     # -- times --------------------------------------------------------------------------------
-    def sample_t(self, batch: int, generator: torch.Generator | None = None,
-                 device: torch.device | str = "cpu") -> torch.Tensor:
+    def sample_t(
+        self,
+        batch: int,
+        generator: torch.Generator | None = None,
+        device: torch.device | str = "cpu",
+    ) -> torch.Tensor:
         """(batch,) training times from the logit-normal density."""
         z = torch.randn(batch, generator=generator, device=device)
         return torch.sigmoid(self.t_mean + self.t_std * z)
@@ -104,8 +108,9 @@ def grounded_init(x_obs: torch.Tensor, m_obs: torch.Tensor, eps: torch.Tensor) -
     return m * x_obs + (1 - m) * eps
 
 
-def seeded_noise(shape: tuple[int, ...], seeds: list[int], device="cpu",
-                 dtype=torch.float32) -> torch.Tensor:
+def seeded_noise(
+    shape: tuple[int, ...], seeds: list[int], device="cpu", dtype=torch.float32
+) -> torch.Tensor:
     """(len(seeds), *shape) standard normal noise, sample k drawn from its own generator
     seeded with seeds[k]: a sample does not depend on what else is in the batch."""
     out = []

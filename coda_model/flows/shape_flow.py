@@ -15,9 +15,15 @@ from torch import nn
 from coda_model.configs import CodaConfig, FlowConfig
 from coda_model.encoders.condition import Condition, ConditionEncoder, ObservationBatch
 from coda_model.flows.feature_matching import FeatureInjector, site_lookup
-from coda_model.flows.sparse_transformer import (Backbone, FinalLayer, TimestepEmbedder,
-                                                 gather_tokens, scatter_tokens,
-                                                 serialization_order, sincos_3d)
+from coda_model.flows.sparse_transformer import (
+    Backbone,
+    FinalLayer,
+    TimestepEmbedder,
+    gather_tokens,
+    scatter_tokens,
+    serialization_order,
+    sincos_3d,
+)
 
 
 @dataclass
@@ -51,14 +57,23 @@ class SparseFlow(nn.Module):
         self.cond = ConditionEncoder(cfg.condition)
         self.inp = nn.Linear(in_channels, f.width)
         self.t_embed = TimestepEmbedder(f.width)
-        self.backbone = Backbone(f.width, f.depth, f.heads, f.mlp_ratio, cfg.condition.width,
-                                 window=f.window)
-        self.injector = (FeatureInjector(cfg.condition.pixel_channels, f.match_channels, f.width,
-                                         f.depth) if f.feature_matching else None)
+        self.backbone = Backbone(
+            f.width, f.depth, f.heads, f.mlp_ratio, cfg.condition.width, window=f.window
+        )
+        self.injector = (
+            FeatureInjector(cfg.condition.pixel_channels, f.match_channels, f.width, f.depth)
+            if f.feature_matching
+            else None
+        )
         self.final = FinalLayer(f.width, out_channels)
 
-    def prepare(self, obs: ObservationBatch | None, coords: torch.Tensor, mask: torch.Tensor,
-                cond: Condition | None = None) -> SparseContext:
+    def prepare(
+        self,
+        obs: ObservationBatch | None,
+        coords: torch.Tensor,
+        mask: torch.Tensor,
+        cond: Condition | None = None,
+    ) -> SparseContext:
         """Encode the observation (or take an encoded ``cond``) and lay out the sites
         (coords (B, N, 3), mask (B, N))."""
         cond = self.cond(obs) if cond is None else cond
@@ -69,10 +84,17 @@ class SparseFlow(nn.Module):
         matched = None
         if self.injector is not None:
             table = site_lookup(coords_s, mask_s, self.resolution)  # (B, R^3)
-            matched = self.injector.match(cond.pixel_points, cond.pixel_valid, cond.pixel_feats,
-                                          self.resolution, table, coords.shape[1])
-        return SparseContext(cond, order, mask_s, pos, matched,
-                             self.backbone.keys_values(cond.tokens))
+            matched = self.injector.match(
+                cond.pixel_points,
+                cond.pixel_valid,
+                cond.pixel_feats,
+                self.resolution,
+                table,
+                coords.shape[1],
+            )
+        return SparseContext(
+            cond, order, mask_s, pos, matched, self.backbone.keys_values(cond.tokens)
+        )
 
     def velocity(self, x: torch.Tensor, t: torch.Tensor, ctx: SparseContext) -> torch.Tensor:
         """x (B, N, C_in) in site order, t (B,) -> (B, N, C_out) in site order."""

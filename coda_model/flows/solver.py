@@ -6,7 +6,8 @@ bound by the caller (``functools.partial`` or a closure).
 
 from __future__ import annotations
 
-from typing import Callable
+import itertools
+from collections.abc import Callable
 
 import torch
 
@@ -29,8 +30,14 @@ class ODESolver:
         self.path = path or FlowPath()
 
     @torch.no_grad()
-    def sample(self, x_init: torch.Tensor, steps: int, method: str = "euler",
-               shift: float = 1.0, return_intermediates: bool = False):
+    def sample(
+        self,
+        x_init: torch.Tensor,
+        steps: int,
+        method: str = "euler",
+        shift: float = 1.0,
+        return_intermediates: bool = False,
+    ):
         """Integrate from x_init at t=0 to t=1.
 
         Args:
@@ -50,7 +57,7 @@ class ODESolver:
         x = x_init
         states = [x]
         b = x.shape[0]
-        for t, t_next in zip(grid[:-1], grid[1:]):
+        for t, t_next in itertools.pairwise(grid):
             tt = torch.full((b,), t, dtype=x.dtype, device=x.device)
             v = self.velocity(x, tt)
             if method == "euler":
@@ -63,7 +70,3 @@ class ODESolver:
             if return_intermediates:
                 states.append(x)
         return states if return_intermediates else x
-
-    def evaluations(self, steps: int, method: str) -> int:
-        """Velocity evaluations one call of :meth:`sample` makes."""
-        return steps if method == "euler" else 2 * steps

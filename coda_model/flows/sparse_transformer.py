@@ -62,11 +62,15 @@ def sincos_3d(coords: torch.Tensor, dim: int, resolution: int) -> torch.Tensor:
     """(B, N, 3) voxel coordinates -> (B, N, dim) fixed sin-cos position features."""
     per = (dim // 6) * 2
     half = per // 2
-    freqs = torch.exp(-math.log(resolution * 4.0) * torch.arange(half, device=coords.device)
-                      / max(half, 1)) * math.pi
+    freqs = (
+        torch.exp(
+            -math.log(resolution * 4.0) * torch.arange(half, device=coords.device) / max(half, 1)
+        )
+        * math.pi
+    )
     feats = []
     for axis in range(3):
-        a = coords[..., axis:axis + 1].float() * freqs  # (B, N, half)
+        a = coords[..., axis : axis + 1].float() * freqs  # (B, N, half)
         feats += [torch.sin(a), torch.cos(a)]
     out = torch.cat(feats, dim=-1)
     return F.pad(out, (0, dim - out.shape[-1]))
@@ -101,8 +105,9 @@ class SelfAttention(nn.Module):
         y = F.scaled_dot_product_attention(q, k, v, attn_mask=attn_mask)  # (b, H, n, d/H)
         return self.proj(y.transpose(1, 2).reshape(b, n, d))  # (b, n, D)
 
-    def forward(self, x: torch.Tensor, mask: torch.Tensor | None, window: int = 0,
-                shift: int = 0) -> torch.Tensor:
+    def forward(
+        self, x: torch.Tensor, mask: torch.Tensor | None, window: int = 0, shift: int = 0
+    ) -> torch.Tensor:
         """x (B, N, D) in serialized order, mask (B, N) bool valid sites (None = all)."""
         b, n, d = x.shape
         if window <= 0 or window >= n:
@@ -122,7 +127,7 @@ class SelfAttention(nn.Module):
         mw = mw.clone()
         mw[empty, 0] = True
         y = self._attend(xw, mw).reshape(b, n_win * window, d)
-        return y[:, shift:shift + n]  # (B, N, D)
+        return y[:, shift : shift + n]  # (B, N, D)
 
 
 class CrossAttention(nn.Module):
@@ -157,8 +162,15 @@ class DiTBlock(nn.Module):
     x += gate * MLP(mod(LN x)). The modulation is zero-initialised so every block starts as the
     identity (DiT), which keeps a deep stack trainable from scratch."""
 
-    def __init__(self, width: int, heads: int, mlp_ratio: float, context_width: int,
-                 window: int = 0, shift: int = 0):
+    def __init__(
+        self,
+        width: int,
+        heads: int,
+        mlp_ratio: float,
+        context_width: int,
+        window: int = 0,
+        shift: int = 0,
+    ):
         super().__init__()
         self.window, self.shift = window, shift
         self.norm1 = nn.LayerNorm(width, elementwise_affine=False, eps=1e-6)
@@ -167,14 +179,16 @@ class DiTBlock(nn.Module):
         self.cross = CrossAttention(width, context_width, heads)
         self.norm3 = nn.LayerNorm(width, elementwise_affine=False, eps=1e-6)
         hidden = int(width * mlp_ratio)
-        self.mlp = nn.Sequential(nn.Linear(width, hidden), nn.GELU(approximate="tanh"),
-                                 nn.Linear(hidden, width))
+        self.mlp = nn.Sequential(
+            nn.Linear(width, hidden), nn.GELU(approximate="tanh"), nn.Linear(hidden, width)
+        )
         self.adaLN = nn.Sequential(nn.SiLU(), nn.Linear(width, 6 * width))
         nn.init.zeros_(self.adaLN[1].weight)  # adaLN-Zero: the block starts as the identity
         nn.init.zeros_(self.adaLN[1].bias)
 
-    def forward(self, x: torch.Tensor, c: torch.Tensor, kv: torch.Tensor,
-                mask: torch.Tensor | None = None) -> torch.Tensor:
+    def forward(
+        self, x: torch.Tensor, c: torch.Tensor, kv: torch.Tensor, mask: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """x (B, N, D) serialized tokens, c (B, D) time embedding, kv: this block's
         cross-attention keys/values of the observation (see CrossAttention.keys_values)."""
         s1, sc1, g1, s2, sc2, g2 = self.adaLN(c)[:, None].chunk(6, dim=-1)  # 6 x (B, 1, D)
@@ -216,21 +230,41 @@ class Backbone(nn.Module):
             projection per block.
     """
 
-    def __init__(self, width: int, depth: int, heads: int, mlp_ratio: float, context_width: int,
-                 window: int = 0):
+    def __init__(
+        self,
+        width: int,
+        depth: int,
+        heads: int,
+        mlp_ratio: float,
+        context_width: int,
+        window: int = 0,
+    ):
         super().__init__()
         self.blocks = nn.ModuleList(
-            DiTBlock(width, heads, mlp_ratio, context_width, window,
-                     shift=(window // 2 if (window and i % 2) else 0))
-            for i in range(depth))
+            DiTBlock(
+                width,
+                heads,
+                mlp_ratio,
+                context_width,
+                window,
+                shift=(window // 2 if (window and i % 2) else 0),
+            )
+            for i in range(depth)
+        )
 
     def keys_values(self, context: torch.Tensor) -> list[torch.Tensor]:
         """Per-block cross-attention keys/values of the context (B, T, Dc)."""
         return [block.cross.keys_values(context) for block in self.blocks]
 
-    def forward(self, x: torch.Tensor, c: torch.Tensor, kv: list[torch.Tensor],
-                mask: torch.Tensor | None = None, matched: torch.Tensor | None = None,
-                injector: nn.Module | None = None) -> torch.Tensor:
+    def forward(
+        self,
+        x: torch.Tensor,
+        c: torch.Tensor,
+        kv: list[torch.Tensor],
+        mask: torch.Tensor | None = None,
+        matched: torch.Tensor | None = None,
+        injector: nn.Module | None = None,
+    ) -> torch.Tensor:
         """x (B, N, D), c (B, D), kv from :meth:`keys_values`, matched (B, N, Cm) or None."""
         for i, block in enumerate(self.blocks):
             if injector is not None and matched is not None:

@@ -32,5 +32,5 @@ fi
 # ship: the EMA weights of every stage, hashed, into EXPORT (default: the backend's default run)
 EXPORT=${EXPORT-coda_model/weights/cpu}
 if [ -n "$EXPORT" ]; then
-    python -m coda_model export --run "$RUN" --out "$EXPORT"
+    real2sim export --run "$RUN" --out "$EXPORT"
 fi

@@ -1,5 +1,9 @@
-"""Reconstruction backends. Importing this package registers the product's backends."""
+"""Reconstruction backends. Importing this package registers the product's backends
+(``geometric``, ``coda``); the evaluation-only baselines (``oracle``, ``visible-only``,
+``object-first``, the ``coda-*`` variants) register when :mod:`real2sim.eval.baselines` is
+imported. Importing it loads neither torch nor coda_model's networks."""
 
+from real2sim.backends import coda, geometric  # noqa: F401
 from real2sim.backends.registry import (  # noqa: F401
     Backend,
     available_backends,
@@ -7,5 +11,3 @@ from real2sim.backends.registry import (  # noqa: F401
     register_backend,
 )
 from real2sim.reconstruction import EnvironmentPart, ReconstructedObject, Reconstruction  # noqa: F401
-from real2sim.backends import coda, geometric  # noqa: F401,E402
-from real2sim.backends import object_first, oracle, visible_only  # noqa: F401,E402

@@ -1,21 +1,19 @@
-"""The ``coda`` backends: CODA's three flows (coda_model) behind the common backend interface.
+"""The ``coda`` backend: CODA's three flows (coda_model) behind the common backend interface.
 
     coda_model.CodaPipeline.run(obs, K, seed) -> K samples, each a scene mesh split into
     environment and object meshes -> K Reconstructions with objects named consistently.
 
-Registered names:
+``coda`` is scene-first (complete once, decompose afterward); ``--masks FILE`` switches it to
+the object-first variant (:meth:`CodaBackend.reconstruct_object_first`) with the user's
+instance masks: one unmasked run gives the environment; then every mask gets its own run with
+stage 1 grounded in that mask's pixels only, and the sampled object that best explains the
+mask's observed points is kept. ``ablation=`` applies a Table II variant at inference (see
+:meth:`CodaPipeline.ablate`). The evaluation-only names built on this class
+(``coda-object-first`` with ground-truth masks, ``coda-<variant>`` for the Table II variants)
+register in :mod:`real2sim.eval.baselines.coda_variants`.
 
-- ``coda``: scene-first (complete once, decompose afterward); ``--masks FILE`` switches it to
-  the object-first variant below with the user's instance masks.
-- ``coda-object-first``: the paper's object-first comparison with ground-truth visible masks
-  (evaluation only). One unmasked run gives the environment; then every mask gets its own run
-  with stage 1 grounded in that mask's pixels only, and the sampled object that best explains
-  the mask's observed points is kept. The shipped model is the scene model (no mask-trained
-  object model), so this isolates "one object at a time" from "one scene at once", not the
-  paper's separately trained object-first network.
-- ``coda-<variant>`` for the Table II variants (``no-matching``, ``genrecon``, ``points3d``,
-  ``neither``): the same weights with the grounding switched off *at inference* (observed
-  initialisation and/or depth-guided feature matching); see :meth:`CodaPipeline.ablate`.
+Importing this module needs neither torch nor coda_model's networks: they load when the
+backend is instantiated (an InputError naming the ``coda`` extra where torch is missing).
 
 Objects are matched across samples to sample 0 by Hungarian assignment on the distance of their
 centroids (samples share the observed surfaces, so the same physical object lands near the same
@@ -27,27 +25,34 @@ split are open where identities meet (geometry is unchanged, as in the paper); c
 from __future__ import annotations
 
 import os
+from importlib.resources import files
+from importlib.util import find_spec
 from pathlib import Path
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-
+from coda_model.configs import STAGES  # torch-free (the networks load in _load_pipeline)
 from real2sim.backends.registry import register_backend
-from real2sim.reconstruction import EnvironmentPart, ReconstructedObject, Reconstruction, median_rgba
-from coda_model.configs import ABLATIONS
-from real2sim.backends.oracle import reference_from_extras
 from real2sim.errors import InputError
 from real2sim.observation import Observation
-from real2sim.reconstruction import env_name, object_name
+from real2sim.reconstruction import (
+    EnvironmentPart,
+    ReconstructedObject,
+    Reconstruction,
+    env_name,
+    median_rgba,
+    object_name,
+)
 
-DEFAULT_RUN = Path(__file__).resolve().parents[2] / "coda_model" / "weights" / "cpu"
+DEFAULT_RUN = files("coda_model") / "weights" / "cpu"
 REBUILD = "bash coda_model/weights/train_cpu.sh data/synth_train runs/cpu"
-STAGES = ("vae-occ", "vae-shape", "vae-id", "occ", "shape", "id")
+CODA_EXTRA = 'The coda backend needs the coda extra: pip install -e ".[coda]"'
 
 
-def match_names(reference: list[np.ndarray], other: list[np.ndarray],
-                max_distance: float = 0.05) -> list[int | None]:
+def match_names(
+    reference: list[np.ndarray], other: list[np.ndarray], max_distance: float = 0.05
+) -> list[int | None]:
     """For each centroid in ``other`` (M, 3) the index of its match in ``reference`` or None.
 
     Hungarian assignment on centroid distance [m]; pairs farther than ``max_distance`` stay
@@ -64,9 +69,14 @@ def match_names(reference: list[np.ndarray], other: list[np.ndarray],
     return out
 
 
-def pixel_owners(obs: Observation, meshes: list, tolerance: float = 0.01,
-                 surface_points: int = 4000, seed: int = 0,
-                 points: np.ndarray | None = None) -> np.ndarray:
+def pixel_owners(
+    obs: Observation,
+    meshes: list,
+    tolerance: float = 0.01,
+    surface_points: int = 4000,
+    seed: int = 0,
+    points: np.ndarray | None = None,
+) -> np.ndarray:
     """(H, W) int32: index of the mesh whose surface lies within ``tolerance`` [m] of each valid
     pixel's back-projected point (nearest one), -1 where none does.
 
@@ -112,7 +122,9 @@ def _environment_parts(sample) -> list[EnvironmentPart]:
     return out
 
 
-def _named_reconstructions(obs: Observation, samples, backend: str, run_dir) -> list[Reconstruction]:
+def _named_reconstructions(
+    obs: Observation, samples, backend: str, run_dir
+) -> list[Reconstruction]:
     """CodaSamples -> Reconstructions, objects named across samples (matched to sample 0),
     coloured and given pixel masks from the input view."""
     ref_centroids: list[np.ndarray] = []
@@ -128,25 +140,31 @@ def _named_reconstructions(obs: Observation, samples, backend: str, run_dir) -> 
             match = match_names(ref_centroids, cents)
             used = {m for m in match if m is not None}
             extra = iter(i for i in range(len(ref_centroids), 10_000) if i not in used)
-            names = [object_name(m) if m is not None else object_name(next(extra))
-                     for m in match]
+            names = [object_name(m) if m is not None else object_name(next(extra)) for m in match]
         owner = pixel_owners(obs, meshes, seed=s.seed, points=points)
-        objs = [ReconstructedObject(n, m, median_rgba(obs.rgb, owner == i), owner == i)
-                for i, (n, m) in enumerate(zip(names, meshes))]
+        objs = [
+            ReconstructedObject(n, m, median_rgba(obs.rgb, owner == i), owner == i)
+            for i, (n, m) in enumerate(zip(names, meshes))
+        ]
         objs.sort(key=lambda o: o.name)
         env = _environment_parts(s)
-        recs.append(Reconstruction(env, objs, backend, s.seed,
-                                   {"timings": s.timings, "run": str(run_dir)}))
+        recs.append(
+            Reconstruction(env, objs, backend, s.seed, {"timings": s.timings, "run": str(run_dir)})
+        )
     return recs
 
 
 def _load_pipeline(run_dir, steps: int | None, ablation: str | None):
+    if find_spec("torch") is None:  # the coda extra (looked up, not imported, here)
+        raise InputError(f"{CODA_EXTRA} (torch is not installed).")
     run = Path(run_dir or os.environ.get("REAL2SIM_CODA_RUN", DEFAULT_RUN))
     missing = [s for s in STAGES if not (run / s / "config.json").exists()]
     if missing:
-        raise InputError(f"CODA checkpoint incomplete in {run}: missing stages {missing} "
-                         f"({run / missing[0] / 'config.json'} not found). Rebuild it with "
-                         f"`{REBUILD}`, or point REAL2SIM_CODA_RUN at a trained run.")
+        raise InputError(
+            f"CODA checkpoint incomplete in {run}: missing stages {missing} "
+            f"({run / missing[0] / 'config.json'} not found). Rebuild it with "
+            f"`{REBUILD}`, or point REAL2SIM_CODA_RUN at a trained run."
+        )
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     from coda_model.errors import CodaError
     from coda_model.pipeline import CodaPipeline
@@ -175,14 +193,17 @@ class CodaBackend:
 
     name = "coda"
 
-    def __init__(self, run_dir=None, steps: int | None = None, masks_path=None,
-                 ablation: str | None = None):
+    def __init__(
+        self, run_dir=None, steps: int | None = None, masks_path=None, ablation: str | None = None
+    ):
         self.pipeline, self.run_dir = _load_pipeline(run_dir, steps, ablation)
         self.masks_path = masks_path
         if ablation:
             self.name = f"coda-{ablation}"
 
-    def reconstruct(self, obs: Observation, seed: int = 0, samples: int = 1) -> list[Reconstruction]:
+    def reconstruct(
+        self, obs: Observation, seed: int = 0, samples: int = 1
+    ) -> list[Reconstruction]:
         if self.masks_path is not None:
             from real2sim.backends.geometric import read_instance_masks
 
@@ -192,8 +213,14 @@ class CodaBackend:
         out = self.pipeline.run(obs, samples=samples, seed=seed)
         return _named_reconstructions(obs, out, self.name, self.run_dir)
 
-    def reconstruct_object_first(self, obs: Observation, masks: list[np.ndarray], seed: int = 0,
-                                 samples: int = 1, min_points: int = 10) -> list[Reconstruction]:
+    def reconstruct_object_first(
+        self,
+        obs: Observation,
+        masks: list[np.ndarray],
+        seed: int = 0,
+        samples: int = 1,
+        min_points: int = 10,
+    ) -> list[Reconstruction]:
         """Object-first: environment from one unmasked run, each mask's object from its own run.
 
         Args:
@@ -221,42 +248,13 @@ class CodaBackend:
                 if not len(votes) or votes.max() == 0:
                     continue
                 best = int(np.argmax(votes))
-                objects[k].append(ReconstructedObject(object_name(j), cand[best],
-                                                      median_rgba(obs.rgb, mask), mask))
+                objects[k].append(
+                    ReconstructedObject(
+                        object_name(j), cand[best], median_rgba(obs.rgb, mask), mask
+                    )
+                )
         name = self.name if self.name.endswith("object-first") else f"{self.name}-object-first"
         info = {"timings": scene[0].timings, "run": str(self.run_dir)}
-        return [Reconstruction(envs[k], objects[k], name, scene[k].seed, info)
-                for k in range(samples)]
-
-
-@register_backend("coda-object-first")
-class CodaObjectFirstBackend(CodaBackend):
-    """``coda-object-first``: object-first CODA with ground-truth visible masks (evaluation)."""
-
-    name = "coda-object-first"
-    needs_ground_truth = True
-
-    def __init__(self, run_dir=None, steps: int | None = None, min_pixels: int = 10):
-        super().__init__(run_dir, steps)
-        self.min_pixels = int(min_pixels)
-
-    def reconstruct(self, obs: Observation, seed: int = 0, samples: int = 1) -> list[Reconstruction]:
-        ref = reference_from_extras(obs, self.name)
-        masks = [o.visible_mask for o in ref.objects if o.visible_pixels >= self.min_pixels]
-        return self.reconstruct_object_first(obs, masks, seed, samples, self.min_pixels)
-
-
-def _register_ablation(variant: str) -> None:
-    @register_backend(f"coda-{variant}")
-    class _Ablated(CodaBackend):
-        __doc__ = f"``coda-{variant}``: the coda weights with Table II's {variant!r} grounding."
-        name = f"coda-{variant}"
-
-        def __init__(self, run_dir=None, steps: int | None = None, masks_path=None):
-            super().__init__(run_dir, steps, masks_path, ablation=variant)
-
-    _Ablated.__name__ = _Ablated.__qualname__ = f"Coda_{variant.replace('-', '_')}"
-
-
-for _v in ABLATIONS:
-    _register_ablation(_v)
+        return [
+            Reconstruction(envs[k], objects[k], name, scene[k].seed, info) for k in range(samples)
+        ]

@@ -8,7 +8,8 @@ A backend maps an :class:`~real2sim.observation.Observation` to ``samples``
 
 from __future__ import annotations
 
-from typing import Callable, Protocol
+from collections.abc import Callable
+from typing import Protocol
 
 from real2sim.errors import InputError
 from real2sim.observation import Observation
@@ -20,8 +21,9 @@ class Backend(Protocol):
 
     name: str
 
-    def reconstruct(self, obs: Observation, seed: int = 0, samples: int = 1) -> list[Reconstruction]:
-        ...
+    def reconstruct(
+        self, obs: Observation, seed: int = 0, samples: int = 1
+    ) -> list[Reconstruction]: ...
 
 
 _REGISTRY: dict[str, Callable[..., Backend]] = {}
@@ -38,8 +40,8 @@ def register_backend(name: str):
 
 
 def available_backends() -> list[str]:
-    from real2sim import backends  # noqa: F401  (imports register the built-ins)
-
+    """The registered names, sorted. Importing this module runs ``real2sim.backends`` first
+    (its package), which registers the product's backends."""
     return sorted(_REGISTRY)
 
 

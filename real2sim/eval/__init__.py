@@ -1,11 +1,13 @@
 """Evaluation harness: the paper's metrics and tables for every backend.
 
+    reference             -> EvalView, ReferenceScene (the data types, shared by the readers)
     dataset / bop / specs -> EvalView (observation + reference scene)
+    baselines             -> oracle, visible-only, object-first, coda-* (registered on import)
     harness               -> backend.reconstruct, timed; per-view JSON, resumable
     metrics               -> association (raster + Hungarian), F-scores, retention, diversity
     aggregate / tables    -> Table I and Table III rows, markdown
 
-Entry point: ``real2sim eval`` (:mod:`real2sim.eval.cli`), or ``python -m real2sim.eval``.
+Entry point: ``real2sim eval`` (:mod:`real2sim.eval.cli`).
 """
 
 from real2sim.eval.association import Match, hungarian_match, iou_matrix  # noqa: F401

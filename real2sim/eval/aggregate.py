@@ -93,19 +93,30 @@ def aggregate(views: list[ViewResult], backend: str = "") -> Aggregate:
     groups = []
     for name, _, _ in GROUPS:
         g = [t for t in tg if t.group == name]
-        groups.append(GroupRow(
-            group=name, n=len(g),
-            best_f10=_nanmean([t.best_f10 for t in g]),
-            visible_f10=_nanmean([t.visible_f10 for t in g]),
-            d_vis=_nanmean([t.d_vis for t in g]), d_hid=_nanmean([t.d_hid for t in g])))
+        groups.append(
+            GroupRow(
+                group=name,
+                n=len(g),
+                best_f10=_nanmean([t.best_f10 for t in g]),
+                visible_f10=_nanmean([t.visible_f10 for t in g]),
+                d_vis=_nanmean([t.d_vis for t in g]),
+                d_hid=_nanmean([t.d_hid for t in g]),
+            )
+        )
     return Aggregate(
         backend=backend or (views[0].backend if views else ""),
         samples=views[0].samples if views else 0,
-        n_views=len(views), n_targets=len(tg), n_matched=sum(t.matched is not None for t in tg),
+        n_views=len(views),
+        n_targets=len(tg),
+        n_matched=sum(t.matched is not None for t in tg),
         complete_f5=_wmean([t.complete.get("f5", 0.0) for t in tg], wv),
         complete_f10=_wmean([t.complete.get("f10", 0.0) for t in tg], wv),
         input_f5=_wmean([t.input_view.get("f5", 0.0) for t in tg], wo),
         input_f10=_wmean([t.input_view.get("f10", 0.0) for t in tg], wo),
         retention=float(np.mean(ret)) if ret else float("nan"),
-        retention_all=ret_all, n_evaluated=len(ret), runtime=runtime, groups=groups,
-        n_errors=sum(v.error is not None for v in views))
+        retention_all=ret_all,
+        n_evaluated=len(ret),
+        runtime=runtime,
+        groups=groups,
+        n_errors=sum(v.error is not None for v in views),
+    )

@@ -37,8 +37,9 @@ class Match:
     iou: float
 
 
-def iou_matrix_from_labels(pred_label: np.ndarray, n_pred: int, target_masks: list[np.ndarray]
-                           ) -> np.ndarray:
+def iou_matrix_from_labels(
+    pred_label: np.ndarray, n_pred: int, target_masks: list[np.ndarray]
+) -> np.ndarray:
     """IoU of every predicted visible mask with every target mask.
 
     Args:
@@ -60,8 +61,10 @@ def iou_matrix_from_labels(pred_label: np.ndarray, n_pred: int, target_masks: li
     for j, m in enumerate(target_masks):
         m = np.asarray(m, bool).ravel()
         if m.shape != lab.shape:
-            raise InputError(f"Target mask {j} has {m.size} pixels, the render has {lab.size}; "
-                             "masks and camera must have the same image size.")
+            raise InputError(
+                f"Target mask {j} has {m.size} pixels, the render has {lab.size}; "
+                "masks and camera must have the same image size."
+            )
         inter = np.bincount(lab[valid & m], minlength=n_pred)[:n_pred]
         union = pred_area + m.sum() - inter
         with np.errstate(divide="ignore", invalid="ignore"):

@@ -27,8 +27,8 @@ import numpy as np
 import trimesh
 
 from real2sim.errors import InputError
-from real2sim.eval.dataset import EvalView, RefObject, ReferenceScene, ViewRef
 from real2sim.eval.raster import rasterize
+from real2sim.eval.reference import EvalView, ReferenceScene, RefObject, ViewRef
 
 log = logging.getLogger(__name__)
 
@@ -37,8 +37,9 @@ def _read_json(path: Path) -> dict:
     try:
         return json.loads(Path(path).read_text())
     except FileNotFoundError:
-        raise InputError(f"{path} not found; a BOP scene folder needs scene_gt.json and "
-                         "scene_camera.json.") from None
+        raise InputError(
+            f"{path} not found; a BOP scene folder needs scene_gt.json and scene_camera.json."
+        ) from None
     except json.JSONDecodeError as e:
         raise InputError(f"Cannot parse {path}: {e}.") from None
 
@@ -60,8 +61,7 @@ def load_model(model_dir: str, obj_id: int) -> trimesh.Trimesh:
     mesh = trimesh.load(path, force="mesh", process=False)
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise InputError(f"{path} holds no triangle mesh.")
-    mesh = trimesh.Trimesh(np.asarray(mesh.vertices) * 1e-3, np.asarray(mesh.faces),
-                           process=True)
+    mesh = trimesh.Trimesh(np.asarray(mesh.vertices) * 1e-3, np.asarray(mesh.faces), process=True)
     return mesh
 
 
@@ -82,8 +82,9 @@ def _mask(path: Path, shape) -> np.ndarray | None:
     return m > 0
 
 
-def load_bop_view(root: Path, scene_dir: Path, frame: int, view_id: str,
-                  models: str = "models") -> EvalView:
+def load_bop_view(
+    root: Path, scene_dir: Path, frame: int, view_id: str, models: str = "models"
+) -> EvalView:
     """One BOP frame as an :class:`EvalView` (see module docstring)."""
     from real2sim.io import load_bop_frame
 
@@ -111,8 +112,9 @@ def load_bop_view(root: Path, scene_dir: Path, frame: int, view_id: str,
         amodal = _mask(scene_dir / "mask" / f"{stem}_{k:06d}.png", shape)
         if vis is None:
             if render is None:
-                render = rasterize(meshes, list(range(len(meshes))), obs.K, obs.T_wc,
-                                   obs.width, obs.height)
+                render = rasterize(
+                    meshes, list(range(len(meshes))), obs.K, obs.T_wc, obs.width, obs.height
+                )
             vis = render.label == k
         if k < len(infos) and "visib_fract" in infos[k]:
             frac = float(infos[k]["visib_fract"])
@@ -120,15 +122,30 @@ def load_bop_view(root: Path, scene_dir: Path, frame: int, view_id: str,
             if amodal is None:
                 amodal = rasterize([m], [0], obs.K, obs.T_wc, obs.width, obs.height).label == 0
             frac = float(vis.sum() / max(1, amodal.sum()))
-        objs.append(RefObject(name=n, family=f, mesh=m, visible_mask=vis,
-                              visible_fraction=frac, amodal_mask=amodal))
-    return EvalView(view_id=view_id, observation=obs,
-                    reference=ReferenceScene(objects=objs, environment=[],
-                                             layout=Path(root).name))
+        objs.append(
+            RefObject(
+                name=n,
+                family=f,
+                mesh=m,
+                visible_mask=vis,
+                visible_fraction=frac,
+                amodal_mask=amodal,
+            )
+        )
+    return EvalView(
+        view_id=view_id,
+        observation=obs,
+        reference=ReferenceScene(objects=objs, environment=[], layout=Path(root).name),
+    )
 
 
-def list_bop_views(root: Path, split: str | None = None, models: str = "models",
-                   frame_step: int = 1, max_views: int | None = None) -> list[ViewRef]:
+def list_bop_views(
+    root: Path,
+    split: str | None = None,
+    models: str = "models",
+    frame_step: int = 1,
+    max_views: int | None = None,
+) -> list[ViewRef]:
     """Every annotated frame of a BOP dataset as a :class:`ViewRef` (lazy loading).
 
     Args:
@@ -142,13 +159,16 @@ def list_bop_views(root: Path, split: str | None = None, models: str = "models",
     out = []
     for sd in scene_dirs(root, split):
         frames = sorted(int(k) for k in _read_json(sd / "scene_gt.json"))
-        for fr in frames[::max(1, int(frame_step))]:
+        for fr in frames[:: max(1, int(frame_step))]:
             vid = f"{sd.parent.name}__{sd.name}__{fr:06d}"
-            out.append(ViewRef(vid, lambda sd=sd, fr=fr, vid=vid:
-                               load_bop_view(root, sd, fr, vid, models)))
+            out.append(
+                ViewRef(vid, lambda sd=sd, fr=fr, vid=vid: load_bop_view(root, sd, fr, vid, models))
+            )
             if max_views and len(out) >= max_views:
                 return out
     if not out:
-        raise InputError(f"No annotated frames under {root} (split {split!r}); expected "
-                         "<split>/<scene>/scene_gt.json.")
+        raise InputError(
+            f"No annotated frames under {root} (split {split!r}); expected "
+            "<split>/<scene>/scene_gt.json."
+        )
     return out

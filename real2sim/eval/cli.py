@@ -6,6 +6,7 @@ Examples::
     real2sim eval --data real2sim/eval/specs/fixed_small.json --backend geometric --out results/
     real2sim eval --data /datasets/hb --backend geometric --bop-split test --limit 40
     real2sim eval --data fixed-small --backend coda --samples 8      # adds Table III
+    real2sim eval --data fixed-small --backend geometric --backend coda  # = --backend geometric coda
 
 ``--data`` is a benchmark spec (a shipped name or a .json path: its views are generated once
 into ``<out>/data/<name>``), a folder of synthetic views, or a BOP dataset. The markdown table is
@@ -21,9 +22,9 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # before anything imports mujoco (headless rendering)
 
-from pathlib import Path  # noqa: E402
+from pathlib import Path
 
-from real2sim.errors import InputError  # noqa: E402
+from real2sim.errors import InputError
 
 log = logging.getLogger(__name__)
 
@@ -31,40 +32,68 @@ BASELINES = ("oracle", "visible-only", "geometric", "object-first")
 
 
 def register_eval_backends() -> None:
-    """Import the evaluation baselines so they are registered (until real2sim.backends does)."""
-    import real2sim.backends  # noqa: F401
-    import real2sim.backends.object_first  # noqa: F401
-    import real2sim.backends.oracle  # noqa: F401
-    import real2sim.backends.visible_only  # noqa: F401
+    """Register the evaluation-only baselines (``import real2sim.eval.baselines``)."""
+    import real2sim.eval.baselines  # noqa: F401
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Flags of ``real2sim eval``."""
-    parser.add_argument("--data", required=True,
-                        help="benchmark spec (fixed-small, fixed-large or a .json path), a folder "
-                             "of synthetic views, or a BOP dataset folder")
-    parser.add_argument("--backend", nargs="+", required=True, metavar="NAME",
-                        help="one or more backends (space or comma separated); 'baselines' = "
-                             + ", ".join(BASELINES))
-    parser.add_argument("--samples", type=int, default=1, metavar="K",
-                        help="reconstructions per view; K >= 2 adds best/visible F@10 and "
-                             "D_vis/D_hid by occlusion group (the paper uses 8)")
+    parser.add_argument(
+        "--data",
+        required=True,
+        help="benchmark spec (fixed-small, fixed-large or a .json path), a folder "
+        "of synthetic views, or a BOP dataset folder",
+    )
+    parser.add_argument(
+        "--backend",
+        nargs="+",
+        action="extend",
+        required=True,
+        metavar="NAME",
+        help="one or more backends (space or comma separated, or the flag "
+        "repeated); 'baselines' = " + ", ".join(BASELINES),
+    )
+    parser.add_argument(
+        "--samples",
+        type=int,
+        default=1,
+        metavar="K",
+        help="reconstructions per view; K >= 2 adds best/visible F@10 and "
+        "D_vis/D_hid by occlusion group (the paper uses 8)",
+    )
     parser.add_argument("--out", default="results", help="results folder (default: results/)")
     parser.add_argument("--seed", type=int, default=0, help="base seed (backends and sampling)")
-    parser.add_argument("--limit", type=int, default=None, metavar="N",
-                        help="evaluate only the first N views (sorted by view id)")
-    parser.add_argument("--no-resume", action="store_true",
-                        help="recompute every view even if its result exists")
-    parser.add_argument("--no-retention", action="store_true",
-                        help="skip the 2 s gravity simulation (pose retention)")
-    parser.add_argument("--density", type=float, default=None,
-                        help="surface sampling density for F-scores [points/m^2] (default 1e6)")
-    parser.add_argument("--cache", default=None,
-                        help="where a spec's views are generated (default <out>/data/<spec>)")
+    parser.add_argument(
+        "--limit",
+        type=int,
+        default=None,
+        metavar="N",
+        help="evaluate only the first N views (sorted by view id)",
+    )
+    parser.add_argument(
+        "--no-resume", action="store_true", help="recompute every view even if its result exists"
+    )
+    parser.add_argument(
+        "--no-retention",
+        action="store_true",
+        help="skip the 2 s gravity simulation (pose retention)",
+    )
+    parser.add_argument(
+        "--density",
+        type=float,
+        default=None,
+        help="surface sampling density for F-scores [points/m^2] (default 1e6)",
+    )
+    parser.add_argument(
+        "--cache",
+        default=None,
+        help="where a spec's views are generated (default <out>/data/<spec>)",
+    )
     parser.add_argument("--bop-split", default=None, help="BOP split folder, e.g. test")
     parser.add_argument("--bop-models", default="models", help="BOP models folder name")
-    parser.add_argument("--bop-frame-step", type=int, default=1,
-                        help="keep every n-th annotated BOP frame")
+    parser.add_argument(
+        "--bop-frame-step", type=int, default=1, help="keep every n-th annotated BOP frame"
+    )
 
 
 def _backends(values: list[str]) -> list[str]:
@@ -93,8 +122,13 @@ def run(args: argparse.Namespace) -> int:
 
     from real2sim.eval.dataset import list_views
     from real2sim.eval.fscore import SamplingConfig
-    from real2sim.eval.harness import HarnessConfig, evaluate_backend, write_backend_summary, \
-        write_json_atomic, write_text_atomic
+    from real2sim.eval.harness import (
+        HarnessConfig,
+        evaluate_backend,
+        write_backend_summary,
+        write_json_atomic,
+        write_text_atomic,
+    )
     from real2sim.eval.metrics import EvalConfig
     from real2sim.eval.specs import load_spec, materialize, resolve_spec
     from real2sim.eval.tables import full_report
@@ -114,8 +148,7 @@ def run(args: argparse.Namespace) -> int:
         data_root, label = cache, spec.name
     else:
         data_root, label = Path(args.data), Path(args.data).name
-    bop_kw = {"split": args.bop_split, "models": args.bop_models,
-              "frame_step": args.bop_frame_step}
+    bop_kw = {"split": args.bop_split, "models": args.bop_models, "frame_step": args.bop_frame_step}
     from real2sim.eval.dataset import is_bop_dataset
 
     views = list_views(data_root, **(bop_kw if is_bop_dataset(data_root) else {}))
@@ -124,33 +157,30 @@ def run(args: argparse.Namespace) -> int:
     ecfg = EvalConfig(retention=not args.no_retention, seed=args.seed)
     if args.density:
         ecfg = replace(ecfg, sampling=SamplingConfig(density=args.density))
-    hcfg = HarnessConfig(samples=args.samples, seed=args.seed, resume=not args.no_resume,
-                         eval=ecfg)
+    hcfg = HarnessConfig(samples=args.samples, seed=args.seed, resume=not args.no_resume, eval=ecfg)
     aggs = []
     for name in names:
         bar = tqdm(total=len(views), desc=name, unit="view")
-        res = evaluate_backend(name, views, out, hcfg,
-                               progress=lambda b, v: (bar.set_postfix_str(v[-28:]), bar.update(1)))
+        res = evaluate_backend(
+            name,
+            views,
+            out,
+            hcfg,
+            progress=lambda b, v, bar=bar: (bar.set_postfix_str(v[-28:]), bar.update(1)),
+        )
         bar.close()
         aggs.append(write_backend_summary(name, res, out, hcfg))
     report = full_report(aggs, f"{label} ({len(views)} views)")
     write_text_atomic(out / "table.md", report)
-    write_json_atomic(out / "summary.json", {"data": str(args.data), "views": len(views),
-                                             "samples": args.samples, "seed": args.seed,
-                                             "aggregates": [a.to_dict() for a in aggs]})
+    write_json_atomic(
+        out / "summary.json",
+        {
+            "data": str(args.data),
+            "views": len(views),
+            "samples": args.samples,
+            "seed": args.seed,
+            "aggregates": [a.to_dict() for a in aggs],
+        },
+    )
     print(report)  # the CLI's output (library code logs instead)
     return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Standalone entry point (``python -m real2sim.eval``) until ``real2sim eval`` is wired."""
-    from real2sim.errors import Real2SimError
-
-    parser = argparse.ArgumentParser(prog="real2sim eval", description=__doc__.split("\n")[0])
-    add_arguments(parser)
-    args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    try:
-        return run(args)
-    except Real2SimError as e:
-        parser.exit(2, f"error: {e}\n")

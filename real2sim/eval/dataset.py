@@ -4,6 +4,8 @@ An :class:`EvalView` is one input view (an :class:`~real2sim.observation.Observa
 :class:`ReferenceScene`: the reference objects (world-frame meshes, visible instance masks,
 visible fractions) and, for synthetic data, the environment meshes. The same reference scene is
 what GT-using backends (``oracle``, ``object-first``) read from ``obs.extras["ground_truth"]``.
+The types live in :mod:`.reference` (re-exported here); this module reads synthetic views and
+hands BOP datasets to :mod:`.bop` (which imports only :mod:`.reference`, never this module).
 
 Sources:
 - a folder of synthetic views written by ``real2sim synth`` (each view folder readable by
@@ -14,121 +16,38 @@ Sources:
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from pathlib import Path
-from typing import Callable
-
-import numpy as np
-import trimesh
 
 from real2sim.errors import InputError
-from real2sim.observation import Observation
+from real2sim.eval.reference import (  # noqa: F401  (re-exported: the readers' view types)
+    EvalView,
+    ReferenceScene,
+    RefObject,
+    ViewRef,
+    reference_from_ground_truth,
+)
 
 log = logging.getLogger(__name__)
 
 
-@dataclass
-class RefObject:
-    """One reference object of a view.
-
-    Attributes:
-        name: reference name (unique in the view).
-        family: object family / dataset object id (free-form label).
-        mesh: complete reference surface, metres, world frame.
-        visible_mask: (H, W) bool, the pixels where this object is seen (modal mask).
-        visible_fraction: visible silhouette / unoccluded silhouette from the same camera, [0, 1].
-        amodal_mask: (H, W) bool unoccluded silhouette, or None if unknown.
-    """
-
-    name: str
-    family: str
-    mesh: trimesh.Trimesh
-    visible_mask: np.ndarray
-    visible_fraction: float
-    amodal_mask: np.ndarray | None = None
-
-    @property
-    def visible_pixels(self) -> int:
-        return int(np.count_nonzero(self.visible_mask))
-
-
-@dataclass
-class ReferenceScene:
-    """Reference geometry of one view (world frame, metres).
-
-    Attributes:
-        objects: the reference objects.
-        environment: fixed environment meshes (empty where the dataset has none, e.g. BOP).
-        layout: "table" | "shelf" | "container" | dataset name.
-    """
-
-    objects: list[RefObject]
-    environment: list[trimesh.Trimesh] = field(default_factory=list)
-    layout: str = ""
-
-
-@dataclass
-class EvalView:
-    """One evaluated view: the backend input and its reference.
-
-    Attributes:
-        view_id: stable id, unique in the dataset (used for resumable per-view results).
-        observation: the backend's input (without ground truth in ``extras``).
-        reference: the reference scene.
-    """
-
-    view_id: str
-    observation: Observation
-    reference: ReferenceScene
-
-    def observation_with_ground_truth(self) -> Observation:
-        """The observation with ``extras["ground_truth"] = self.reference`` (for GT backends)."""
-        return replace(self.observation,
-                       extras={**self.observation.extras, "ground_truth": self.reference})
-
-
-def reference_from_ground_truth(gt) -> ReferenceScene:
-    """Convert a synthetic ``real2sim.synth.ground_truth.GroundTruth`` to a ReferenceScene."""
-    inst = np.asarray(gt.instance_mask)
-    objs = []
-    for o in gt.objects:
-        amodal = getattr(o, "amodal_mask", None)
-        objs.append(RefObject(
-            name=str(o.name), family=str(getattr(o, "family", "")), mesh=o.mesh,
-            visible_mask=inst == int(o.instance_id),
-            visible_fraction=float(o.visible_fraction),
-            amodal_mask=None if amodal is None else np.asarray(amodal, bool)))
-    env = [e for e in getattr(gt, "environment", []) or []]
-    return ReferenceScene(objects=objs, environment=env, layout=str(getattr(gt, "layout", "")))
-
-
 def _is_synth_view(d: Path) -> bool:
     return (d / "camera.json").is_file() and (
-        (d / "gt" / "view.json").is_file() or (d / "gt" / "scene.json").is_file())
+        (d / "gt" / "view.json").is_file() or (d / "gt" / "scene.json").is_file()
+    )
 
 
 def find_synth_views(root: Path) -> list[Path]:
     """Sorted synthetic view folders below ``root`` (camera.json plus gt/view.json)."""
     root = Path(root)
     cands = sorted({p.parent for p in root.rglob("camera.json")})
-    return [c for c in cands if _is_synth_view(c) and not c.name.startswith(".")
-            and not any(part.startswith(".tmp") for part in c.parts)]
-
-
-@dataclass(frozen=True)
-class ViewRef:
-    """A view that can be loaded on demand (so resumed runs skip loading finished views).
-
-    Attributes:
-        view_id: stable id (relative path with "/" replaced by "__").
-        loader: zero-argument callable returning the :class:`EvalView`.
-    """
-
-    view_id: str
-    loader: Callable[[], "EvalView"]
-
-    def load(self) -> "EvalView":
-        return self.loader()
+    return [
+        c
+        for c in cands
+        if _is_synth_view(c)
+        and not c.name.startswith(".")
+        and not any(part.startswith(".tmp") for part in c.parts)
+    ]
 
 
 def load_synth_view(view_dir: Path, view_id: str) -> EvalView:
@@ -137,8 +56,9 @@ def load_synth_view(view_dir: Path, view_id: str) -> EvalView:
     try:
         from real2sim.synth.ground_truth import load_ground_truth
     except ImportError as e:  # pragma: no cover - depends on the checkout
-        raise InputError(f"Evaluating synthetic views needs real2sim.synth.ground_truth ({e}).") \
-            from e
+        raise InputError(
+            f"Evaluating synthetic views needs real2sim.synth.ground_truth ({e})."
+        ) from e
     gt = load_ground_truth(view_dir)
     obs = gt.observation
     if "ground_truth" in obs.extras:
@@ -151,9 +71,11 @@ def list_synth_views(root: Path) -> list[ViewRef]:
     root = Path(root)
     views = find_synth_views(root)
     if not views:
-        raise InputError(f"No synthetic views (folders with camera.json and gt/view.json) under "
-                         f"{root}. Generate some with `real2sim synth --out {root}` or pass a "
-                         f"spec: --data real2sim/eval/specs/fixed_small.json.")
+        raise InputError(
+            f"No synthetic views (folders with camera.json and gt/view.json) under "
+            f"{root}. Generate some with `real2sim synth --out {root}` or pass a "
+            f"spec: --data real2sim/eval/specs/fixed_small.json."
+        )
     out = []
     for d in views:
         rel = d.relative_to(root).as_posix() if d != root else d.name

@@ -84,14 +84,15 @@ def occupancy(mesh: trimesh.Trimesh | None, grid: VoxelGrid, seed: int = 0) -> n
     if mesh.is_watertight and cand.any():
         occ[np.nonzero(cand)[0][mesh.contains(c[cand])]] = True
     # surface voxels: sample at >= 16 points per voxel face area
-    cfg = SamplingConfig(density=16.0 / grid.voxel_size ** 2, min_points=500, max_points=400_000)
+    cfg = SamplingConfig(density=16.0 / grid.voxel_size**2, min_points=500, max_points=400_000)
     idx = grid.index(sample_surface(mesh, cfg, seed))
     occ[idx[idx >= 0]] = True
     return occ
 
 
-def observed_region(grid: VoxelGrid, depth: np.ndarray, K: np.ndarray, T_wc: np.ndarray,
-                    band: float | None = None) -> np.ndarray:
+def observed_region(
+    grid: VoxelGrid, depth: np.ndarray, K: np.ndarray, T_wc: np.ndarray, band: float | None = None
+) -> np.ndarray:
     """(nx*ny*nz,) bool: voxels in the observed region of the input view (module docstring).
 
     Args:
@@ -147,8 +148,14 @@ class Diversity:
     d_hid: float
 
 
-def sample_diversity(meshes: list[trimesh.Trimesh | None], depth: np.ndarray, K: np.ndarray,
-                     T_wc: np.ndarray, voxel_size: float = 1.0 / 64, seed: int = 0) -> Diversity:
+def sample_diversity(
+    meshes: list[trimesh.Trimesh | None],
+    depth: np.ndarray,
+    K: np.ndarray,
+    T_wc: np.ndarray,
+    voxel_size: float = 1.0 / 64,
+    seed: int = 0,
+) -> Diversity:
     """D_vis / D_hid of one target from its K predicted meshes (None = not reconstructed).
 
     Args:

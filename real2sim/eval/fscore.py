@@ -55,7 +55,8 @@ class SamplingConfig:
         if self.min_points < 1 or self.max_points < self.min_points:
             raise InputError(
                 f"SamplingConfig needs 1 <= min_points <= max_points, got {self.min_points}, "
-                f"{self.max_points}.")
+                f"{self.max_points}."
+            )
 
     def count(self, area: float) -> int:
         """Number of points for a surface of ``area`` [m^2]."""
@@ -82,8 +83,14 @@ class FScore:
     n_ref: int
 
     def to_dict(self) -> dict:
-        return {"tau": self.tau, "precision": self.precision, "recall": self.recall, "f": self.f,
-                "n_pred": self.n_pred, "n_ref": self.n_ref}
+        return {
+            "tau": self.tau,
+            "precision": self.precision,
+            "recall": self.recall,
+            "f": self.f,
+            "n_pred": self.n_pred,
+            "n_ref": self.n_ref,
+        }
 
 
 def sample_triangles(triangles: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -103,19 +110,22 @@ def sample_triangles(triangles: np.ndarray, n: int, rng: np.random.Generator) ->
     areas = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
     total = areas.sum()
     if len(tri) == 0 or not total > 0:
-        raise InputError("Cannot sample points on a surface of zero area (empty or degenerate "
-                         "mesh); check the mesh passed to the F-score.")
+        raise InputError(
+            "Cannot sample points on a surface of zero area (empty or degenerate "
+            "mesh); check the mesh passed to the F-score."
+        )
     cdf = np.cumsum(areas) / total
     idx = np.searchsorted(cdf, rng.random(n) * cdf[-1], side="right")
     idx = np.minimum(idx, len(tri) - 1)
     r1 = np.sqrt(rng.random(n))
     r2 = rng.random(n)
     a, b, c = tri[idx, 0], tri[idx, 1], tri[idx, 2]
-    return ((1 - r1)[:, None] * a + (r1 * (1 - r2))[:, None] * b + (r1 * r2)[:, None] * c)
+    return (1 - r1)[:, None] * a + (r1 * (1 - r2))[:, None] * b + (r1 * r2)[:, None] * c
 
 
-def sample_surface(mesh: trimesh.Trimesh, config: SamplingConfig = SamplingConfig(),
-                   seed: int = 0) -> np.ndarray:
+def sample_surface(
+    mesh: trimesh.Trimesh, config: SamplingConfig = SamplingConfig(), seed: int = 0
+) -> np.ndarray:
     """Sample ``config.count(mesh.area)`` points uniformly on ``mesh``.
 
     Args:
@@ -133,8 +143,9 @@ def sample_surface(mesh: trimesh.Trimesh, config: SamplingConfig = SamplingConfi
     return sample_triangles(tri, n, np.random.default_rng(seed))
 
 
-def nearest_distances(query: np.ndarray, points: np.ndarray, tree: cKDTree | None = None,
-                      upper_bound: float = np.inf) -> np.ndarray:
+def nearest_distances(
+    query: np.ndarray, points: np.ndarray, tree: cKDTree | None = None, upper_bound: float = np.inf
+) -> np.ndarray:
     """(Q,) float64 distance [m] from each query point to its nearest neighbour in ``points``.
 
     Distances above ``upper_bound`` [m] are returned as ``inf`` (the KD-tree search stops
@@ -152,8 +163,9 @@ def nearest_distances(query: np.ndarray, points: np.ndarray, tree: cKDTree | Non
     return np.asarray(d, np.float64)
 
 
-def fscore_from_distances(d_pred_to_ref: np.ndarray, d_ref_to_pred: np.ndarray,
-                          tau: float) -> FScore:
+def fscore_from_distances(
+    d_pred_to_ref: np.ndarray, d_ref_to_pred: np.ndarray, tau: float
+) -> FScore:
     """F-score from precomputed nearest-neighbour distances [m] at threshold ``tau`` [m].
 
     An empty prediction scores precision 0, recall 0, F 0.
@@ -168,8 +180,9 @@ def fscore_from_distances(d_pred_to_ref: np.ndarray, d_ref_to_pred: np.ndarray,
     return FScore(tau=float(tau), precision=p, recall=r, f=float(f), n_pred=len(dp), n_ref=len(dr))
 
 
-def point_fscores(pred: np.ndarray, ref: np.ndarray, taus: tuple[float, ...] = (0.005, 0.01)
-                  ) -> list[FScore]:
+def point_fscores(
+    pred: np.ndarray, ref: np.ndarray, taus: tuple[float, ...] = (0.005, 0.01)
+) -> list[FScore]:
     """F-scores of two point sets, one per threshold.
 
     Args:
@@ -184,7 +197,7 @@ def point_fscores(pred: np.ndarray, ref: np.ndarray, taus: tuple[float, ...] = (
     ref = np.asarray(ref, np.float64).reshape(-1, 3)
     if len(pred) == 0 or len(ref) == 0:
         return [FScore(float(t), 0.0, 0.0, 0.0, len(pred), len(ref)) for t in taus]
-    bound = float(max(taus)) * (1 + 1e-9)   # only "within tau" matters
+    bound = float(max(taus)) * (1 + 1e-9)  # only "within tau" matters
     d_pr = nearest_distances(pred, ref, upper_bound=bound)
     d_rp = nearest_distances(ref, pred, upper_bound=bound)
     return [fscore_from_distances(d_pr, d_rp, t) for t in taus]
@@ -195,9 +208,13 @@ def point_fscore(pred: np.ndarray, ref: np.ndarray, tau: float) -> FScore:
     return point_fscores(pred, ref, (tau,))[0]
 
 
-def surface_fscores(pred: trimesh.Trimesh, ref: trimesh.Trimesh,
-                    taus: tuple[float, ...] = (0.005, 0.01),
-                    config: SamplingConfig = SamplingConfig(), seed: int = 0) -> list[FScore]:
+def surface_fscores(
+    pred: trimesh.Trimesh,
+    ref: trimesh.Trimesh,
+    taus: tuple[float, ...] = (0.005, 0.01),
+    config: SamplingConfig = SamplingConfig(),
+    seed: int = 0,
+) -> list[FScore]:
     """Complete-surface F-scores of two meshes (same frame, metres), one per threshold.
 
     Both surfaces are sampled at ``config.density``; the prediction with ``seed`` and the
@@ -211,7 +228,12 @@ def surface_fscores(pred: trimesh.Trimesh, ref: trimesh.Trimesh,
     return point_fscores(p, r, taus)
 
 
-def surface_fscore(pred: trimesh.Trimesh, ref: trimesh.Trimesh, tau: float = 0.005,
-                   config: SamplingConfig = SamplingConfig(), seed: int = 0) -> FScore:
+def surface_fscore(
+    pred: trimesh.Trimesh,
+    ref: trimesh.Trimesh,
+    tau: float = 0.005,
+    config: SamplingConfig = SamplingConfig(),
+    seed: int = 0,
+) -> FScore:
     """Complete-surface F-score of two meshes at one threshold ``tau`` [m]."""
     return surface_fscores(pred, ref, (tau,), config, seed)[0]

@@ -28,15 +28,16 @@ import math
 import os
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
-from real2sim.reconstruction import Reconstruction
+import real2sim.eval.baselines  # noqa: F401  (registers the evaluation-only baselines)
 from real2sim.backends.registry import get_backend
 from real2sim.errors import OutputError, ReconstructionError
 from real2sim.eval.aggregate import Aggregate, aggregate
 from real2sim.eval.metrics import EvalConfig, ViewResult, evaluate_view
+from real2sim.reconstruction import Reconstruction
 
 log = logging.getLogger(__name__)
 
@@ -125,12 +126,14 @@ def view_result_from_json(d: dict) -> ViewResult:
 def code_hash(obj) -> str:
     """Hash of the source that produces a backend's results: ``obj``'s module file (its package
     folder for an ``__init__``), every module under ``real2sim/backends`` (the baselines share
-    the geometric rule) and the conversion package ``real2sim/sim``. Editing any of them
-    invalidates stored per-view results instead of silently mixing code versions."""
+    the geometric rule), the baselines and the reference they read (``real2sim/eval/baselines``,
+    ``real2sim/eval/reference.py``) and the conversion package ``real2sim/sim``. Editing any of
+    them invalidates stored per-view results instead of silently mixing code versions."""
     import sys
 
     pkg = Path(__file__).resolve().parent.parent
     files = sorted((pkg / "backends").rglob("*.py")) + sorted((pkg / "sim").glob("*.py"))
+    files += sorted((pkg / "eval" / "baselines").glob("*.py")) + [pkg / "eval" / "reference.py"]
     mod = sys.modules.get(getattr(obj, "__module__", "") or type(obj).__module__)
     f = getattr(mod, "__file__", None)
     if f:
@@ -148,10 +151,20 @@ def code_hash(obj) -> str:
 
 def fingerprint(backend: str, config: HarnessConfig, code: str = "") -> str:
     """Hash of everything that changes a per-view result (protocol, run settings, code)."""
-    key = json.dumps(_clean({"v": FORMAT_VERSION, "backend": backend, "samples": config.samples,
-                             "seed": config.seed, "eval": config.eval.to_dict(),
-                             "kw": config.backend_kwargs.get(backend, {}), "code": code}),
-                     sort_keys=True)
+    key = json.dumps(
+        _clean(
+            {
+                "v": FORMAT_VERSION,
+                "backend": backend,
+                "samples": config.samples,
+                "seed": config.seed,
+                "eval": config.eval.to_dict(),
+                "kw": config.backend_kwargs.get(backend, {}),
+                "code": code,
+            }
+        ),
+        sort_keys=True,
+    )
     return hashlib.sha1(key.encode()).hexdigest()[:16]
 
 
@@ -160,13 +173,21 @@ def run_dir(out: Path, backend: str, samples: int) -> Path:
 
 
 def _reconstruct(backend, view, config: HarnessConfig):
-    obs = view.observation_with_ground_truth() if getattr(backend, "needs_ground_truth", False) \
+    obs = (
+        view.observation_with_ground_truth()
+        if getattr(backend, "needs_ground_truth", False)
         else view.observation
+    )
     return backend.reconstruct(obs, seed=config.seed, samples=config.samples)
 
 
-def evaluate_backend(name: str, views: list, out: Path, config: HarnessConfig = HarnessConfig(),
-                     progress: Callable[[str, str], None] | None = None) -> list[ViewResult]:
+def evaluate_backend(
+    name: str,
+    views: list,
+    out: Path,
+    config: HarnessConfig = HarnessConfig(),
+    progress: Callable[[str, str], None] | None = None,
+) -> list[ViewResult]:
     """Run backend ``name`` on every view (resuming) and write its per-view JSON.
 
     Args:
@@ -203,34 +224,43 @@ def evaluate_backend(name: str, views: list, out: Path, config: HarnessConfig = 
         except ReconstructionError as e:
             error = f"ReconstructionError: {e}"
             log.warning("%s on %s: %s (scored as an empty reconstruction)", name, ref.view_id, e)
-            recons = [Reconstruction([], [], name, config.seed + k)
-                      for k in range(config.samples)]
+            recons = [Reconstruction([], [], name, config.seed + k) for k in range(config.samples)]
         t_rec = time.perf_counter() - t0
         timings = {"reconstruct": t_rec}
         bt = recons[0].info.get("timings") if recons and isinstance(recons[0].info, dict) else None
         if isinstance(bt, dict):
             timings.update({f"backend.{k}": float(v) for k, v in bt.items()})
-        res = evaluate_view(view, recons, config.eval, backend=name, timings=timings,
-                            warmup=not warm)
+        res = evaluate_view(
+            view, recons, config.eval, backend=name, timings=timings, warmup=not warm
+        )
         warm = True
         if error and not res.error:
             res.error = error
-        write_json_atomic(path, {"format_version": FORMAT_VERSION, "fingerprint": fp,
-                                 "result": res.to_dict()})
+        write_json_atomic(
+            path, {"format_version": FORMAT_VERSION, "fingerprint": fp, "result": res.to_dict()}
+        )
         results.append(res)
         if progress:
             progress(name, ref.view_id)
     return results
 
 
-def write_backend_summary(name: str, results: list[ViewResult], out: Path,
-                          config: HarnessConfig) -> Aggregate:
+def write_backend_summary(
+    name: str, results: list[ViewResult], out: Path, config: HarnessConfig
+) -> Aggregate:
     """Write ``objects.json`` and ``aggregate.json`` for one backend; return the Aggregate."""
     rdir = run_dir(out, name, config.samples)
     agg = aggregate(results, name)
-    write_json_atomic(rdir / "objects.json",
-                      [dict(t.__dict__, layout=v.layout) for v in results for t in v.targets])
-    write_json_atomic(rdir / "aggregate.json", {"format_version": FORMAT_VERSION,
-                                                "protocol": config.eval.to_dict(),
-                                                "aggregate": agg.to_dict()})
+    write_json_atomic(
+        rdir / "objects.json",
+        [dict(t.__dict__, layout=v.layout) for v in results for t in v.targets],
+    )
+    write_json_atomic(
+        rdir / "aggregate.json",
+        {
+            "format_version": FORMAT_VERSION,
+            "protocol": config.eval.to_dict(),
+            "aggregate": agg.to_dict(),
+        },
+    )
     return agg

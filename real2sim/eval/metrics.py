@@ -60,7 +60,7 @@ class EvalConfig:
     """
 
     taus: tuple[float, ...] = (0.005, 0.01)
-    sampling: SamplingConfig = SamplingConfig()
+    sampling: SamplingConfig = field(default_factory=SamplingConfig)
     min_visible_pixels: int = 10
     retention: bool = True
     retention_duration: float = 2.0
@@ -142,7 +142,7 @@ class ViewResult:
         return asdict(self)
 
     @staticmethod
-    def from_dict(d: dict) -> "ViewResult":
+    def from_dict(d: dict) -> ViewResult:
         d = dict(d)
         d["targets"] = [TargetResult(**t) for t in d["targets"]]
         return ViewResult(**d)
@@ -168,13 +168,14 @@ def _zero_fs(taus) -> dict:
 
 @dataclass
 class _SampleScore:
-    matches: dict          # target index -> (pred index, iou)
-    complete: dict         # target index -> fs dict
-    input_view: dict       # target index -> fs dict
+    matches: dict  # target index -> (pred index, iou)
+    complete: dict  # target index -> fs dict
+    input_view: dict  # target index -> fs dict
 
 
-def _world_points(depth: np.ndarray, mask: np.ndarray, K: np.ndarray, T_wc: np.ndarray
-                  ) -> np.ndarray:
+def _world_points(
+    depth: np.ndarray, mask: np.ndarray, K: np.ndarray, T_wc: np.ndarray
+) -> np.ndarray:
     v, u = np.nonzero(mask)
     return transform_points(T_wc, backproject_pixels(u, v, depth[v, u].astype(np.float64), K))
 
@@ -204,16 +205,26 @@ def score_sample(view, recon, targets: list[int], config: EvalConfig) -> _Sample
             inview[t] = _zero_fs(config.taus)
             continue
         p = matches[t][0]
-        complete[t] = _fs_dict(surface_fscores(recon.objects[p].mesh, ref.mesh, config.taus,
-                                               config.sampling, config.seed), config.taus)
+        complete[t] = _fs_dict(
+            surface_fscores(
+                recon.objects[p].mesh, ref.mesh, config.taus, config.sampling, config.seed
+            ),
+            config.taus,
+        )
         ref_pts = _world_points(obs.depth, ref.visible_mask & valid, obs.K, obs.T_wc)
         pred_pts = _world_points(r.depth, (r.label == p) & valid, obs.K, obs.T_wc)
         inview[t] = _fs_dict(point_fscores(pred_pts, ref_pts, config.taus), config.taus)
     return _SampleScore(matches, complete, inview)
 
 
-def evaluate_view(view, recons: list, config: EvalConfig = EvalConfig(), backend: str = "",
-                  timings: dict | None = None, warmup: bool = False) -> ViewResult:
+def evaluate_view(
+    view,
+    recons: list,
+    config: EvalConfig = EvalConfig(),
+    backend: str = "",
+    timings: dict | None = None,
+    warmup: bool = False,
+) -> ViewResult:
     """Score a backend's samples for one view.
 
     Args:
@@ -245,8 +256,11 @@ def evaluate_view(view, recons: list, config: EvalConfig = EvalConfig(), backend
             settled = settle_reconstruction(rec0, config.retention_duration, timings=timings)
         except Real2SimError as e:
             error = f"{type(e).__name__}: {e}"
-            log.warning("view %s: conversion/settling failed (%s); its objects count as not "
-                        "retained.", view.view_id, error)
+            log.warning(
+                "view %s: conversion/settling failed (%s); its objects count as not retained.",
+                view.view_id,
+                error,
+            )
     timings["convert_settle"] = time.perf_counter() - t1
     by_name = {s.name: s for s in settled}
     pred_names = [o.name for o in rec0.objects]
@@ -259,12 +273,18 @@ def evaluate_view(view, recons: list, config: EvalConfig = EvalConfig(), backend
         ref = refs[t]
         m = s0.matches.get(t)
         tr = TargetResult(
-            view_id=view.view_id, name=ref.name, family=ref.family,
+            view_id=view.view_id,
+            name=ref.name,
+            family=ref.family,
             visible_fraction=float(ref.visible_fraction),
-            group=occlusion_group(ref.visible_fraction), visible_pixels=ref.visible_pixels,
+            group=occlusion_group(ref.visible_fraction),
+            visible_pixels=ref.visible_pixels,
             observed_points=int(np.count_nonzero(ref.visible_mask & valid)),
-            matched=None if m is None else pred_names[m[0]], iou=0.0 if m is None else m[1],
-            complete=s0.complete[t], input_view=s0.input_view[t])
+            matched=None if m is None else pred_names[m[0]],
+            iou=0.0 if m is None else m[1],
+            complete=s0.complete[t],
+            input_view=s0.input_view[t],
+        )
         if config.retention and m is not None:
             st = by_name.get(pred_names[m[0]])
             tr.retained = bool(st.retained) if st is not None else False
@@ -273,8 +293,10 @@ def evaluate_view(view, recons: list, config: EvalConfig = EvalConfig(), backend
         tr.best_f10 = float(max(s.complete[t]["f10"] for s in scores))
         tr.visible_f10 = float(np.mean([s.input_view[t]["f10"] for s in scores]))
         if len(recons) > 1:
-            meshes = [rc.objects[s.matches[t][0]].mesh if t in s.matches else None
-                      for rc, s in zip(recons, scores)]
+            meshes = [
+                rc.objects[s.matches[t][0]].mesh if t in s.matches else None
+                for rc, s in zip(recons, scores)
+            ]
             d = sample_diversity(meshes, obs.depth, obs.K, obs.T_wc, vox, config.seed)
             tr.d_vis, tr.d_hid = d.d_vis, d.d_hid
         results.append(tr)
@@ -288,12 +310,27 @@ def evaluate_view(view, recons: list, config: EvalConfig = EvalConfig(), backend
     else:
         ret_m = ret_a = float("nan")
     return ViewResult(
-        view_id=view.view_id, layout=view.reference.layout, backend=backend,
-        samples=len(recons), n_pred=len(rec0.objects), targets=results,
-        retention_matched=ret_m, retention_all=ret_a,
-        settled=[{"name": s.name, "translation": s.translation, "rotation": s.rotation,
-                  "retained": s.retained} for s in settled],
-        timings=timings, warmup=warmup, error=error)
+        view_id=view.view_id,
+        layout=view.reference.layout,
+        backend=backend,
+        samples=len(recons),
+        n_pred=len(rec0.objects),
+        targets=results,
+        retention_matched=ret_m,
+        retention_all=ret_a,
+        settled=[
+            {
+                "name": s.name,
+                "translation": s.translation,
+                "rotation": s.rotation,
+                "retained": s.retained,
+            }
+            for s in settled
+        ],
+        timings=timings,
+        warmup=warmup,
+        error=error,
+    )
 
 
 def _fraction(flags: list[bool]) -> float:

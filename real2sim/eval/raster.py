@@ -77,8 +77,15 @@ def _clip_near(tri: np.ndarray, near: float) -> np.ndarray:
     return np.concatenate(keep, axis=0) if keep else np.zeros((0, 3, 3))
 
 
-def rasterize(meshes: list[trimesh.Trimesh], labels: list[int], K: np.ndarray, T_wc: np.ndarray,
-              width: int, height: int, near: float = 1e-3) -> RasterResult:
+def rasterize(
+    meshes: list[trimesh.Trimesh],
+    labels: list[int],
+    K: np.ndarray,
+    T_wc: np.ndarray,
+    width: int,
+    height: int,
+    near: float = 1e-3,
+) -> RasterResult:
     """Render world-frame meshes into a pinhole camera with a z-buffer.
 
     Args:
@@ -151,9 +158,9 @@ def rasterize(meshes: list[trimesh.Trimesh], labels: list[int], K: np.ndarray, T
         pz = 1.0 / (w0 / zz[:, 0] + w1 / zz[:, 1] + w2 / zz[:, 2])
         pix = (pv[inside] * width + pu[inside]).astype(np.int64)
         pl = lab[t[inside]]
-        np.minimum.at(depth, pix, pz)          # z-buffer
-        win = pz <= depth[pix]                 # the front-most candidate(s) of each pixel
-        label[pix[win]] = pl[win]              # exact ties: the later mesh wins
+        np.minimum.at(depth, pix, pz)  # z-buffer
+        win = pz <= depth[pix]  # the front-most candidate(s) of each pixel
+        label[pix[win]] = pl[win]  # exact ties: the later mesh wins
 
     depth[~np.isfinite(depth)] = 0.0
     return RasterResult(depth.reshape(height, width), label.reshape(height, width))

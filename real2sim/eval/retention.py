@@ -68,11 +68,14 @@ def settle_model(model, duration: float = 2.0) -> list[ObjectSettle]:
 
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
-    bodies = [int(model.jnt_bodyid[j]) for j in range(model.njnt)
-              if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE]
+    bodies = [
+        int(model.jnt_bodyid[j])
+        for j in range(model.njnt)
+        if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE
+    ]
     p0 = {b: data.xipos[b].copy() for b in bodies}
     q0 = {b: data.xquat[b].copy() for b in bodies}
-    n = int(round(duration / model.opt.timestep))
+    n = round(duration / model.opt.timestep)
     for _ in range(n):
         mujoco.mj_step(model, data)
     out = []
@@ -84,8 +87,9 @@ def settle_model(model, duration: float = 2.0) -> list[ObjectSettle]:
     return out
 
 
-def settle_reconstruction(recon, duration: float = 2.0, sim_config=None,
-                          timings: dict | None = None) -> list[ObjectSettle]:
+def settle_reconstruction(
+    recon, duration: float = 2.0, sim_config=None, timings: dict | None = None
+) -> list[ObjectSettle]:
     """Convert a :class:`~real2sim.reconstruction.Reconstruction` and settle it.
 
     Uses ``real2sim.sim.convert.build_sim_scene`` (repair, convex decomposition, environment
@@ -105,7 +109,8 @@ def settle_reconstruction(recon, duration: float = 2.0, sim_config=None,
     except ImportError as e:  # pragma: no cover - depends on the checkout
         raise ConversionError(
             f"Pose retention needs real2sim.sim.convert.build_sim_scene, which could not be "
-            f"imported ({e}); install the full package.") from e
+            f"imported ({e}); install the full package."
+        ) from e
     if sim_config is None:
         from real2sim.sim.anchor import AnchorConfig
         from real2sim.sim.convert import SimConfig
@@ -134,9 +139,15 @@ def settle_compiled(model, duration: float = 2.0) -> list[ObjectSettle]:
         log.warning("real2sim.sim.settle is not importable; using the evaluation's own settling.")
         return settle_model(model, duration)
     res = settle(model, duration=duration)
-    return [ObjectSettle(o.name, float(o.translation), float(o.rotation),
-                         is_retained(float(o.translation), float(o.rotation)))
-            for o in res.objects]
+    return [
+        ObjectSettle(
+            o.name,
+            float(o.translation),
+            float(o.rotation),
+            is_retained(float(o.translation), float(o.rotation)),
+        )
+        for o in res.objects
+    ]
 
 
 def retention_fraction(settled: list[ObjectSettle], names: list[str] | None = None) -> float:

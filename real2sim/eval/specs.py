@@ -19,8 +19,10 @@ from real2sim.errors import InputError
 log = logging.getLogger(__name__)
 
 SPEC_DIR = Path(__file__).parent / "specs"
-SHIPPED = {"fixed-small": SPEC_DIR / "fixed_small.json",
-           "fixed-large": SPEC_DIR / "fixed_large.json"}
+SHIPPED = {
+    "fixed-small": SPEC_DIR / "fixed_small.json",
+    "fixed-large": SPEC_DIR / "fixed_large.json",
+}
 
 
 @dataclass(frozen=True)
@@ -65,11 +67,18 @@ def load_spec(path: Path) -> BenchmarkSpec:
     try:
         d = json.loads(path.read_text())
         sets = tuple(SpecSet(str(s["layout"]), int(s["n"]), int(s["seed"])) for s in d["sets"])
-        return BenchmarkSpec(str(d["name"]), dict(d.get("generator", {})), sets,
-                             int(d.get("expected_views", 0)), path)
+        return BenchmarkSpec(
+            str(d["name"]),
+            dict(d.get("generator", {})),
+            sets,
+            int(d.get("expected_views", 0)),
+            path,
+        )
     except (OSError, json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
-        raise InputError(f"Benchmark spec {path} is unreadable ({type(e).__name__}: {e}). It "
-                         "needs name, generator {...} and sets [{layout, n, seed}].") from None
+        raise InputError(
+            f"Benchmark spec {path} is unreadable ({type(e).__name__}: {e}). It "
+            "needs name, generator {...} and sets [{layout, n, seed}]."
+        ) from None
 
 
 def synth_config(spec: BenchmarkSpec, layout: str):
@@ -78,14 +87,18 @@ def synth_config(spec: BenchmarkSpec, layout: str):
     from real2sim.synth.splits import Split
 
     g = dict(spec.generator)
-    split = Split(name=g.pop("split", "all"),
-                  holdout_families=tuple(g.pop("holdout_families", ("torus", "t_block"))),
-                  holdout_u0=float(g.pop("holdout_u0", 0.8)))
+    split = Split(
+        name=g.pop("split", "all"),
+        holdout_families=tuple(g.pop("holdout_families", ("torus", "t_block"))),
+        holdout_u0=float(g.pop("holdout_u0", 0.8)),
+    )
     try:
         return SynthConfig(layout=layout, split=split, **g)
     except TypeError as e:
-        raise InputError(f"{spec.path}: generator settings {sorted(g)} do not match "
-                         f"real2sim.synth.config.SynthConfig ({e}).") from None
+        raise InputError(
+            f"{spec.path}: generator settings {sorted(g)} do not match "
+            f"real2sim.synth.config.SynthConfig ({e})."
+        ) from None
 
 
 def materialize(spec: BenchmarkSpec, cache: Path, progress=None) -> Path:
@@ -100,8 +113,13 @@ def materialize(spec: BenchmarkSpec, cache: Path, progress=None) -> Path:
         cfg = synth_config(spec, s.layout)
         for r in run_synth(cfg, cache / s.layout, s.n, seed=s.seed, workers=1):
             if r.status == "rejected":
-                log.warning("spec %s: %s scene %d rejected by the generator (%s)", spec.name,
-                            s.layout, r.index, r.message)
+                log.warning(
+                    "spec %s: %s scene %d rejected by the generator (%s)",
+                    spec.name,
+                    s.layout,
+                    r.index,
+                    r.message,
+                )
             if progress:
                 progress(s.layout, r.index, r.status)
     return cache

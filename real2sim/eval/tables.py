@@ -30,15 +30,18 @@ def reconstruction_table(aggs: list[Aggregate], title: str = "") -> str:
     if title:
         lines += [f"**{title}**", ""]
     lines += [
-        "| Method | Pose ret. ↑ | Complete F@5 ↑ | Input view F@5 ↑ | Complete F@10 ↑ | "
-        "Input view F@10 ↑ | Targets (matched) | Views | Recon. s/scene ↓ |",
+        (
+            "| Method | Pose ret. ↑ | Complete F@5 ↑ | Input view F@5 ↑ | Complete F@10 ↑ | "
+            "Input view F@10 ↑ | Targets (matched) | Views | Recon. s/scene ↓ |"
+        ),
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for a in aggs:
         lines.append(
             f"| {_label(a)} | {_f(a.retention)} | {_f(a.complete_f5)} | {_f(a.input_f5)} | "
             f"{_f(a.complete_f10)} | {_f(a.input_f10)} | {a.n_targets} ({a.n_matched}) | "
-            f"{a.n_views} | {_f(a.runtime.get('reconstruct'), 2)} |")
+            f"{a.n_views} | {_f(a.runtime.get('reconstruct'), 2)} |"
+        )
     return "\n".join(lines)
 
 
@@ -51,15 +54,19 @@ def diversity_table(aggs: list[Aggregate]) -> str:
     multi = list(aggs)
     if not multi:
         return ""
-    lines = ["| Group | Method | n | Best F@10 ↑ | Visible F@10 ↑ | D_vis ↓ | D_hid ↑ |",
-             "|---|---|---|---|---|---|---|"]
+    lines = [
+        "| Group | Method | n | Best F@10 ↑ | Visible F@10 ↑ | D_vis ↓ | D_hid ↑ |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for gname in ("easy", "mid", "hard"):
         for a in multi:
             g = next((r for r in a.groups if r.group == gname), None)
             if g is None:
                 continue
-            lines.append(f"| {gname.capitalize()} | {_label(a)} | {g.n} | {_f(g.best_f10)} | "
-                         f"{_f(g.visible_f10)} | {_f(g.d_vis)} | {_f(g.d_hid)} |")
+            lines.append(
+                f"| {gname.capitalize()} | {_label(a)} | {g.n} | {_f(g.best_f10)} | "
+                f"{_f(g.visible_f10)} | {_f(g.d_vis)} | {_f(g.d_hid)} |"
+            )
     return "\n".join(lines)
 
 
@@ -68,22 +75,32 @@ def runtime_table(aggs: list[Aggregate]) -> str:
     stages = sorted({k for a in aggs for k in a.runtime})
     if not stages:
         return ""
-    lines = ["| Method | " + " | ".join(stages) + " |",
-             "|---|" + "---|" * len(stages)]
+    lines = ["| Method | " + " | ".join(stages) + " |", "|---|" + "---|" * len(stages)]
     for a in aggs:
-        lines.append(f"| {_label(a)} | " + " | ".join(_f(a.runtime.get(s), 2) for s in stages)
-                     + " |")
+        lines.append(
+            f"| {_label(a)} | " + " | ".join(_f(a.runtime.get(s), 2) for s in stages) + " |"
+        )
     return "\n".join(lines)
 
 
 def full_report(aggs: list[Aggregate], dataset: str = "") -> str:
     """All tables, as printed by ``real2sim eval``."""
-    parts = [reconstruction_table(aggs, f"Reconstruction, pose retention, runtime — {dataset}"
-                                  if dataset else "")]
+    parts = [
+        reconstruction_table(
+            aggs, f"Reconstruction, pose retention, runtime — {dataset}" if dataset else ""
+        )
+    ]
     d = diversity_table(aggs)
     if d:
-        parts += ["", "**Object-wise reconstruction and diversity by occlusion group** "
-                  "(equal weight per target; D needs --samples K >= 2)", "", d]
+        parts += [
+            "",
+            (
+                "**Object-wise reconstruction and diversity by occlusion group** "
+                "(equal weight per target; D needs --samples K >= 2)"
+            ),
+            "",
+            d,
+        ]
     r = runtime_table(aggs)
     if r:
         parts += ["", "**Runtime per view [s], steady state (warm-up excluded)**", "", r]

@@ -40,8 +40,9 @@ def grid_boxes(grid: np.ndarray) -> np.ndarray:
     return np.array(out, np.int64).reshape(-1, 2, 3)
 
 
-def mesh_boxes(mesh: trimesh.Trimesh, pitch: float = 0.005, max_boxes: int = 400,
-               max_cells: int = 400_000) -> list[trimesh.Trimesh]:
+def mesh_boxes(
+    mesh: trimesh.Trimesh, pitch: float = 0.005, max_boxes: int = 400, max_cells: int = 400_000
+) -> list[trimesh.Trimesh]:
     """Boxes covering the solid of a watertight ``mesh`` (world frame, metres), never bulging
     out of it by more than half a cell.
 
@@ -73,6 +74,9 @@ def mesh_boxes(mesh: trimesh.Trimesh, pitch: float = 0.005, max_boxes: int = 400
         pitch *= 1.5
     origin = vox.transform[:3, 3]  # centre of cell (0, 0, 0)
     step = float(vox.transform[0, 0])
-    return [trimesh.creation.box(bounds=np.stack([origin + (a - 0.5) * step,
-                                                  origin + (b - 0.5) * step]))
-            for a, b in cells]
+    return [
+        trimesh.creation.box(
+            bounds=np.stack([origin + (a - 0.5) * step, origin + (b - 0.5) * step])
+        )
+        for a, b in cells
+    ]

@@ -25,7 +25,7 @@ class Plane:
         """(N, 3) points -> (N,) signed distance [m], positive on the normal's side."""
         return np.asarray(points, np.float64) @ self.normal - self.offset
 
-    def flipped(self) -> "Plane":
+    def flipped(self) -> Plane:
         return Plane(-self.normal, -self.offset, self.inliers)
 
 

@@ -71,8 +71,9 @@ def base_xy(vertices: np.ndarray, band: float = 0.002) -> np.ndarray:
     return v[v[:, 2] <= v[:, 2].min() + band, :2]
 
 
-def parts_supported(parts: list[trimesh.Trimesh], com: np.ndarray, margin: float = 0.004,
-                    band: float = 0.002) -> bool:
+def parts_supported(
+    parts: list[trimesh.Trimesh], com: np.ndarray, margin: float = 0.004, band: float = 0.002
+) -> bool:
     """Whether convex parts, resting on a flat support at their lowest vertex, carry the centre
     of mass ``com`` (3,) [m]: it lies ``margin`` [m] inside the hull of their lowest vertices."""
     if not parts:
@@ -81,9 +82,14 @@ def parts_supported(parts: list[trimesh.Trimesh], com: np.ndarray, margin: float
     return inside(_hull(base_xy(v, band)), np.asarray(com)[:2], margin)
 
 
-def foot_part(mesh: trimesh.Trimesh, com: np.ndarray, margin: float = 0.004,
-              band: float = 0.002, thickness: float = 0.005,
-              max_fraction: float = 0.5) -> tuple[trimesh.Trimesh, float] | None:
+def foot_part(
+    mesh: trimesh.Trimesh,
+    com: np.ndarray,
+    margin: float = 0.004,
+    band: float = 0.002,
+    thickness: float = 0.005,
+    max_fraction: float = 0.5,
+) -> tuple[trimesh.Trimesh, float] | None:
     """The convex foot that carries the centre of mass (see the module docstring).
 
     Args:
@@ -111,7 +117,8 @@ def foot_part(mesh: trimesh.Trimesh, com: np.ndarray, margin: float = 0.004,
             continue
         ring = hull.points[hull.vertices]
         top = z0 + max(h, thickness)
-        prism = trimesh.Trimesh(np.vstack([np.c_[ring, np.full(len(ring), z0)],
-                                           np.c_[ring, np.full(len(ring), top)]]))
+        prism = trimesh.Trimesh(
+            np.vstack([np.c_[ring, np.full(len(ring), z0)], np.c_[ring, np.full(len(ring), top)]])
+        )
         return prism.convex_hull, h
     return None

@@ -8,4 +8,10 @@ from real2sim.io.loaders import (
     parse_workspace,
 )
 
-__all__ = ["load_bop_frame", "load_loose", "load_observation", "load_rgbd_folder", "parse_workspace"]
+__all__ = [
+    "load_bop_frame",
+    "load_loose",
+    "load_observation",
+    "load_rgbd_folder",
+    "parse_workspace",
+]

@@ -23,14 +23,18 @@ DEPTH_NAMES = ("depth.png", "depth.npy", "depth.exr")
 
 def _read_json(path: Path) -> dict:
     if not path.is_file():
-        raise InputError(f"Camera file not found: {path}. Write a camera.json with "
-                         "fx, fy, cx, cy, width, height (see the README's input format).")
+        raise InputError(
+            f"Camera file not found: {path}. Write a camera.json with "
+            "fx, fy, cx, cy, width, height (see the README's input format)."
+        )
     try:
         data = json.loads(path.read_text())
     except (ValueError, UnicodeDecodeError, RecursionError) as e:
         # ValueError covers JSONDecodeError and integers beyond Python's digit limit
-        raise InputError(f"Cannot parse {path}: {str(e)[:200]}. It must be valid JSON "
-                         "(UTF-8 text, numbers of ordinary size).") from None
+        raise InputError(
+            f"Cannot parse {path}: {str(e)[:200]}. It must be valid JSON "
+            "(UTF-8 text, numbers of ordinary size)."
+        ) from None
     except OSError as e:
         raise InputError(f"Cannot read {path}: {e.strerror or e}. Check its permissions.") from None
     if not isinstance(data, dict):
@@ -70,14 +74,18 @@ def _short(value, n: int = 80) -> str:
 def parse_workspace(spec, source: str) -> Workspace:
     """Workspace from ``{"center": [x, y, z], "size": s or [sx, sy, sz]}`` (metres, world)."""
     if not isinstance(spec, dict) or "center" not in spec or "size" not in spec:
-        raise InputError(f"{source}: workspace B must be {{\"center\": [x, y, z], \"size\": "
-                         f"[sx, sy, sz]}} in metres, got {_short(spec)}.")
+        raise InputError(
+            f'{source}: workspace B must be {{"center": [x, y, z], "size": '
+            f"[sx, sy, sz]}} in metres, got {_short(spec)}."
+        )
     try:
         c = np.asarray(spec["center"], np.float64).reshape(3)
         s = np.broadcast_to(np.asarray(spec["size"], np.float64), (3,)).copy()
     except (TypeError, ValueError, OverflowError):
-        raise InputError(f"{source}: workspace B center must be 3 numbers and size 1 or 3 "
-                         f"numbers, got {_short(spec)}.") from None
+        raise InputError(
+            f"{source}: workspace B center must be 3 numbers and size 1 or 3 "
+            f"numbers, got {_short(spec)}."
+        ) from None
     if not np.isfinite(c).all():
         raise InputError(f"{source}: workspace B center must be finite metres, got {c}.")
     if not np.isfinite(s).all() or (s <= 0).any() or (s > 20).any():
@@ -85,8 +93,9 @@ def parse_workspace(spec, source: str) -> Workspace:
     return Workspace(c, s)
 
 
-def build_observation(rgb, depth, K, T_wc, workspace, source, color_path, depth_path,
-                      depth_scale=None, seed: int = 0) -> Observation:
+def build_observation(
+    rgb, depth, K, T_wc, workspace, source, color_path, depth_path, depth_scale=None, seed: int = 0
+) -> Observation:
     """Validate the parts of a capture and assemble an Observation.
 
     ``T_wc`` None -> estimated from the support plane; ``workspace`` None -> default 1 m cube.
@@ -105,13 +114,22 @@ def build_observation(rgb, depth, K, T_wc, workspace, source, color_path, depth_
         workspace = default_workspace(pw, seed=seed, central=central_view_mask(pc))
     n_in = int(workspace.contains(pw).sum())
     if n_in < 100:
-        raise InputError(f"{source}: only {n_in} observed points lie inside the workspace B "
-                         f"(center {workspace.center.round(3).tolist()}, size "
-                         f"{workspace.size.round(3).tolist()} m, world frame). Move B over the "
-                         "scene, or check T_wc and the depth unit.")
-    return Observation(rgb=rgb, depth=depth.astype(np.float32), K=K, T_wc=T_wc,
-                       T_wc_source=T_src, workspace=workspace, source=source,
-                       depth_scale=depth_scale)
+        raise InputError(
+            f"{source}: only {n_in} observed points lie inside the workspace B "
+            f"(center {workspace.center.round(3).tolist()}, size "
+            f"{workspace.size.round(3).tolist()} m, world frame). Move B over the "
+            "scene, or check T_wc and the depth unit."
+        )
+    return Observation(
+        rgb=rgb,
+        depth=depth.astype(np.float32),
+        K=K,
+        T_wc=T_wc,
+        T_wc_source=T_src,
+        workspace=workspace,
+        source=source,
+        depth_scale=depth_scale,
+    )
 
 
 def load_rgbd_folder(path, seed: int = 0) -> Observation:
@@ -140,12 +158,15 @@ def load_rgbd_folder(path, seed: int = 0) -> Observation:
     K = intrinsics_matrix(*(_number(cam, k, cam_path) for k in ("fx", "fy", "cx", "cy")))
     w, h = _size(cam, "width", cam_path), _size(cam, "height", cam_path)
     if (w, h) != (depth.shape[1], depth.shape[0]):
-        raise InputError(f"{cam_path} says {w}x{h} but {depth_path.name} is "
-                         f"{depth.shape[1]}x{depth.shape[0]}. Fix width/height in camera.json.")
+        raise InputError(
+            f"{cam_path} says {w}x{h} but {depth_path.name} is "
+            f"{depth.shape[1]}x{depth.shape[0]}. Fix width/height in camera.json."
+        )
     T_wc = cam.get("T_wc")
     B = parse_workspace(cam["B"], str(cam_path)) if cam.get("B") is not None else None
-    return build_observation(rgb, depth, K, T_wc, B, str(folder), color_path, depth_path,
-                             used_scale, seed)
+    return build_observation(
+        rgb, depth, K, T_wc, B, str(folder), color_path, depth_path, used_scale, seed
+    )
 
 
 def load_bop_frame(scene_dir, frame: int, seed: int = 0) -> Observation:
@@ -164,20 +185,31 @@ def load_bop_frame(scene_dir, frame: int, seed: int = 0) -> Observation:
         raise InputError(f"Frame {frame} not in {cam_path}. Available frames include {some}.")
     entry = cams[key]
     if not isinstance(entry, dict):
-        raise InputError(f"{cam_path}: frame {frame} must be an object with cam_K and "
-                         f"depth_scale, found {type(entry).__name__}.")
+        raise InputError(
+            f"{cam_path}: frame {frame} must be an object with cam_K and "
+            f"depth_scale, found {type(entry).__name__}."
+        )
     try:
         K = np.asarray(entry["cam_K"], np.float64).reshape(3, 3)
     except (KeyError, ValueError, TypeError, OverflowError):
         raise InputError(f"{cam_path}: frame {frame} lacks a 9-number cam_K.") from None
     stem = f"{int(frame):06d}"
-    color_path = next((p for ext in (".png", ".jpg", ".tif") for sub in ("rgb", "gray")
-                       if (p := scene / sub / (stem + ext)).exists()), scene / "rgb" / (stem + ".png"))
+    color_path = next(
+        (
+            p
+            for ext in (".png", ".jpg", ".tif")
+            for sub in ("rgb", "gray")
+            if (p := scene / sub / (stem + ext)).exists()
+        ),
+        scene / "rgb" / (stem + ".png"),
+    )
     depth_path = scene / "depth" / (stem + ".png")
     depth_scale_mm = _number(entry, "depth_scale", cam_path, default=1.0)
     if not (np.isfinite(depth_scale_mm) and depth_scale_mm > 0):
-        raise InputError(f"{cam_path}: frame {frame} depth_scale must be positive millimetres "
-                         f"per depth.png unit (BOP convention, e.g. 1.0), got {depth_scale_mm}.")
+        raise InputError(
+            f"{cam_path}: frame {frame} depth_scale must be positive millimetres "
+            f"per depth.png unit (BOP convention, e.g. 1.0), got {depth_scale_mm}."
+        )
     rgb = read_color(color_path)
     depth, scale = read_depth(depth_path, depth_scale_mm / 1000.0)
     T_wc = None
@@ -187,13 +219,16 @@ def load_bop_frame(scene_dir, frame: int, seed: int = 0) -> Observation:
             T_cw[:3, :3] = np.asarray(entry["cam_R_w2c"], np.float64).reshape(3, 3)
             T_cw[:3, 3] = np.asarray(entry["cam_t_w2c"], np.float64).reshape(3) / 1000.0
         except (ValueError, TypeError, OverflowError):
-            raise InputError(f"{cam_path}: frame {frame} cam_R_w2c must be 9 numbers (row-major "
-                             "rotation) and cam_t_w2c 3 numbers [mm]; or omit both to estimate "
-                             "the world frame.") from None
+            raise InputError(
+                f"{cam_path}: frame {frame} cam_R_w2c must be 9 numbers (row-major "
+                "rotation) and cam_t_w2c 3 numbers [mm]; or omit both to estimate "
+                "the world frame."
+            ) from None
         T_cw = check_rigid(T_cw, f"{cam_path} frame {frame} (cam_R_w2c, cam_t_w2c)")
         T_wc = np.linalg.inv(T_cw)
-    return build_observation(rgb, depth, K, T_wc, None, f"{scene} frame {frame}", color_path,
-                             depth_path, scale, seed)
+    return build_observation(
+        rgb, depth, K, T_wc, None, f"{scene} frame {frame}", color_path, depth_path, scale, seed
+    )
 
 
 def parse_intrinsics(text: str) -> np.ndarray:
@@ -203,32 +238,44 @@ def parse_intrinsics(text: str) -> np.ndarray:
     except ValueError:
         vals = []
     if len(vals) != 4:
-        raise InputError(f"--intrinsics must be four comma-separated numbers fx,fy,cx,cy in "
-                         f"pixels, got {text!r}.")
+        raise InputError(
+            f"--intrinsics must be four comma-separated numbers fx,fy,cx,cy in "
+            f"pixels, got {text!r}."
+        )
     return intrinsics_matrix(*vals)
 
 
-def load_loose(color, depth, intrinsics, depth_scale: float = 0.001, T_wc=None,
-               workspace=None, seed: int = 0) -> Observation:
+def load_loose(
+    color, depth, intrinsics, depth_scale: float = 0.001, T_wc=None, workspace=None, seed: int = 0
+) -> Observation:
     """Load loose files: colour image, depth image, ``"fx,fy,cx,cy"`` intrinsics."""
     K = parse_intrinsics(intrinsics) if isinstance(intrinsics, str) else np.asarray(intrinsics)
     if depth_scale is None or not (np.isfinite(depth_scale) and depth_scale > 0):
         raise InputError(f"--depth-scale must be positive metres per unit, got {depth_scale}.")
     rgb = read_color(Path(color))
     d, scale = read_depth(Path(depth), depth_scale)
-    return build_observation(rgb, d, K, T_wc, workspace, f"{color} + {depth}", color, depth,
-                             scale, seed)
+    return build_observation(
+        rgb, d, K, T_wc, workspace, f"{color} + {depth}", color, depth, scale, seed
+    )
 
 
-def load_observation(path=None, *, frame: int | None = None, color=None, depth=None,
-                     intrinsics=None, depth_scale: float | None = None,
-                     seed: int = 0) -> Observation:
+def load_observation(
+    path=None,
+    *,
+    frame: int | None = None,
+    color=None,
+    depth=None,
+    intrinsics=None,
+    depth_scale: float | None = None,
+    seed: int = 0,
+) -> Observation:
     """Dispatch on the input layout: BOP scene (``scene_camera.json``), RGB-D folder, or loose files."""
     if path is None:
         if color is None or depth is None or intrinsics is None:
             raise InputError("Give an input folder, or all of --color, --depth and --intrinsics.")
-        return load_loose(color, depth, intrinsics, 0.001 if depth_scale is None else depth_scale,
-                          seed=seed)
+        return load_loose(
+            color, depth, intrinsics, 0.001 if depth_scale is None else depth_scale, seed=seed
+        )
     p = Path(path)
     if not p.exists():
         raise InputError(f"Input not found: {p}.")
@@ -239,5 +286,7 @@ def load_observation(path=None, *, frame: int | None = None, color=None, depth=N
     if p.is_dir():
         obs = load_rgbd_folder(p, seed)
         return obs
-    raise InputError(f"{p} is neither an RGB-D folder (color.png, depth.png, camera.json) nor a "
-                     "BOP scene (scene_camera.json, rgb/, depth/).")
+    raise InputError(
+        f"{p} is neither an RGB-D folder (color.png, depth.png, camera.json) nor a "
+        "BOP scene (scene_camera.json, rgb/, depth/)."
+    )

@@ -18,8 +18,9 @@ from real2sim.observation import Workspace
 MIN_SUPPORT_FRACTION = 0.08  # the support plane must explain at least this share of the points
 
 
-def estimate_T_wc(points_cam: np.ndarray, seed: int = 0, source: str = "capture",
-                  threshold: float = 0.01) -> np.ndarray:
+def estimate_T_wc(
+    points_cam: np.ndarray, seed: int = 0, source: str = "capture", threshold: float = 0.01
+) -> np.ndarray:
     """Camera-to-world transform from the dominant plane of a camera-frame point cloud.
 
     Args:
@@ -38,9 +39,11 @@ def estimate_T_wc(points_cam: np.ndarray, seed: int = 0, source: str = "capture"
     plane = fit_plane_ransac(pts[central], threshold=threshold, iterations=400, seed=seed)
     if plane is None or plane.inliers.mean() < MIN_SUPPORT_FRACTION:
         frac = 0.0 if plane is None else plane.inliers.mean()
-        raise InputError(f"{source}: no support plane found (best plane explains {frac:.0%} of "
-                         f"the points, need {MIN_SUPPORT_FRACTION:.0%}). Give T_wc in camera.json "
-                         "(4x4 camera-to-world, +z up), or capture more of the table/shelf surface.")
+        raise InputError(
+            f"{source}: no support plane found (best plane explains {frac:.0%} of "
+            f"the points, need {MIN_SUPPORT_FRACTION:.0%}). Give T_wc in camera.json "
+            "(4x4 camera-to-world, +z up), or capture more of the table/shelf surface."
+        )
     plane = orient_towards(plane, np.zeros(3))  # normal faces the camera
     z = plane.normal
     fwd = np.array([0.0, 0.0, 1.0]) - z * z[2]  # camera optical axis projected onto the plane
@@ -67,8 +70,9 @@ def central_view_mask(points_cam: np.ndarray, keep: float = 0.7) -> np.ndarray:
     return m if m.sum() >= 100 else np.ones(len(points_cam), bool)
 
 
-def default_workspace(points_world: np.ndarray, size: float = 1.0, seed: int = 0,
-                      central: np.ndarray | None = None) -> Workspace:
+def default_workspace(
+    points_world: np.ndarray, size: float = 1.0, seed: int = 0, central: np.ndarray | None = None
+) -> Workspace:
     """A ``size`` m cube placed over the observed scene.
 
     The dominant horizontal surface of the central view (the table top or bin floor; ``central``
@@ -81,8 +85,9 @@ def default_workspace(points_world: np.ndarray, size: float = 1.0, seed: int = 0
     if central is not None:
         points_world = points_world[central]
     pts = _subsample(points_world, 30000, seed)
-    plane = fit_plane_ransac(pts, threshold=0.01, iterations=300, seed=seed,
-                             normal_filter=lambda n: n[2] > 0.95)
+    plane = fit_plane_ransac(
+        pts, threshold=0.01, iterations=300, seed=seed, normal_filter=lambda n: n[2] > 0.95
+    )
     if plane is not None and plane.inliers.mean() > 0.05:
         z0 = float(np.median(pts[plane.inliers, 2]))
     else:
@@ -102,4 +107,3 @@ def _subsample(points: np.ndarray, n: int, seed: int) -> np.ndarray:
     # deterministic and independent of the caller's RNG state
     idx = np.random.default_rng(seed).choice(len(pts), n, replace=False)
     return pts[np.sort(idx)]
-

@@ -19,33 +19,14 @@ first) and simulates again.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
-
-@dataclass(frozen=True)
-class AnchorConfig:
-    """Attributes:
-        enabled: check the scene and anchor objects that do not stay.
-        duration: simulated time per check [s].
-        threshold: centre-of-mass displacement at which an object counts as lost [m]: more than
-            an object dropping onto its support over a gap the reconstruction left (up to a few
-            cm; it settles and is not anchored), less than a fall from a board to the next.
-        window: objects lost within this time of the first loss of a round are anchored
-            together [s].
-        max_rounds: checks at most; the last anchors every object still lost.
-    """
-
-    enabled: bool = True
-    duration: float = 2.0
-    threshold: float = 0.10
-    window: float = 0.25
-    max_rounds: int = 5
+from real2sim.sim.config import AnchorConfig  # noqa: F401  (re-exported)
 
 
-def lost_objects(model, duration: float = 2.0, threshold: float = 0.10,
-                 skip: frozenset = frozenset()) -> dict[str, tuple[float, float]]:
+def lost_objects(
+    model, duration: float = 2.0, threshold: float = 0.10, skip: frozenset = frozenset()
+) -> dict[str, tuple[float, float]]:
     """Simulate ``model`` from its initial state for ``duration`` [s] under gravity.
 
     Returns:
@@ -60,15 +41,18 @@ def lost_objects(model, duration: float = 2.0, threshold: float = 0.10,
 
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
-    ids = [b for b in free_bodies(model)
-           if mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) not in skip]
+    ids = [
+        b
+        for b in free_bodies(model)
+        if mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) not in skip
+    ]
     if not ids:
         return {}
     name = {b: mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) for b in ids}
     p0 = data.xipos[ids].copy()
     first: dict[int, float] = {}
     peak = np.zeros(len(ids))
-    steps = int(round(duration / model.opt.timestep))
+    steps = round(duration / model.opt.timestep)
     for k in range(steps):
         mujoco.mj_step(model, data)
         if k % 5 and k != steps - 1:
@@ -83,8 +67,9 @@ def lost_objects(model, duration: float = 2.0, threshold: float = 0.10,
     return {name[b]: (first[b], float(peak[ids.index(b)])) for b in ids if b in first}
 
 
-def next_anchors(lost: dict[str, tuple[float, float]], window: float,
-                 last_round: bool) -> dict[str, float]:
+def next_anchors(
+    lost: dict[str, tuple[float, float]], window: float, last_round: bool
+) -> dict[str, float]:
     """The objects of ``lost`` (as from :func:`lost_objects`) to anchor this round: those lost
     within ``window`` [s] of the first, or all of them in the last round; {name: displacement}."""
     if not lost:

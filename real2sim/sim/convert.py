@@ -1,8 +1,10 @@
 """Reconstruction -> SimScene: repaired, convex-decomposed, massed, MJCF compiled by MuJoCo.
 
 ``build_sim_scene`` writes the bundle (MJCF + assets) into a private temporary directory and
-compiles exactly those files, so what :meth:`SimScene.write` moves into place is what MuJoCo
-loaded. A compile failure raises :class:`~real2sim.errors.ConversionError`.
+compiles exactly those files, so what ``real2sim.scene.write_bundle`` copies into an output is
+what MuJoCo loaded. A compile failure raises :class:`~real2sim.errors.ConversionError`. The
+options are :class:`~real2sim.sim.config.SimConfig` (re-exported here). Geometry is in metres,
+world frame (+z up), as in the reconstruction.
 """
 
 from __future__ import annotations
@@ -18,12 +20,14 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from real2sim.reconstruction import Reconstruction
 from real2sim.errors import ConversionError
+from real2sim.fsutil import dead_entries
 from real2sim.geometry.stability import foot_part, parts_supported
+from real2sim.reconstruction import Reconstruction
 from real2sim.sim import mjcf
-from real2sim.sim.anchor import AnchorConfig, lost_objects, next_anchors
-from real2sim.sim.decompose import CoacdConfig, decompose_all
+from real2sim.sim.anchor import lost_objects, next_anchors
+from real2sim.sim.config import AnchorConfig, CoacdConfig, SimConfig  # noqa: F401 (re-exported)
+from real2sim.sim.decompose import decompose_all
 from real2sim.sim.depenetrate import separation
 from real2sim.sim.mass import MassProperties, mass_properties
 from real2sim.sim.repair import repair_mesh
@@ -31,48 +35,12 @@ from real2sim.sim.repair import repair_mesh
 log = logging.getLogger(__name__)
 
 
-@dataclass(frozen=True)
-class SimConfig:
-    """Attributes:
-        density: default object density [kg/m^3].
-        densities: per-object overrides {name: kg/m^3}.
-        face_budget: max faces of the visual mesh.
-        hull_face_budget: max faces of the mesh that mass properties and convex hulls are
-            computed from (decimating round objects to a few hundred faces shifts where they
-            rest: a capsule rolled 10 degrees); CoACD's own input is decimated separately
-            (``CoacdConfig.input_faces``).
-        coacd: convex decomposition options.
-        contact: friction and timestep.
-        workers: processes for decomposition (None = all cores).
-        separate_overlaps: push free bodies out of initial overlaps with each other deeper than
-            2 mm (convex parts bulging into a neighbour's) by translation before the scene is
-            written; see ``real2sim.sim.depenetrate``.
-        base_feet: an object whose convex parts, on a flat support, do not carry its centre of
-            mass (a rounded completed bottom, CoACD's slices ending in slivers) gets one more
-            convex part, the smallest flat foot that does
-            (``real2sim.geometry.stability.foot_part``).
-        anchor: simulate the written scene and hold every object that leaves its place (falls
-            off its support, is thrown out) by a weld to the world (``real2sim.sim.anchor``).
-    """
-
-    density: float = 500.0
-    densities: dict = field(default_factory=dict)
-    face_budget: int = 2000
-    hull_face_budget: int = 20000
-    coacd: CoacdConfig = field(default_factory=CoacdConfig)
-    contact: mjcf.ContactConfig = field(default_factory=mjcf.ContactConfig)
-    workers: int | None = None
-    separate_overlaps: bool = True
-    base_feet: bool = True
-    anchor: AnchorConfig = field(default_factory=AnchorConfig)
-
-
 @dataclass
 class SimObject:
     """Attributes:
-        name: body name. mesh: repaired visual mesh, world frame. parts: convex parts, world
-        frame. full: the repaired mesh at hull_face_budget (mass, hulls).
-        mass: MassProperties (world-frame COM). rgba: colour. pixels: input pixels explained.
+    name: body name. mesh: repaired visual mesh, world frame. parts: convex parts, world
+    frame. full: the repaired mesh at hull_face_budget (mass, hulls).
+    mass: MassProperties (world-frame COM). rgba: colour. pixels: input pixels explained.
     """
 
     name: str
@@ -110,9 +78,6 @@ class SimScene:
     separated: dict = field(default_factory=dict)
     anchored: dict = field(default_factory=dict)
 
-    def body_names(self) -> list[str]:
-        return [o.name for o in self.environment + self.objects]
-
     def cleanup(self) -> None:
         shutil.rmtree(self.bundle_dir, ignore_errors=True)
 
@@ -120,25 +85,39 @@ class SimScene:
 def _convert_bodies(recon: Reconstruction, cfg: SimConfig, timings: dict):
     t0 = time.perf_counter()
     env, objs = [], []
+
     def repaired(mesh, name):
         full = repair_mesh(mesh, cfg.hull_face_budget, name)
         if full.metadata.get("repair") == "convex_hull":
             log.warning("%s: mesh could not be made manifold; using its convex hull", name)
-        vis = full if len(full.faces) <= cfg.face_budget else repair_mesh(full, cfg.face_budget, name)
+        vis = (
+            full if len(full.faces) <= cfg.face_budget else repair_mesh(full, cfg.face_budget, name)
+        )
         return full, vis
 
     given = {}  # environment parts whose backend supplied convex collision parts
     for p in recon.environment:
         full, vis = repaired(p.mesh, p.name)
-        env.append(SimObject(p.name, vis, [], None, np.asarray(p.rgba, float), kind=p.kind,
-                             full=full))
+        env.append(
+            SimObject(p.name, vis, [], None, np.asarray(p.rgba, float), kind=p.kind, full=full)
+        )
         if p.collision:
             given[p.name] = list(p.collision)
     for o in recon.objects:
         full, vis = repaired(o.mesh, o.name)
         dens = float(cfg.densities.get(o.name, cfg.density))
-        objs.append(SimObject(o.name, vis, [], mass_properties(full, dens, o.name),
-                              np.asarray(o.rgba, float), o.pixels, o.uncertainty, full=full))
+        objs.append(
+            SimObject(
+                o.name,
+                vis,
+                [],
+                mass_properties(full, dens, o.name),
+                np.asarray(o.rgba, float),
+                o.pixels,
+                o.uncertainty,
+                full=full,
+            )
+        )
     timings["repair"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     bodies = [b for b in env if b.name not in given] + objs
@@ -158,8 +137,13 @@ def _convert_bodies(recon: Reconstruction, cfg: SimConfig, timings: dict):
     return env, objs
 
 
-def _add_foot(b: SimObject, supports: list[np.ndarray], fixed: list[trimesh.Trimesh],
-              free: list[trimesh.Trimesh], gap: float = 0.01) -> None:
+def _add_foot(
+    b: SimObject,
+    supports: list[np.ndarray],
+    fixed: list[trimesh.Trimesh],
+    free: list[trimesh.Trimesh],
+    gap: float = 0.01,
+) -> None:
     """Give ``b`` a foot part where it stands on a flat support (one of ``supports``, (2, 3)
     bounds [m]: its top within ``gap`` under ``b``'s lowest point, its extent under ``b``'s
     centre of mass) but its convex parts do not carry its centre of mass
@@ -176,8 +160,10 @@ def _add_foot(b: SimObject, supports: list[np.ndarray], fixed: list[trimesh.Trim
     margin = max(0.004, 0.05 * (float(b.mass.com[2]) - z0))
     if parts_supported(b.parts, b.mass.com, margin, band=0.0005):
         return
-    if not any(abs(hi[2] - z0) < gap and (lo[:2] <= xy).all() and (xy <= hi[:2]).all()
-               for lo, hi in supports):
+    if not any(
+        abs(hi[2] - z0) < gap and (lo[:2] <= xy).all() and (xy <= hi[:2]).all()
+        for lo, hi in supports
+    ):
         return
     found = foot_part(b.full, b.mass.com, margin)
     if found is None:
@@ -190,12 +176,20 @@ def _add_foot(b: SimObject, supports: list[np.ndarray], fixed: list[trimesh.Trim
         log.info("%s: a foot would lie inside a neighbour; none added", b.name)
         return
     b.parts = [*b.parts, found[0]]
-    log.info("%s: convex parts touch the support off its centre of mass; added a foot "
-             "(%.1f cm)", b.name, 100 * found[1])
+    log.info(
+        "%s: convex parts touch the support off its centre of mass; added a foot (%.1f cm)",
+        b.name,
+        100 * found[1],
+    )
 
 
-def _clear_of(part: trimesh.Trimesh, others: list[trimesh.Trimesh], inset: float = 0.002,
-              tolerance: float = 5e-7, fraction: float | None = None) -> bool:
+def _clear_of(
+    part: trimesh.Trimesh,
+    others: list[trimesh.Trimesh],
+    inset: float = 0.002,
+    tolerance: float = 5e-7,
+    fraction: float | None = None,
+) -> bool:
     """Whether the convex ``part``, shrunk by ``inset`` [m] (so that resting on or touching a
     neighbour does not count), overlaps each of ``others`` by at most ``tolerance`` [m^3], or,
     with ``fraction``, by at most that share of the shrunk part's volume."""
@@ -223,18 +217,24 @@ def _new_bundle_dir() -> Path:
     Bundles of processes that were killed before they could clean up (``PID`` no longer alive)
     are removed first, so killed runs do not pile up folders in the temporary directory.
     """
-    from real2sim.output import _dead
-
-    for stale in _dead(Path(tempfile.gettempdir()), "real2sim-bundle-*-*"):
+    for stale in dead_entries(Path(tempfile.gettempdir()), "real2sim-bundle-*-*"):
         shutil.rmtree(stale, ignore_errors=True)
     return Path(tempfile.mkdtemp(prefix=f"real2sim-bundle-{os.getpid()}-"))
 
 
-def build_sim_scene(recon: Reconstruction, config: SimConfig | None = None,
-                    xml_name: str = "scene.xml") -> SimScene:
-    """Convert a reconstruction into a compiled MuJoCo scene bundle (temporary directory)."""
-    import mujoco
+def build_sim_scene(
+    recon: Reconstruction, config: SimConfig | None = None, xml_name: str = "scene.xml"
+) -> SimScene:
+    """Convert a reconstruction into a compiled MuJoCo scene bundle (temporary directory).
 
+    Args:
+        recon: meshes in metres, world frame.
+        config: conversion options (default ``SimConfig()``).
+        xml_name: file name of the MJCF inside the bundle folder.
+
+    Returns:
+        A :class:`SimScene` whose files live in ``bundle_dir`` until its ``cleanup()``.
+    """
     cfg = config or SimConfig()
     timings: dict = {}
     env, objs = _convert_bodies(recon, cfg, timings)
@@ -243,8 +243,9 @@ def build_sim_scene(recon: Reconstruction, config: SimConfig | None = None,
     try:
         assets = bundle / "assets"
         assets.mkdir()
-        root = write_bodies(mjcf.new_mjcf("real2sim_scene", "assets", cfg.contact), env, objs,
-                            assets)
+        root = write_bodies(
+            mjcf.new_mjcf("real2sim_scene", "assets", cfg.contact), env, objs, assets
+        )
         xml_path = bundle / xml_name
         model = _write_and_compile(root, xml_path)
         moved = separation(model) if cfg.separate_overlaps else {}
@@ -252,12 +253,17 @@ def build_sim_scene(recon: Reconstruction, config: SimConfig | None = None,
             for o in objs:
                 if o.name in moved:
                     _translate(o, moved[o.name])
-            log.info("pushed overlapping bodies apart: %s", ", ".join(
-                f"{n} {1000 * np.linalg.norm(d):.0f} mm" for n, d in sorted(moved.items())))
+            log.info(
+                "pushed overlapping bodies apart: %s",
+                ", ".join(
+                    f"{n} {1000 * np.linalg.norm(d):.0f} mm" for n, d in sorted(moved.items())
+                ),
+            )
             shutil.rmtree(assets)
             assets.mkdir()
-            root = write_bodies(mjcf.new_mjcf("real2sim_scene", "assets", cfg.contact), env, objs,
-                                assets)
+            root = write_bodies(
+                mjcf.new_mjcf("real2sim_scene", "assets", cfg.contact), env, objs, assets
+            )
             model = _write_and_compile(root, xml_path)
         timings["write"] = time.perf_counter() - t0
         t0 = time.perf_counter()
@@ -268,8 +274,16 @@ def build_sim_scene(recon: Reconstruction, config: SimConfig | None = None,
     except BaseException:
         shutil.rmtree(bundle, ignore_errors=True)
         raise
-    return SimScene(objs, env, model, bundle, xml_path, timings,
-                    {n: np.asarray(d) for n, d in moved.items()}, anchored)
+    return SimScene(
+        objs,
+        env,
+        model,
+        bundle,
+        xml_path,
+        timings,
+        {n: np.asarray(d) for n, d in moved.items()},
+        anchored,
+    )
 
 
 def _anchor_lost(root, xml_path: Path, model, cfg: AnchorConfig):
@@ -283,10 +297,16 @@ def _anchor_lost(root, xml_path: Path, model, cfg: AnchorConfig):
         lost = lost_objects(model, cfg.duration, cfg.threshold)
         slipped = sorted(n for n in lost if n in anchored)
         if slipped:  # not expected (tests/test_anchor.py); say so rather than hide it
-            log.warning("anchored objects still moved more than %.0f cm: %s",
-                        100 * cfg.threshold, ", ".join(slipped))
-        pick = next_anchors({n: v for n, v in lost.items() if n not in anchored}, cfg.window,
-                            last_round=r == cfg.max_rounds - 1)
+            log.warning(
+                "anchored objects still moved more than %.0f cm: %s",
+                100 * cfg.threshold,
+                ", ".join(slipped),
+            )
+        pick = next_anchors(
+            {n: v for n, v in lost.items() if n not in anchored},
+            cfg.window,
+            last_round=r == cfg.max_rounds - 1,
+        )
         if not pick:
             break
         anchored.update(pick)
@@ -295,9 +315,11 @@ def _anchor_lost(root, xml_path: Path, model, cfg: AnchorConfig):
             mjcf.add_anchor(tree, name)
         model = _write_and_compile(tree, xml_path)
     if anchored:
-        log.warning("held in place by a weld (they do not stay where they were seen; release "
-                    "with data.eq_active): %s", ", ".join(
-                        f"{n} (moved {100 * d:.0f} cm)" for n, d in sorted(anchored.items())))
+        log.warning(
+            "held in place by a weld (they do not stay where they were seen; release "
+            "with data.eq_active): %s",
+            ", ".join(f"{n} (moved {100 * d:.0f} cm)" for n, d in sorted(anchored.items())),
+        )
     return model, anchored
 
 
@@ -307,7 +329,7 @@ def _write_and_compile(root, xml_path: Path):
     xml_path.write_text(mjcf.to_string(root))
     try:
         return mujoco.MjModel.from_xml_path(str(xml_path))
-    except Exception as e:  # mujoco raises ValueError with the compiler's message
+    except Exception as e:  # noqa: BLE001 - mujoco raises ValueError with the compiler's message
         raise ConversionError(f"MuJoCo could not compile the generated MJCF: {e}") from None
 
 
@@ -346,10 +368,22 @@ def write_bodies(root, env: list[SimObject], objs: list[SimObject], assets: Path
         vis = f"{b.name}_visual"
         _shifted(b.mesh, -com).export(assets / f"{vis}.obj")
         mjcf.add_mesh_asset(root, vis, f"{vis}.obj")
-        mjcf.add_body(root, b.name, com, names, vis, b.rgba, free=True, mass=b.mass.mass,
-                      inertia=b.mass.inertia)
+        mjcf.add_body(
+            root,
+            b.name,
+            com,
+            names,
+            vis,
+            b.rgba,
+            free=True,
+            mass=b.mass.mass,
+            inertia=b.mass.inertia,
+        )
     return root
 
 
 def _shifted(mesh: trimesh.Trimesh, offset: np.ndarray) -> trimesh.Trimesh:
-    return trimesh.Trimesh(np.asarray(mesh.vertices) + offset, np.asarray(mesh.faces), process=False)
+    """``mesh`` translated by (3,) ``offset`` [m] (a copy; faces unchanged, not processed)."""
+    return trimesh.Trimesh(
+        np.asarray(mesh.vertices) + offset, np.asarray(mesh.faces), process=False
+    )

@@ -1,62 +1,25 @@
-"""Convex decomposition with CoACD, cached by mesh hash, in parallel across meshes."""
+"""Convex decomposition with CoACD, cached by mesh hash, in parallel across meshes.
+
+The options are :class:`~real2sim.sim.config.CoacdConfig` (re-exported here).
+"""
 
 from __future__ import annotations
 
 import hashlib
 import json
 import logging
-import os
 import multiprocessing as mp
+import os
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 import trimesh
 
+from real2sim.sim.config import CoacdConfig
+
 log = logging.getLogger(__name__)
-
-
-@dataclass(frozen=True)
-class CoacdConfig:
-    """CoACD options (passed straight through) plus when to skip it.
-
-    Defaults are chosen for speed on watertight input. Measured on the geometric backend's
-    completions of a real capture (ucn_demo frame 0): threshold 0.08 / 16 hulls / resolution 1000
-    / 50 MCTS iterations took 1.2-3.1 s per object with hull volume 1.06-1.15x the mesh; these
-    defaults (0.15 / 8 / 500 / 30) take ~0.4-1.2 s at 1.13-1.3x. Lower ``threshold`` and raise
-    ``max_convex_hull`` for tighter cavities (bowls, mugs).
-
-    Attributes:
-        threshold: concavity threshold (lower = more hulls, tighter fit).
-        max_convex_hull: cap on hulls per mesh (-1 = none).
-        preprocess_mode: "auto" | "on" | "off" (off: input is already manifold).
-        preprocess_resolution: voxel resolution of the preprocessing remesh.
-        resolution: sampling resolution of the concavity metric.
-        mcts_iterations, mcts_max_depth, mcts_nodes: search effort.
-        seed: CoACD's RNG seed.
-        convex_ratio: meshes with volume / hull volume above this get one hull and no CoACD
-            (the hull of the full-resolution mesh, so round objects keep their curvature).
-        input_faces: other meshes are decimated to this many faces before CoACD.
-    """
-
-    threshold: float = 0.15
-    max_convex_hull: int = 8
-    preprocess_mode: str = "off"
-    preprocess_resolution: int = 50
-    resolution: int = 500
-    mcts_iterations: int = 30
-    mcts_max_depth: int = 2
-    mcts_nodes: int = 20
-    seed: int = 0
-    convex_ratio: float = 0.92
-    input_faces: int = 2000
-
-    def coacd_kwargs(self) -> dict:
-        d = asdict(self)
-        d.pop("convex_ratio")
-        d.pop("input_faces")
-        return d
 
 
 def mesh_hash(mesh: trimesh.Trimesh, cfg: CoacdConfig) -> str:
@@ -96,8 +59,12 @@ def _decompose_one(args) -> list[tuple[np.ndarray, np.ndarray]]:
     return out
 
 
-def decompose_all(meshes: list[trimesh.Trimesh], cfg: CoacdConfig = CoacdConfig(),
-                  workers: int | None = None, use_cache: bool = True) -> list[list[trimesh.Trimesh]]:
+def decompose_all(
+    meshes: list[trimesh.Trimesh],
+    cfg: CoacdConfig | None = None,
+    workers: int | None = None,
+    use_cache: bool = True,
+) -> list[list[trimesh.Trimesh]]:
     """Convex parts of each (watertight) mesh, same frame as the input.
 
     Results are cached on disk under ``$REAL2SIM_CACHE/coacd`` (default ~/.cache/real2sim) by a
@@ -106,6 +73,7 @@ def decompose_all(meshes: list[trimesh.Trimesh], cfg: CoacdConfig = CoacdConfig(
     Returns:
         One list of convex trimesh parts per input mesh.
     """
+    cfg = cfg or CoacdConfig()
     results: list = [None] * len(meshes)
     todo = []
     cdir = cache_dir()
@@ -116,9 +84,11 @@ def decompose_all(meshes: list[trimesh.Trimesh], cfg: CoacdConfig = CoacdConfig(
             try:
                 z = np.load(f)
                 n = int(z["n"])
-                results[i] = [trimesh.Trimesh(z[f"v{k}"], z[f"f{k}"], process=False) for k in range(n)]
+                results[i] = [
+                    trimesh.Trimesh(z[f"v{k}"], z[f"f{k}"], process=False) for k in range(n)
+                ]
                 continue
-            except Exception:  # a corrupt cache entry is recomputed
+            except Exception:  # noqa: BLE001 - a corrupt cache entry is recomputed
                 log.warning("ignoring unreadable cache entry %s", f)
         todo.append((i, key))
     if todo:

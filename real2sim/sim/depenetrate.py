@@ -37,8 +37,13 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 
-def separation(model, tolerance: float = 0.002, max_iter: int = 30,
-               max_move: float = 0.05, touch: float = 0.005) -> dict[str, np.ndarray]:
+def separation(
+    model,
+    tolerance: float = 0.002,
+    max_iter: int = 30,
+    max_move: float = 0.05,
+    touch: float = 0.005,
+) -> dict[str, np.ndarray]:
     """Translations that push overlapping free bodies apart.
 
     Args:
@@ -65,18 +70,21 @@ def separation(model, tolerance: float = 0.002, max_iter: int = 30,
     data = mujoco.MjData(model)
     qadr = {b: model.jnt_qposadr[model.body_jntadr[b]] for b in free}
     inv_mass = {b: 1.0 / max(model.body_mass[b], 1e-9) for b in free}
-    start = {b: data.qpos[qadr[b]:qadr[b] + 3].copy() for b in free}
+    start = {b: data.qpos[qadr[b] : qadr[b] + 3].copy() for b in free}
     for _ in range(max_iter):
         mujoco.mj_forward(model, data)
-        contacts = [(c, int(model.geom_bodyid[c.geom1]), int(model.geom_bodyid[c.geom2]))
-                    for c in data.contact[: data.ncon]]
+        contacts = [
+            (c, int(model.geom_bodyid[c.geom1]), int(model.geom_bodyid[c.geom2]))
+            for c in data.contact[: data.ncon]
+        ]
         # per free body, the normals (unit, pointing into the body) of fixed parts it touches
         walls: dict[int, list[np.ndarray]] = {}
         for c, b1, b2 in contacts:
             if c.dist < touch and (b1 in inv_mass) != (b2 in inv_mass):
                 n = np.asarray(c.frame[:3], np.float64)  # from geom1 towards geom2
                 walls.setdefault(b2 if b2 in inv_mass else b1, []).append(
-                    n if b2 in inv_mass else -n)
+                    n if b2 in inv_mass else -n
+                )
         push: dict[int, np.ndarray] = {}
         for c, b1, b2 in contacts:
             depth = -float(c.dist)
@@ -89,10 +97,10 @@ def separation(model, tolerance: float = 0.002, max_iter: int = 30,
             if project:  # both blocked: each moves along its free directions only
                 w = {b: inv_mass[b] for b in dirs}
             total = sum(w.values())
-            for b in dirs:
+            for b, d in dirs.items():
                 if w[b] == 0.0:
                     continue
-                step = dirs[b] * depth * w[b] / total
+                step = d * depth * w[b] / total
                 if project:
                     step = _free_part(step, walls.get(b, ()))
                 cur = push.setdefault(b, np.zeros(3))
@@ -102,14 +110,14 @@ def separation(model, tolerance: float = 0.002, max_iter: int = 30,
         if not push:
             break
         for b, dx in push.items():
-            p = data.qpos[qadr[b]:qadr[b] + 3]
+            p = data.qpos[qadr[b] : qadr[b] + 3]
             total = p + dx - start[b]
             if np.linalg.norm(total) > max_move:
                 continue
-            data.qpos[qadr[b]:qadr[b] + 3] = p + dx
+            data.qpos[qadr[b] : qadr[b] + 3] = p + dx
     moved = {}
     for b in free:
-        dx = data.qpos[qadr[b]:qadr[b] + 3] - start[b]
+        dx = data.qpos[qadr[b] : qadr[b] + 3] - start[b]
         if np.linalg.norm(dx) > 1e-6:
             moved[mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b)] = dx.copy()
     return moved

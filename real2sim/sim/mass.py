@@ -13,9 +13,9 @@ from real2sim.errors import ConversionError
 @dataclass(frozen=True)
 class MassProperties:
     """Attributes:
-        mass: [kg].  volume: [m^3].
-        com: (3,) centre of mass [m], mesh frame.
-        inertia: (3, 3) inertia tensor about the COM [kg m^2], mesh-frame axes.
+    mass: [kg].  volume: [m^3].
+    com: (3,) centre of mass [m], mesh frame.
+    inertia: (3, 3) inertia tensor about the COM [kg m^2], mesh-frame axes.
     """
 
     mass: float
@@ -24,8 +24,9 @@ class MassProperties:
     inertia: np.ndarray
 
 
-def mass_properties(mesh: trimesh.Trimesh, density: float, name: str = "mesh",
-                    min_mass: float = 1e-3) -> MassProperties:
+def mass_properties(
+    mesh: trimesh.Trimesh, density: float, name: str = "mesh", min_mass: float = 1e-3
+) -> MassProperties:
     """Uniform-density mass properties of a watertight mesh.
 
     Args:
@@ -47,5 +48,6 @@ def mass_properties(mesh: trimesh.Trimesh, density: float, name: str = "mesh",
     floor = 1e-9 * max(mass, 1e-6)
     if ev.min() < floor:
         I = I + np.eye(3) * (floor - ev.min())
-    return MassProperties(mass=mass, volume=vol, com=np.asarray(mesh.center_mass, np.float64),
-                          inertia=I)
+    return MassProperties(
+        mass=mass, volume=vol, com=np.asarray(mesh.center_mass, np.float64), inertia=I
+    )

@@ -8,46 +8,61 @@ Naming (docs/CONTRACTS.md): bodies ``env_NN`` (no joint) and ``object_NN`` (free
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass
 
 import numpy as np
+
+from real2sim.sim.config import ContactConfig  # also re-exported from here
 
 
 def _fmt(a) -> str:
     return " ".join(f"{float(x):.9g}" for x in np.ravel(a))
 
 
-@dataclass(frozen=True)
-class ContactConfig:
-    """Attributes:
-        friction: (sliding, torsional, rolling) coefficients.
-        timestep: simulation step [s].
-    """
-
-    friction: tuple[float, float, float] = (0.9, 0.005, 0.0001)
-    timestep: float = 0.002
-
-
-def new_mjcf(model_name: str, meshdir: str = "assets",
-             contact: ContactConfig = ContactConfig()) -> ET.Element:
-    """An empty scene: compiler, option, defaults, a light, and empty asset/worldbody."""
+def new_mjcf(
+    model_name: str, meshdir: str = "assets", contact: ContactConfig | None = None
+) -> ET.Element:
+    """An empty scene: compiler, option, defaults, a light, and empty asset/worldbody
+    (``contact``: friction and timestep, default ``ContactConfig()``)."""
+    contact = contact or ContactConfig()
     root = ET.Element("mujoco", model=model_name)
     ET.SubElement(root, "compiler", angle="radian", meshdir=meshdir, autolimits="true")
-    ET.SubElement(root, "option", timestep=f"{contact.timestep:g}", gravity="0 0 -9.81",
-                  integrator="implicitfast", cone="elliptic", impratio="10")
+    ET.SubElement(
+        root,
+        "option",
+        timestep=f"{contact.timestep:g}",
+        gravity="0 0 -9.81",
+        integrator="implicitfast",
+        cone="elliptic",
+        impratio="10",
+    )
     vis = ET.SubElement(root, "visual")
     ET.SubElement(vis, "global", offwidth="1920", offheight="1440")
     ET.SubElement(vis, "headlight", ambient="0.35 0.35 0.35", diffuse="0.5 0.5 0.5")
     default = ET.SubElement(root, "default")
     col = ET.SubElement(default, "default", {"class": "collision"})
-    ET.SubElement(col, "geom", group="3", contype="1", conaffinity="1",
-                  friction=_fmt(contact.friction), condim="4", rgba="0.8 0.3 0.3 0.5")
+    ET.SubElement(
+        col,
+        "geom",
+        group="3",
+        contype="1",
+        conaffinity="1",
+        friction=_fmt(contact.friction),
+        condim="4",
+        rgba="0.8 0.3 0.3 0.5",
+    )
     visd = ET.SubElement(default, "default", {"class": "visual"})
     ET.SubElement(visd, "geom", group="2", contype="0", conaffinity="0", density="0")
     ET.SubElement(root, "asset")
     wb = ET.SubElement(root, "worldbody")
-    ET.SubElement(wb, "light", name="sun", pos="0 0 3", dir="0 0 -1", directional="true",
-                  diffuse="0.6 0.6 0.6")
+    ET.SubElement(
+        wb,
+        "light",
+        name="sun",
+        pos="0 0 3",
+        dir="0 0 -1",
+        directional="true",
+        diffuse="0.6 0.6 0.6",
+    )
     return root
 
 
@@ -55,9 +70,17 @@ def add_mesh_asset(root: ET.Element, name: str, file: str) -> None:
     ET.SubElement(root.find("asset"), "mesh", name=name, file=file)
 
 
-def add_body(root: ET.Element, name: str, pos, collision_meshes: list[str],
-             visual_mesh: str | None, rgba, free: bool, mass: float | None = None,
-             inertia: np.ndarray | None = None) -> ET.Element:
+def add_body(
+    root: ET.Element,
+    name: str,
+    pos,
+    collision_meshes: list[str],
+    visual_mesh: str | None,
+    rgba,
+    free: bool,
+    mass: float | None = None,
+    inertia: np.ndarray | None = None,
+) -> ET.Element:
     """Add a body under worldbody.
 
     Args:
@@ -70,13 +93,27 @@ def add_body(root: ET.Element, name: str, pos, collision_meshes: list[str],
     if free:
         ET.SubElement(body, "freejoint", name=f"{name}_joint")
         I = np.asarray(inertia)
-        ET.SubElement(body, "inertial", pos="0 0 0", mass=f"{mass:.9g}",
-                      fullinertia=_fmt([I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2]]))
+        ET.SubElement(
+            body,
+            "inertial",
+            pos="0 0 0",
+            mass=f"{mass:.9g}",
+            fullinertia=_fmt([I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2]]),
+        )
     for m in collision_meshes:
         ET.SubElement(body, "geom", {"name": m, "class": "collision", "type": "mesh", "mesh": m})
     if visual_mesh is not None:
-        ET.SubElement(body, "geom", {"name": f"{name}_visual", "class": "visual", "type": "mesh",
-                                     "mesh": visual_mesh, "rgba": _fmt(rgba)})
+        ET.SubElement(
+            body,
+            "geom",
+            {
+                "name": f"{name}_visual",
+                "class": "visual",
+                "type": "mesh",
+                "mesh": visual_mesh,
+                "rgba": _fmt(rgba),
+            },
+        )
     return body
 
 
@@ -92,8 +129,7 @@ def add_anchor(root: ET.Element, body: str) -> None:
     eq = root.find("equality")
     if eq is None:
         eq = ET.SubElement(root, "equality")
-    ET.SubElement(eq, "weld", name=anchor_name(body), body1="world", body2=body,
-                  solref="0.004 1")
+    ET.SubElement(eq, "weld", name=anchor_name(body), body1="world", body2=body, solref="0.004 1")
 
 
 def anchor_name(body: str) -> str:

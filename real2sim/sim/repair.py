@@ -9,7 +9,9 @@ from real2sim.errors import ConversionError
 from real2sim.geometry.manifold import from_manifold, to_manifold
 
 
-def repair_mesh(mesh: trimesh.Trimesh, face_budget: int = 2000, name: str = "mesh") -> trimesh.Trimesh:
+def repair_mesh(
+    mesh: trimesh.Trimesh, face_budget: int = 2000, name: str = "mesh"
+) -> trimesh.Trimesh:
     """Return a watertight, consistently oriented mesh with at most ``face_budget`` faces.
 
     Steps: merge duplicate vertices, drop degenerate faces, fill small holes, decimate
@@ -35,7 +37,7 @@ def repair_mesh(mesh: trimesh.Trimesh, face_budget: int = 2000, name: str = "mes
     if len(m.faces) > face_budget:
         try:
             m = m.simplify_quadric_decimation(face_count=face_budget)
-        except Exception:  # decimation is best effort; manifold3d below still closes the mesh
+        except Exception:  # noqa: BLE001, S110 - best effort; manifold3d below closes the mesh
             pass
     how = "manifold"
     try:
@@ -45,8 +47,9 @@ def repair_mesh(mesh: trimesh.Trimesh, face_budget: int = 2000, name: str = "mes
     except ConversionError:
         hull = _convex_hull(mesh)
         if hull is None or hull.volume <= 1e-9:
-            raise ConversionError(f"{name}: mesh is degenerate (no volume) and cannot be "
-                                  "repaired.") from None
+            raise ConversionError(
+                f"{name}: mesh is degenerate (no volume) and cannot be repaired."
+            ) from None
         out, how = hull, "convex_hull"
     if out.volume <= 1e-9:
         hull = _convex_hull(mesh)
@@ -64,5 +67,5 @@ def _convex_hull(mesh: trimesh.Trimesh) -> trimesh.Trimesh | None:
     plane and raises otherwise)."""
     try:
         return mesh.convex_hull
-    except Exception:  # scipy.spatial.QhullError (flat or < 4 points), ValueError
+    except Exception:  # noqa: BLE001 - scipy.spatial.QhullError (flat or < 4 points), ValueError
         return None

@@ -10,17 +10,17 @@ import numpy as np
 from real2sim.errors import InputError
 from real2sim.sim.mjcf import anchor_name
 
-RETAIN_TRANSLATION = 0.010          # [m]   (the paper's 10 mm)
+RETAIN_TRANSLATION = 0.010  # [m]   (the paper's 10 mm)
 RETAIN_ROTATION = np.deg2rad(10.0)  # [rad] (the paper's 10 degrees)
 
 
 @dataclass(frozen=True)
 class ObjectMotion:
     """Attributes:
-        name: body name.  translation: centre-of-mass displacement [m].
-        rotation: rotation angle [rad].  retained: within 10 mm and 10 degrees, and not held by
-        an anchor.  anchored: held in place by an active anchor weld (``real2sim.sim.anchor``):
-        it did not stay by itself, so it does not count as retained.
+    name: body name.  translation: centre-of-mass displacement [m].
+    rotation: rotation angle [rad].  retained: within 10 mm and 10 degrees, and not held by
+    an anchor.  anchored: held in place by an active anchor weld (``real2sim.sim.anchor``):
+    it did not stay by itself, so it does not count as retained.
     """
 
     name: str
@@ -57,7 +57,7 @@ def _load(model_or_xml):
             raise InputError(f"Scene file not found: {p}.")
         try:
             return mujoco.MjModel.from_xml_path(str(p))
-        except Exception as e:
+        except Exception as e:  # noqa: BLE001 - MuJoCo's loader errors have no common type
             raise InputError(f"MuJoCo cannot load {p}: {e}") from None
     return model_or_xml
 
@@ -89,11 +89,14 @@ def settle(model_or_xml, duration: float = 2.0) -> SettleResult:
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
     ids = free_bodies(model)
-    held = {mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_EQUALITY, i) for i in range(model.neq)
-            if model.eq_active0[i]}
+    held = {
+        mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_EQUALITY, i)
+        for i in range(model.neq)
+        if model.eq_active0[i]
+    }
     p0 = data.xipos[ids].copy()
     R0 = data.xmat[ids].reshape(-1, 3, 3).copy()
-    steps = int(round(duration / model.opt.timestep))
+    steps = round(duration / model.opt.timestep)
     finite = True
     for _ in range(steps):
         mujoco.mj_step(model, data)
@@ -108,6 +111,13 @@ def settle(model_or_xml, duration: float = 2.0) -> SettleResult:
         Rrel = R0[k].T @ R1[k]
         ang = float(np.arccos(np.clip((np.trace(Rrel) - 1) / 2, -1, 1))) if finite else float("inf")
         anchored = anchor_name(name) in held
-        out.append(ObjectMotion(name, dt, ang, bool(dt <= RETAIN_TRANSLATION and not anchored
-                                                     and ang <= RETAIN_ROTATION), anchored))
+        out.append(
+            ObjectMotion(
+                name,
+                dt,
+                ang,
+                bool(dt <= RETAIN_TRANSLATION and not anchored and ang <= RETAIN_ROTATION),
+                anchored,
+            )
+        )
     return SettleResult(out, duration, finite)

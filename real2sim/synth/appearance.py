@@ -27,10 +27,18 @@ def sample_texture(rng: np.random.Generator, rgba: tuple, kinds: tuple = KINDS) 
     other = np.clip(base * rng.uniform(0.55, 0.85) + rng.normal(0, 0.03, 3), 0, 1)
     if kind == "checker" and rng.random() < 0.5:
         other = np.clip(1.0 - base * rng.uniform(0.6, 1.0), 0, 1)
-    repeat = {"wood": rng.uniform(1.5, 4.0), "checker": rng.uniform(2.0, 6.0),
-              "noise": rng.uniform(2.0, 8.0)}[kind]
-    return (kind, tuple(float(c) for c in base), tuple(float(c) for c in other), float(repeat),
-            int(rng.integers(2 ** 31)))
+    repeat = {
+        "wood": rng.uniform(1.5, 4.0),
+        "checker": rng.uniform(2.0, 6.0),
+        "noise": rng.uniform(2.0, 8.0),
+    }[kind]
+    return (
+        kind,
+        tuple(float(c) for c in base),
+        tuple(float(c) for c in other),
+        float(repeat),
+        int(rng.integers(2**31)),
+    )
 
 
 def _periodic_noise(rng: np.random.Generator, size: int, sigma: float) -> np.ndarray:
@@ -50,7 +58,7 @@ def texture_image(texture: tuple, size: int = TEXTURE_SIZE) -> np.ndarray:
         warp = _periodic_noise(rng, size, 10.0)
         rings = 0.5 + 0.5 * np.sin(2 * np.pi * (int(rng.integers(3, 7)) * v + 0.12 * warp))
         grain = _periodic_noise(rng, size, 0.8)
-        t = np.clip(0.15 + 0.55 * rings ** 2 + 0.1 * grain, 0, 1)
+        t = np.clip(0.15 + 0.55 * rings**2 + 0.1 * grain, 0, 1)
     elif kind == "checker":
         n = int(rng.integers(2, 5))
         t = ((np.floor(u * n) + np.floor(v * n)) % 2).astype(np.float32)
@@ -60,5 +68,6 @@ def texture_image(texture: tuple, size: int = TEXTURE_SIZE) -> np.ndarray:
     else:
         raise ValueError(f"unknown texture kind {kind!r}; expected one of {KINDS}")
     img = (1 - t[..., None]) * np.asarray(rgb1, np.float32) + t[..., None] * np.asarray(
-        rgb2, np.float32)
+        rgb2, np.float32
+    )
     return np.clip(np.round(img * 255), 0, 255).astype(np.uint8)

@@ -57,8 +57,14 @@ def _inside_env(env: Environment, p: np.ndarray, margin: float = 0.03) -> bool:
     return False
 
 
-def sample_view(env: Environment, rng: np.random.Generator, width: int, height: int,
-                tries: int = 50, target: np.ndarray | None = None) -> ViewSpec:
+def sample_view(
+    env: Environment,
+    rng: np.random.Generator,
+    width: int,
+    height: int,
+    tries: int = 50,
+    target: np.ndarray | None = None,
+) -> ViewSpec:
     """Draw one camera looking into ``env`` (at ``target`` [m] if given, else its view target)."""
     K = sample_intrinsics(rng, width, height)
     base = np.asarray(env.view_target if target is None else target, np.float64)

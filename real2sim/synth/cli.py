@@ -17,7 +17,7 @@ import os
 import time
 from pathlib import Path
 
-from real2sim.errors import InputError, Real2SimError
+from real2sim.errors import InputError
 
 log = logging.getLogger(__name__)
 
@@ -40,31 +40,49 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="run seed (scene i depends on seed, i)")
     p.add_argument("--out", required=True, help="output folder (resumes if it holds scenes)")
     p.add_argument("--shard", default=None, help="i/n: make only scenes with index %% n == i")
-    p.add_argument("--objects", default=None,
-                   help="folder of OBJ/STL/PLY/GLB meshes mixed with the procedural families")
-    p.add_argument("--mesh-fraction", type=float, default=0.5,
-                   help="with --objects: fraction of objects taken from the folder")
+    p.add_argument(
+        "--objects",
+        default=None,
+        help="folder of OBJ/STL/PLY/GLB meshes mixed with the procedural families",
+    )
+    p.add_argument(
+        "--mesh-fraction",
+        type=float,
+        default=0.5,
+        help="with --objects: fraction of objects taken from the folder",
+    )
     p.add_argument("--views", type=int, default=8, help="RGB-D views per scene")
     p.add_argument("--resolution", type=_resolution, default=(640, 480), help="WxH [px]")
     p.add_argument("--min-objects", type=int, default=5)
     p.add_argument("--max-objects", type=int, default=12)
-    p.add_argument("--families", default=",".join(FAMILIES),
-                   help=f"comma list of procedural families: {','.join(FAMILIES)}")
+    p.add_argument(
+        "--families",
+        default=",".join(FAMILIES),
+        help=f"comma list of procedural families: {','.join(FAMILIES)}",
+    )
     p.add_argument("--split", default="all", help="all | train | test (held-out shapes)")
-    p.add_argument("--holdout-families", default="torus,t_block",
-                   help="families reserved for --split test")
-    p.add_argument("--holdout-u0", type=float, default=0.8,
-                   help="test band [u0, 1] of each family's main shape parameter")
+    p.add_argument(
+        "--holdout-families", default="torus,t_block", help="families reserved for --split test"
+    )
+    p.add_argument(
+        "--holdout-u0",
+        type=float,
+        default=0.8,
+        help="test band [u0, 1] of each family's main shape parameter",
+    )
     p.add_argument("--no-sensor-noise", action="store_true", help="write exact depth")
     p.add_argument("--workspace-size", type=float, default=1.0, help="edge of cube B [m]")
     p.add_argument("--occupancy-resolution", type=int, default=64, help="R of the GT occupancy")
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
-    p.add_argument("--flat", action="store_true",
-                   help="with --views 1: view files and gt/ in one folder per scene")
+    p.add_argument(
+        "--flat",
+        action="store_true",
+        help="with --views 1: view files and gt/ in one folder per scene",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
-def config_from_args(args) -> "SynthConfig":  # noqa: F821
+def config_from_args(args) -> SynthConfig:  # noqa: F821
     from real2sim.synth.config import SensorConfig, SynthConfig
     from real2sim.synth.splits import Split
 
@@ -73,24 +91,44 @@ def config_from_args(args) -> "SynthConfig":  # noqa: F821
     if not 0.0 <= args.mesh_fraction <= 1.0:
         raise InputError(f"--mesh-fraction {args.mesh_fraction}: expected 0..1.")
     w, h = args.resolution
-    return SynthConfig(layout=args.layout, width=w, height=h, views=args.views,
-                       min_objects=args.min_objects, max_objects=args.max_objects, families=fams,
-                       mesh_fraction=args.mesh_fraction,
-                       split=Split(args.split, held, args.holdout_u0),
-                       workspace_size=args.workspace_size,
-                       occupancy_resolution=args.occupancy_resolution,
-                       sensor=SensorConfig(enabled=not args.no_sensor_noise))
+    return SynthConfig(
+        layout=args.layout,
+        width=w,
+        height=h,
+        views=args.views,
+        min_objects=args.min_objects,
+        max_objects=args.max_objects,
+        families=fams,
+        mesh_fraction=args.mesh_fraction,
+        split=Split(args.split, held, args.holdout_u0),
+        workspace_size=args.workspace_size,
+        occupancy_resolution=args.occupancy_resolution,
+        sensor=SensorConfig(enabled=not args.no_sensor_noise),
+    )
 
 
 def _write_manifest(out: Path, shard, args, config, counts, library, seconds) -> None:
     cfg = dataclasses.asdict(config)
     path = out / f"synth_shard_{shard[0]}of{shard[1]}.json"
     tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps({
-        "format_version": 1, "n": args.n, "seed": args.seed, "shard": list(shard),
-        "config": cfg, "objects": args.objects, "counts": counts, "seconds": seconds,
-        "skipped_meshes": [list(s) for s in (library.skipped if library else [])],
-    }, indent=1, sort_keys=True, default=str))
+    tmp.write_text(
+        json.dumps(
+            {
+                "format_version": 1,
+                "n": args.n,
+                "seed": args.seed,
+                "shard": list(shard),
+                "config": cfg,
+                "objects": args.objects,
+                "counts": counts,
+                "seconds": seconds,
+                "skipped_meshes": [list(s) for s in (library.skipped if library else [])],
+            },
+            indent=1,
+            sort_keys=True,
+            default=str,
+        )
+    )
     os.replace(tmp, path)
 
 
@@ -111,41 +149,35 @@ def run(args) -> int:
         raise InputError(f"--out {out}: exists and is not a folder; choose a folder path.")
     library = MeshLibrary.from_folder(args.objects) if args.objects else None
     if library is not None:
-        log.info("--objects: %d meshes usable, %d skipped (listed in the shard manifest)",
-                 len(library.meshes), len(library.skipped))
+        log.info(
+            "--objects: %d meshes usable, %d skipped (listed in the shard manifest)",
+            len(library.meshes),
+            len(library.skipped),
+        )
     total = len(shard_indices(args.n, shard))
     counts = {"written": 0, "skipped": 0, "rejected": 0, "failed": 0, "views": 0}
     t0 = time.perf_counter()
     bar = tqdm(total=total, unit="scene", disable=args.no_progress, dynamic_ncols=True)
-    for res in run_synth(config, out, args.n, args.seed, shard, args.workers, library,
-                         args.flat):
+    for res in run_synth(config, out, args.n, args.seed, shard, args.workers, library, args.flat):
         counts[res.status] += 1
         counts["views"] += res.views
         el = max(time.perf_counter() - t0, 1e-9)
-        bar.set_postfix(views_per_min=f"{60 * counts['views'] / el:.1f}",
-                        rejected=counts["rejected"] + counts["failed"])
+        bar.set_postfix(
+            views_per_min=f"{60 * counts['views'] / el:.1f}",
+            rejected=counts["rejected"] + counts["failed"],
+        )
         bar.update(1)
     bar.close()
     secs = time.perf_counter() - t0
     _write_manifest(out, shard, args, config, counts, library, secs)
     log.info("synth: %s in %.1f s", counts, secs)
     if counts["rejected"] or counts["failed"]:
-        log.error("%d scene(s) rejected after all attempts and %d failed (see the log above); "
-                  "the rest are written. Rerun the same command to retry only those, or relax "
-                  "--max-objects", counts["rejected"], counts["failed"])
+        log.error(
+            "%d scene(s) rejected after all attempts and %d failed (see the log above); "
+            "the rest are written. Rerun the same command to retry only those, or relax "
+            "--max-objects",
+            counts["rejected"],
+            counts["failed"],
+        )
         return 1
     return 0
-
-
-def main(argv=None) -> int:
-    """Stand-alone entry (``python -m real2sim.synth``) until ``real2sim synth`` is wired in."""
-    parser = argparse.ArgumentParser(prog="real2sim synth", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    add_arguments(parser)
-    args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    try:
-        return run(args)
-    except Real2SimError as e:
-        logging.getLogger("real2sim").error("%s", e)
-        return 2

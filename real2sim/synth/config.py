@@ -76,23 +76,29 @@ class SynthConfig:
 
     def __post_init__(self):
         if self.layout not in LAYOUTS + ("mixed",):
-            raise InputError(f"--layout {self.layout!r}: expected one of "
-                             f"{list(LAYOUTS) + ['mixed']}.")
+            raise InputError(
+                f"--layout {self.layout!r}: expected one of {list(LAYOUTS) + ['mixed']}."
+            )
         if not (16 <= self.width <= 4096 and 16 <= self.height <= 4096):
             raise InputError(f"--width/--height {self.width}x{self.height}: expected 16..4096 px.")
         if self.views < 1:
             raise InputError(f"--views {self.views}: expected at least 1.")
         if not 1 <= self.min_objects <= self.max_objects <= 30:
-            raise InputError(f"objects per scene {self.min_objects}..{self.max_objects}: expected "
-                             "1 <= min <= max <= 30.")
+            raise InputError(
+                f"objects per scene {self.min_objects}..{self.max_objects}: expected "
+                "1 <= min <= max <= 30."
+            )
         bad = [f for f in self.families if f not in FAMILIES]
         if bad or not self.families:
             raise InputError(f"--families: unknown or empty {bad}. Available: {sorted(FAMILIES)}.")
         if not self.split.families(self.families):
-            raise InputError(f"--split {self.split.name}: every requested family "
-                             f"{list(self.families)} is held out; request other families.")
+            raise InputError(
+                f"--split {self.split.name}: every requested family "
+                f"{list(self.families)} is held out; request other families."
+            )
         if not 0.1 <= self.workspace_size <= 3.0:
             raise InputError(f"--workspace-size {self.workspace_size}: expected 0.1..3 m.")
         if not 8 <= self.occupancy_resolution <= 256:
-            raise InputError(f"--occupancy-resolution {self.occupancy_resolution}: "
-                             "expected 8..256.")
+            raise InputError(
+                f"--occupancy-resolution {self.occupancy_resolution}: expected 8..256."
+            )

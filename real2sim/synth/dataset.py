@@ -14,9 +14,9 @@ import multiprocessing as mp
 import os
 import shutil
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 
@@ -49,7 +49,7 @@ class SceneResult:
 
 
 def parse_shard(text: str | None) -> tuple[int, int]:
-    """"i/n" -> (i, n) with 0 <= i < n; None -> (0, 1)."""
+    """ "i/n" -> (i, n) with 0 <= i < n; None -> (0, 1)."""
     if text is None:
         return 0, 1
     try:
@@ -70,8 +70,14 @@ def shard_indices(n: int, shard: tuple[int, int]) -> list[int]:
     return list(range(a, n, b))
 
 
-def make_scene(config: SynthConfig, index: int, seed: int, out: Path,
-               library: MeshLibrary | None = None, flat: bool = False) -> SceneResult:
+def make_scene(
+    config: SynthConfig,
+    index: int,
+    seed: int,
+    out: Path,
+    library: MeshLibrary | None = None,
+    flat: bool = False,
+) -> SceneResult:
     """Generate, render and write scene ``index`` (skips it when already complete)."""
     final = scene_dir(out, index)
     if final.exists():
@@ -86,8 +92,8 @@ def make_scene(config: SynthConfig, index: int, seed: int, out: Path,
         log.warning("%s", e)
         return SceneResult(index, "rejected", message=str(e))
     except OutputError:
-        raise                           # the output folder is unusable: stop the run
-    except Exception as e:  # noqa: BLE001  (one bad scene must not end a long run)
+        raise  # the output folder is unusable: stop the run
+    except Exception as e:
         log.exception("scene %d (seed %d) failed; continuing", index, seed)
         return SceneResult(index, "failed", message=f"{type(e).__name__}: {e}")
     return SceneResult(index, "written", len(views), time.perf_counter() - t0)
@@ -118,9 +124,16 @@ def clean_stale(out: Path, indices: list[int]) -> int:
     return n
 
 
-def run_synth(config: SynthConfig, out: str | Path, n: int, seed: int = 0,
-              shard: tuple[int, int] = (0, 1), workers: int | None = None,
-              library: MeshLibrary | None = None, flat: bool = False) -> Iterator[SceneResult]:
+def run_synth(
+    config: SynthConfig,
+    out: str | Path,
+    n: int,
+    seed: int = 0,
+    shard: tuple[int, int] = (0, 1),
+    workers: int | None = None,
+    library: MeshLibrary | None = None,
+    flat: bool = False,
+) -> Iterator[SceneResult]:
     """Generate scenes ``0 .. n-1`` of this shard into ``out``; yields one result per index.
 
     Args:
@@ -147,6 +160,7 @@ def run_synth(config: SynthConfig, out: str | Path, n: int, seed: int = 0,
             yield make_scene(config, i, seed, out, library, flat)
         return
     ctx = mp.get_context("spawn")
-    with ctx.Pool(workers, initializer=_init_worker,
-                  initargs=(config, seed, out, library, flat)) as pool:
+    with ctx.Pool(
+        workers, initializer=_init_worker, initargs=(config, seed, out, library, flat)
+    ) as pool:
         yield from pool.imap_unordered(_work, todo)

@@ -20,7 +20,7 @@ of boxes), polytope (convex hull of random points), capsule.
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 import trimesh
@@ -40,8 +40,9 @@ def _revolve(profile: list[tuple[float, float]], sections: int = 40) -> trimesh.
     return m
 
 
-def _sector_parts(points_rz_by_piece: list[list[tuple[float, float]]], sections: int,
-                  sectors: int) -> list[np.ndarray]:
+def _sector_parts(
+    points_rz_by_piece: list[list[tuple[float, float]]], sections: int, sectors: int
+) -> list[np.ndarray]:
     """Convex pieces of a lathe solid: each (r, z) piece revolved over each angular sector.
 
     The sector boundaries fall on the mesh's ``sections`` angles, so the pieces' hulls contain
@@ -53,14 +54,16 @@ def _sector_parts(points_rz_by_piece: list[list[tuple[float, float]]], sections:
         rz = np.asarray(rz, np.float64)
         for k in range(sectors):
             th = 2 * np.pi * np.arange(k * per, (k + 1) * per + 1) / sections
-            pts = np.concatenate([np.stack([rz[:, 0] * np.cos(t), rz[:, 0] * np.sin(t), rz[:, 1]],
-                                           1) for t in th])
+            pts = np.concatenate(
+                [np.stack([rz[:, 0] * np.cos(t), rz[:, 0] * np.sin(t), rz[:, 1]], 1) for t in th]
+            )
             out.append(pts)
     return out
 
 
-def _angle_parts(vertices: np.ndarray, center: np.ndarray, axis_u: np.ndarray,
-                 axis_v: np.ndarray, sectors: int) -> list[np.ndarray]:
+def _angle_parts(
+    vertices: np.ndarray, center: np.ndarray, axis_u: np.ndarray, axis_v: np.ndarray, sectors: int
+) -> list[np.ndarray]:
     """Split a ring-like point set into angular sectors about ``center`` in the (u, v) plane.
 
     Sector edges should fall on the mesh's section angles; points on an edge go to both sides,
@@ -107,9 +110,18 @@ def make_bottle(u, rng):
     body_h = h * (1 - neck_f) * 0.8
     shoulder = h * (1 - neck_f)
     base_r = r * 0.92
-    prof = [(0, 0), (base_r, 0), (r, 0.01), (r, body_h),
-            (0.5 * (r + rn), 0.5 * (body_h + shoulder)),
-            (rn, shoulder), (rn, h - 0.01), (rn * 1.15, h - 0.006), (rn * 1.15, h), (0, h)]
+    prof = [
+        (0, 0),
+        (base_r, 0),
+        (r, 0.01),
+        (r, body_h),
+        (0.5 * (r + rn), 0.5 * (body_h + shoulder)),
+        (rn, shoulder),
+        (rn, h - 0.01),
+        (rn * 1.15, h - 0.006),
+        (rn * 1.15, h),
+        (0, h),
+    ]
     return _revolve(prof)
 
 
@@ -120,18 +132,27 @@ def make_bowl(u, rng):
     t = _lerp(0.004, 0.008, u[2])
     rb = R * _lerp(0.35, 0.55, u[3])
     n = 8
-    outer = [(rb + (R - rb) * np.sin(0.5 * np.pi * k / n), h * (1 - np.cos(0.5 * np.pi * k / n)))
-             for k in range(n + 1)]
+    outer = [
+        (rb + (R - rb) * np.sin(0.5 * np.pi * k / n), h * (1 - np.cos(0.5 * np.pi * k / n)))
+        for k in range(n + 1)
+    ]
     inner = [(max(r - t, 1e-3), max(z, t)) for r, z in outer[::-1]]
     prof = [(0.0, 0.0)] + outer + inner + [(0.0, t)]
     inner_up = inner[::-1]
-    pieces = [[(0.0, 0.0), outer[0], inner_up[0], (0.0, t)]]          # flat bottom disc
-    for j in range(0, n, 3):                                          # wall, 3 segments a piece
+    pieces = [[(0.0, 0.0), outer[0], inner_up[0], (0.0, t)]]  # flat bottom disc
+    for j in range(0, n, 3):  # wall, 3 segments a piece
         js = range(j, min(j + 3, n) + 1)
         pieces.append([outer[i] for i in js] + [inner_up[i] for i in js])
     sectors = 8
-    parts = [np.asarray([[r * np.cos(a), r * np.sin(a), z] for a in
-                         2 * np.pi * np.arange(40) / 40 for r, z in pieces[0]])]
+    parts = [
+        np.asarray(
+            [
+                [r * np.cos(a), r * np.sin(a), z]
+                for a in 2 * np.pi * np.arange(40) / 40
+                for r, z in pieces[0]
+            ]
+        )
+    ]
     parts += _sector_parts(pieces[1:], 40, sectors)  # 40 sections / 8 sectors = 5 a piece
     return _revolve(prof, 40), parts
 
@@ -148,12 +169,19 @@ def make_mug(u, rng):
     handle.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
     c = np.array([r + hr * 0.6, 0, h / 2])
     handle.apply_translation(c)
-    parts = [np.asarray([[rr * np.cos(a), rr * np.sin(a), z] for a in
-                         2 * np.pi * np.arange(40) / 40 for rr, z in
-                         [(0, 0), (r, 0), (r, 1.5 * t), (0, 1.5 * t)]])]
+    parts = [
+        np.asarray(
+            [
+                [rr * np.cos(a), rr * np.sin(a), z]
+                for a in 2 * np.pi * np.arange(40) / 40
+                for rr, z in [(0, 0), (r, 0), (r, 1.5 * t), (0, 1.5 * t)]
+            ]
+        )
+    ]
     parts += _sector_parts([[(r, 0), (r, h), (r - t, h), (r - t, 0)]], 40, 8)
-    parts += _angle_parts(np.asarray(handle.vertices), c, np.array([1.0, 0, 0]),
-                          np.array([0, 0, 1.0]), 8)
+    parts += _angle_parts(
+        np.asarray(handle.vertices), c, np.array([1.0, 0, 0]), np.array([0, 0, 1.0]), 8
+    )
     return _union([shell, handle]), parts
 
 
@@ -232,15 +260,24 @@ def make_capsule(u, rng):
 
 
 FAMILIES: dict[str, Callable[[np.ndarray, np.random.Generator], trimesh.Trimesh]] = {
-    "box": make_box, "cylinder": make_cylinder, "bottle": make_bottle, "bowl": make_bowl,
-    "mug": make_mug, "cone": make_cone, "torus": make_torus, "superquadric": make_superquadric,
-    "l_block": make_l_block, "t_block": make_t_block, "polytope": make_polytope,
+    "box": make_box,
+    "cylinder": make_cylinder,
+    "bottle": make_bottle,
+    "bowl": make_bowl,
+    "mug": make_mug,
+    "cone": make_cone,
+    "torus": make_torus,
+    "superquadric": make_superquadric,
+    "l_block": make_l_block,
+    "t_block": make_t_block,
+    "polytope": make_polytope,
     "capsule": make_capsule,
 }
 
 
-def make_object(family: str, u: np.ndarray, rng: np.random.Generator
-                ) -> tuple[trimesh.Trimesh, list[np.ndarray]]:
+def make_object(
+    family: str, u: np.ndarray, rng: np.random.Generator
+) -> tuple[trimesh.Trimesh, list[np.ndarray]]:
     """Build one watertight object of ``family`` from shape parameters ``u`` (4,) in [0, 1].
 
     Returns:

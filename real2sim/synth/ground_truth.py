@@ -131,9 +131,16 @@ def _load_observation(view_dir: Path) -> Observation:
     cam = _read_json(view_dir / "camera.json")
     rgb = _read_png(view_dir / "color.png")[:, :, ::-1].copy()
     depth = _read_png(view_dir / "depth.png").astype(np.float32) * float(cam["depth_scale"])
-    return Observation(rgb, depth, intrinsics_matrix(cam["fx"], cam["fy"], cam["cx"], cam["cy"]),
-                       np.asarray(cam["T_wc"], np.float64), "given",
-                       Workspace(cam["B"]["center"], cam["B"]["size"]), str(view_dir), 0.001)
+    return Observation(
+        rgb,
+        depth,
+        intrinsics_matrix(cam["fx"], cam["fy"], cam["cx"], cam["cy"]),
+        np.asarray(cam["T_wc"], np.float64),
+        "given",
+        Workspace(cam["B"]["center"], cam["B"]["size"]),
+        str(view_dir),
+        0.001,
+    )
 
 
 def load_ground_truth(view_dir: str | Path) -> GroundTruth:
@@ -151,32 +158,53 @@ def load_ground_truth(view_dir: str | Path) -> GroundTruth:
     with np.load(view_dir / "gt" / "amodal.npz") as z:
         amodal = z["masks"].astype(bool)
     depth_clean = _read_png(view_dir / "gt" / "depth_clean.png").astype(np.float32) * float(
-        vj["clean_depth_scale"])
+        vj["clean_depth_scale"]
+    )
     objects = []
     for k, o in enumerate(sj["objects"]):
         mesh = trimesh.load(str(scene_gt / o["mesh"]), force="mesh", process=False)
-        objects.append(GroundTruthObject(
-            name=o["name"], family=o["family"], mesh=mesh, pose=np.asarray(o["pose"]),
-            visible_fraction=float(vj["visible_fraction"][k]), amodal_mask=amodal[k],
-            instance_id=int(o["instance_id"]), visible_mask=inst == int(o["instance_id"]),
-            params=tuple(o.get("params", ()))))
-    env = tuple(trimesh.load(str(scene_gt / e["mesh"]), force="mesh", process=False)
-                for e in sj["environment"])
+        objects.append(
+            GroundTruthObject(
+                name=o["name"],
+                family=o["family"],
+                mesh=mesh,
+                pose=np.asarray(o["pose"]),
+                visible_fraction=float(vj["visible_fraction"][k]),
+                amodal_mask=amodal[k],
+                instance_id=int(o["instance_id"]),
+                visible_mask=inst == int(o["instance_id"]),
+                params=tuple(o.get("params", ())),
+            )
+        )
+    env = tuple(
+        trimesh.load(str(scene_gt / e["mesh"]), force="mesh", process=False)
+        for e in sj["environment"]
+    )
     with np.load(scene_gt / sj["occupancy"]["file"]) as z:
         labels = z["labels"]
     return GroundTruth(
-        observation=obs, objects=tuple(objects), environment=env,
+        observation=obs,
+        objects=tuple(objects),
+        environment=env,
         environment_names=tuple((e["name"], e["kind"]) for e in sj["environment"]),
-        instance_mask=inst, occupancy=labels > 0, occupancy_labels=labels,
-        depth_clean=depth_clean, scene_seed=tuple(sj["scene_seed"]), layout=sj["layout"],
-        panda_base_pose=np.asarray(sj["panda_base_pose"]))
+        instance_mask=inst,
+        occupancy=labels > 0,
+        occupancy_labels=labels,
+        depth_clean=depth_clean,
+        scene_seed=tuple(sj["scene_seed"]),
+        layout=sj["layout"],
+        panda_base_pose=np.asarray(sj["panda_base_pose"]),
+    )
 
 
 def view_dirs(out_dir: str | Path) -> list[Path]:
     """All view folders under a ``real2sim synth`` output (sorted; flat scenes included)."""
     out_dir = Path(out_dir)
-    return sorted(p.parent.parent for p in out_dir.rglob("gt/view.json")
-                  if not any(part.startswith(".tmp_") for part in p.relative_to(out_dir).parts))
+    return sorted(
+        p.parent.parent
+        for p in out_dir.rglob("gt/view.json")
+        if not any(part.startswith(".tmp_") for part in p.relative_to(out_dir).parts)
+    )
 
 
 def _texture_tuple(t):
@@ -204,9 +232,17 @@ def scene_spec(view_dir: str | Path, width: int = 640, height: int = 480):
     vj = _read_json(view_dir / "gt" / "view.json")
     scene_gt = (view_dir / vj.get("scene_gt", "../gt")).resolve()
     sj = _read_json(scene_gt / "scene.json")
-    env_parts = [BoxPart(e["name"], e["kind"], tuple(e["center"]), tuple(e["half_extents"]),
-                         tuple(e["rgba"]), _texture_tuple(e.get("texture")))
-                 for e in sj["environment"]]
+    env_parts = [
+        BoxPart(
+            e["name"],
+            e["kind"],
+            tuple(e["center"]),
+            tuple(e["half_extents"]),
+            tuple(e["rgba"]),
+            _texture_tuple(e.get("texture")),
+        )
+        for e in sj["environment"]
+    ]
     objs, poses = [], []
     with np.load(scene_gt / sj["collision"]["file"]) as z:
         coll = {k: z[k].astype(np.float64) for k in z.files}
@@ -215,8 +251,15 @@ def scene_spec(view_dir: str | Path, width: int = 640, height: int = 480):
         mesh = trimesh.load(str(scene_gt / o["mesh"]), force="mesh", process=False)
         mesh.apply_transform(invert_rigid(pose))
         parts = tuple(coll[k] for k in sorted(coll) if k.startswith(o["name"] + "_c"))
-        objs.append(SimpleNamespace(mesh=mesh, parts=parts, rgba=tuple(o["rgba"]),
-                                    density=o["density"], specular=o["specular"],
-                                    shininess=o["shininess"]))
+        objs.append(
+            SimpleNamespace(
+                mesh=mesh,
+                parts=parts,
+                rgba=tuple(o["rgba"]),
+                density=o["density"],
+                specular=o["specular"],
+                shininess=o["shininess"],
+            )
+        )
         poses.append(pose)
     return build_spec(env_parts, objs, np.array(poses), None, width, height)

@@ -28,14 +28,13 @@ import numpy as np
 import trimesh
 
 from real2sim.errors import InputError
-from real2sim.synth.appearance import sample_texture
 from real2sim.reconstruction import env_name
+from real2sim.synth.appearance import sample_texture
 
 LAYOUTS = ("table", "shelf", "container")
-PANDA_BASE_POSE = np.array([[1.0, 0.0, 0.0, -0.55],
-                            [0.0, 1.0, 0.0, 0.0],
-                            [0.0, 0.0, 1.0, 0.0],
-                            [0.0, 0.0, 0.0, 1.0]])
+PANDA_BASE_POSE = np.array(
+    [[1.0, 0.0, 0.0, -0.55], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]]
+)
 """(4, 4) world pose of the Panda base (link0): at (-0.55, 0, 0), facing +x, z up."""
 
 
@@ -130,8 +129,12 @@ def _colour(rng: np.random.Generator, lo: float = 0.25, hi: float = 0.85) -> tup
 
 
 def _wood(rng):
-    return tuple(float(c) for c in np.clip(np.array([0.55, 0.4, 0.25]) * rng.uniform(0.6, 1.5)
-                                           + rng.normal(0, 0.04, 3), 0.05, 1)) + (1.0,)
+    return tuple(
+        float(c)
+        for c in np.clip(
+            np.array([0.55, 0.4, 0.25]) * rng.uniform(0.6, 1.5) + rng.normal(0, 0.04, 3), 0.05, 1
+        )
+    ) + (1.0,)
 
 
 class _Builder:
@@ -140,9 +143,16 @@ class _Builder:
         self.parts: list[BoxPart] = []
 
     def box(self, kind, center, half, rgba, texture=None):
-        self.parts.append(BoxPart(env_name(len(self.parts)), kind,
-                                  tuple(float(c) for c in center), tuple(float(h) for h in half),
-                                  tuple(rgba), texture))
+        self.parts.append(
+            BoxPart(
+                env_name(len(self.parts)),
+                kind,
+                tuple(float(c) for c in center),
+                tuple(float(h) for h in half),
+                tuple(rgba),
+                texture,
+            )
+        )
 
 
 def _texture(rng: np.random.Generator, rgba: tuple, kinds: tuple, prob: float):
@@ -150,8 +160,9 @@ def _texture(rng: np.random.Generator, rgba: tuple, kinds: tuple, prob: float):
     return sample_texture(rng, rgba, kinds) if rng.random() < prob else None
 
 
-def _table(b: _Builder, rng, top_z: float, cx: float, size_x: float, size_y: float,
-           floor_z: float) -> None:
+def _table(
+    b: _Builder, rng, top_z: float, cx: float, size_x: float, size_y: float, floor_z: float
+) -> None:
     thick = rng.uniform(0.025, 0.05)
     col = _wood(rng) if rng.random() < 0.6 else _colour(rng)
     tex = _texture(rng, col, ("wood", "noise"), 0.75)
@@ -160,20 +171,34 @@ def _table(b: _Builder, rng, top_z: float, cx: float, size_x: float, size_y: flo
     leg_h = top_z - thick - floor_z
     for sx in (-1, 1):
         for sy in (-1, 1):
-            b.box("leg", (cx + sx * (size_x / 2 - leg), sy * (size_y / 2 - leg),
-                          floor_z + leg_h / 2),
-                  (leg, leg, leg_h / 2), col, tex)
+            b.box(
+                "leg",
+                (cx + sx * (size_x / 2 - leg), sy * (size_y / 2 - leg), floor_z + leg_h / 2),
+                (leg, leg, leg_h / 2),
+                col,
+                tex,
+            )
 
 
 def _floor(b: _Builder, rng, floor_z: float) -> None:
     """Floor and the room's far wall (so distant pixels hit something, as in a real room)."""
     col = _colour(rng, 0.2, 0.6)
-    b.box("floor", (0.3, 0.0, floor_z - 0.02), (2.0, 2.0, 0.02), col,
-          _texture(rng, col, ("checker", "noise", "wood"), 0.85))
+    b.box(
+        "floor",
+        (0.3, 0.0, floor_z - 0.02),
+        (2.0, 2.0, 0.02),
+        col,
+        _texture(rng, col, ("checker", "noise", "wood"), 0.85),
+    )
     wall_x = rng.uniform(1.2, 2.0)
     col = _colour(rng, 0.45, 0.9)
-    b.box("wall", (wall_x + 0.02, 0.0, floor_z + 1.25), (0.02, 2.0, 1.25), col,
-          _texture(rng, col, ("noise",), 0.6))
+    b.box(
+        "wall",
+        (wall_x + 0.02, 0.0, floor_z + 1.25),
+        (0.02, 2.0, 1.25),
+        col,
+        _texture(rng, col, ("noise",), 0.6),
+    )
 
 
 def make_table(rng: np.random.Generator, workspace_size: float = 1.0) -> Environment:
@@ -183,16 +208,25 @@ def make_table(rng: np.random.Generator, workspace_size: float = 1.0) -> Environ
     cx = rng.uniform(-0.1, 0.05)
     b = _Builder(rng)
     _floor(b, rng, floor_z)
-    _table(b, rng, top_z, cx + 0.05, sx, sy, floor_z)   # the table reaches past the region
+    _table(b, rng, top_z, cx + 0.05, sx, sy, floor_z)  # the table reaches past the region
     hy = min(0.22, sy / 2 - 0.08)
     # Objects may roll up to 12 cm beyond where they were dropped but must stay on the table.
     keep_lo = (max(cx - 0.32, cx + 0.05 - sx / 2 + 0.02), max(-hy - 0.12, -sy / 2 + 0.02))
     keep_hi = (min(cx + 0.27, cx + 0.05 + sx / 2 - 0.02), min(hy + 0.12, sy / 2 - 0.02))
     region = Region((cx - 0.2, -hy), (cx + 0.15, hy), top_z, keep_lo=keep_lo, keep_hi=keep_hi)
     center = (cx, 0.0, top_z + 0.5 * workspace_size - 0.1)
-    return Environment("table", tuple(b.parts), (region,), center, (workspace_size,) * 3,
-                       (cx, 0.0, top_z + 0.05), (np.pi - 1.2, np.pi + 1.2), (0.5, 1.25),
-                       (0.55, 1.0), {"top_z": top_z})
+    return Environment(
+        "table",
+        tuple(b.parts),
+        (region,),
+        center,
+        (workspace_size,) * 3,
+        (cx, 0.0, top_z + 0.05),
+        (np.pi - 1.2, np.pi + 1.2),
+        (0.5, 1.25),
+        (0.55, 1.0),
+        {"top_z": top_z},
+    )
 
 
 def make_shelf(rng: np.random.Generator, workspace_size: float = 1.0) -> Environment:
@@ -211,8 +245,13 @@ def make_shelf(rng: np.random.Generator, workspace_size: float = 1.0) -> Environ
     cx = front_x + depth / 2
     top_z = bottom_z + n_boards * gap
     # Boards (support) and a top; base block under the lowest board down to the floor.
-    b.box("wall", (cx, 0, (floor_z + bottom_z - thick) / 2),
-          (depth / 2, width / 2, (bottom_z - thick - floor_z) / 2), col, tex)
+    b.box(
+        "wall",
+        (cx, 0, (floor_z + bottom_z - thick) / 2),
+        (depth / 2, width / 2, (bottom_z - thick - floor_z) / 2),
+        col,
+        tex,
+    )
     for k in range(n_boards):
         z = bottom_z + k * gap
         b.box("support", (cx, 0, z - thick / 2), (depth / 2, width / 2, thick / 2), col, tex)
@@ -220,22 +259,46 @@ def make_shelf(rng: np.random.Generator, workspace_size: float = 1.0) -> Environ
     # Side walls, back wall.
     hz = (top_z + thick - floor_z) / 2
     for s in (-1, 1):
-        b.box("wall", (cx, s * (width / 2 + thick / 2), floor_z + hz),
-              (depth / 2, thick / 2, hz), col, tex)
-    b.box("wall", (front_x + depth + thick / 2, 0, floor_z + hz),
-          (thick / 2, width / 2 + thick, hz), col, tex)
+        b.box(
+            "wall",
+            (cx, s * (width / 2 + thick / 2), floor_z + hz),
+            (depth / 2, thick / 2, hz),
+            col,
+            tex,
+        )
+    b.box(
+        "wall",
+        (front_x + depth + thick / 2, 0, floor_z + hz),
+        (thick / 2, width / 2 + thick, hz),
+        col,
+        tex,
+    )
     regions = []
     for k in range(n_boards):
         z = bottom_z + k * gap
-        regions.append(Region((front_x + 0.04, -width / 2 + 0.04), (front_x + depth - 0.03,
-                                                                    width / 2 - 0.04),
-                              z, gap - thick - 0.03))
+        regions.append(
+            Region(
+                (front_x + 0.04, -width / 2 + 0.04),
+                (front_x + depth - 0.03, width / 2 - 0.04),
+                z,
+                gap - thick - 0.03,
+            )
+        )
     # Content is centred on the boards in reach (the lowest two).
     zc = bottom_z + 0.5 * min(n_boards, 2) * gap
     center = (cx, 0.0, zc)
-    return Environment("shelf", tuple(b.parts), tuple(regions), center, (workspace_size,) * 3,
-                       (cx, 0.0, zc - 0.05), (np.pi - 0.6, np.pi + 0.6), (0.05, 0.6),
-                       (0.8, 1.3), {"n_boards": n_boards, "gap": gap, "bottom_z": bottom_z})
+    return Environment(
+        "shelf",
+        tuple(b.parts),
+        tuple(regions),
+        center,
+        (workspace_size,) * 3,
+        (cx, 0.0, zc - 0.05),
+        (np.pi - 0.6, np.pi + 0.6),
+        (0.05, 0.6),
+        (0.8, 1.3),
+        {"n_boards": n_boards, "gap": gap, "bottom_z": bottom_z},
+    )
 
 
 def make_container(rng: np.random.Generator, workspace_size: float = 1.0) -> Environment:
@@ -256,19 +319,30 @@ def make_container(rng: np.random.Generator, workspace_size: float = 1.0) -> Env
     for s in (-1, 1):
         b.box("wall", (cx + s * (ix / 2 + t / 2), 0, zc), (t / 2, iy / 2 + t, wall_h / 2), col, tex)
         b.box("wall", (cx, s * (iy / 2 + t / 2), zc), (ix / 2, t / 2, wall_h / 2), col, tex)
-    region = Region((cx - ix / 2 + 0.02, -iy / 2 + 0.02), (cx + ix / 2 - 0.02, iy / 2 - 0.02),
-                    bz + t)
+    region = Region(
+        (cx - ix / 2 + 0.02, -iy / 2 + 0.02), (cx + ix / 2 - 0.02, iy / 2 - 0.02), bz + t
+    )
     center = (cx, 0.0, bz + 0.5 * workspace_size - 0.1)
-    return Environment("container", tuple(b.parts), (region,), center, (workspace_size,) * 3,
-                       (cx, 0.0, bz + 0.05), (np.pi - 1.3, np.pi + 1.3), (0.8, 1.35),
-                       (0.55, 0.95), {"top_z": top_z, "wall_h": wall_h})
+    return Environment(
+        "container",
+        tuple(b.parts),
+        (region,),
+        center,
+        (workspace_size,) * 3,
+        (cx, 0.0, bz + 0.05),
+        (np.pi - 1.3, np.pi + 1.3),
+        (0.8, 1.35),
+        (0.55, 0.95),
+        {"top_z": top_z, "wall_h": wall_h},
+    )
 
 
 _MAKERS = {"table": make_table, "shelf": make_shelf, "container": make_container}
 
 
-def make_environment(layout: str, rng: np.random.Generator,
-                     workspace_size: float = 1.0) -> Environment:
+def make_environment(
+    layout: str, rng: np.random.Generator, workspace_size: float = 1.0
+) -> Environment:
     """Sample one environment of ``layout`` ("table", "shelf", "container")."""
     if layout not in _MAKERS:
         raise InputError(f"Unknown layout {layout!r}. Available: {sorted(_MAKERS)} (or 'mixed').")

@@ -70,15 +70,17 @@ def _check_mujoco(mesh: trimesh.Trimesh) -> None:
 
     s = 0.1 / float(mesh.extents.max())
     spec = mujoco.MjSpec()
-    spec.add_mesh(name="m", uservert=(np.asarray(mesh.vertices) * s).astype(np.float32)
-                  .reshape(-1).tolist(), userface=np.asarray(mesh.faces, np.int32)
-                  .reshape(-1).tolist())
+    spec.add_mesh(
+        name="m",
+        uservert=(np.asarray(mesh.vertices) * s).astype(np.float32).reshape(-1).tolist(),
+        userface=np.asarray(mesh.faces, np.int32).reshape(-1).tolist(),
+    )
     body = spec.worldbody.add_body(name="b")
     body.add_freejoint()
     body.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname="m", density=500)
     try:
         spec.compile()
-    except Exception as e:  # noqa: BLE001  (MuJoCo raises ValueError with its message)
+    except Exception as e:
         raise ValueError(f"MuJoCo refuses the mesh: {e}") from e
 
 
@@ -97,7 +99,7 @@ class MeshLibrary:
     skipped: list = field(default_factory=list)
 
     @classmethod
-    def from_folder(cls, root: str | Path) -> "MeshLibrary":
+    def from_folder(cls, root: str | Path) -> MeshLibrary:
         """Load every mesh under ``root`` (recursively).
 
         Raises:
@@ -105,8 +107,10 @@ class MeshLibrary:
         """
         root = Path(root)
         if not root.is_dir():
-            raise InputError(f"--objects {root}: not a folder. Pass a folder of "
-                             f"{'/'.join(s[1:].upper() for s in MESH_SUFFIXES)} meshes.")
+            raise InputError(
+                f"--objects {root}: not a folder. Pass a folder of "
+                f"{'/'.join(s[1:].upper() for s in MESH_SUFFIXES)} meshes."
+            )
         lib = cls(root)
         files = sorted(p for p in root.rglob("*") if p.suffix.lower() in MESH_SUFFIXES)
         for p in files:
@@ -117,15 +121,21 @@ class MeshLibrary:
                 lib.skipped.append((rel, f"{type(e).__name__}: {e}"))
                 log.warning("skipping unreadable mesh %s: %s", p, e)
         if not lib.meshes:
-            found = f"{len(files)} mesh file(s), none usable: {lib.skipped[:5]}" if files else \
-                "no mesh files"
-            raise InputError(f"--objects {root}: {found}. Expected watertight-able "
-                             f"meshes with suffixes {list(MESH_SUFFIXES)}.")
+            found = (
+                f"{len(files)} mesh file(s), none usable: {lib.skipped[:5]}"
+                if files
+                else "no mesh files"
+            )
+            raise InputError(
+                f"--objects {root}: {found}. Expected watertight-able "
+                f"meshes with suffixes {list(MESH_SUFFIXES)}."
+            )
         return lib
 
 
-def scale_to_size(mesh: trimesh.Trimesh, rng: np.random.Generator,
-                  size_range: tuple = (0.06, 0.22)) -> trimesh.Trimesh:
+def scale_to_size(
+    mesh: trimesh.Trimesh, rng: np.random.Generator, size_range: tuple = (0.06, 0.22)
+) -> trimesh.Trimesh:
     """Copy of ``mesh`` uniformly scaled so its largest extent is drawn from ``size_range`` [m]."""
     m = mesh.copy()
     m.apply_scale(rng.uniform(*size_range) / float(m.extents.max()))

@@ -36,10 +36,22 @@ class ObjectSpec:
     density: float
 
 
-_PALETTE = np.array([
-    [0.85, 0.1, 0.1], [0.1, 0.45, 0.85], [0.95, 0.8, 0.1], [0.15, 0.65, 0.2], [0.95, 0.5, 0.1],
-    [0.55, 0.2, 0.7], [0.9, 0.9, 0.88], [0.08, 0.08, 0.08], [0.6, 0.4, 0.25], [0.9, 0.4, 0.6],
-    [0.3, 0.75, 0.75], [0.5, 0.5, 0.55]])
+_PALETTE = np.array(
+    [
+        [0.85, 0.1, 0.1],
+        [0.1, 0.45, 0.85],
+        [0.95, 0.8, 0.1],
+        [0.15, 0.65, 0.2],
+        [0.95, 0.5, 0.1],
+        [0.55, 0.2, 0.7],
+        [0.9, 0.9, 0.88],
+        [0.08, 0.08, 0.08],
+        [0.6, 0.4, 0.25],
+        [0.9, 0.4, 0.6],
+        [0.3, 0.75, 0.75],
+        [0.5, 0.5, 0.55],
+    ]
+)
 
 
 def _colour(rng: np.random.Generator) -> tuple:
@@ -50,9 +62,15 @@ def _colour(rng: np.random.Generator) -> tuple:
     return tuple(float(x) for x in np.clip(c, 0.02, 1.0)) + (1.0,)
 
 
-def sample_objects(n: int, families: tuple, split: Split, rng: np.random.Generator,
-                   library: MeshLibrary | None = None, mesh_fraction: float = 0.5,
-                   max_extent: float = float("inf")) -> list[ObjectSpec]:
+def sample_objects(
+    n: int,
+    families: tuple,
+    split: Split,
+    rng: np.random.Generator,
+    library: MeshLibrary | None = None,
+    mesh_fraction: float = 0.5,
+    max_extent: float = float("inf"),
+) -> list[ObjectSpec]:
     """Draw ``n`` objects.
 
     Args:
@@ -82,7 +100,16 @@ def sample_objects(n: int, families: tuple, split: Split, rng: np.random.Generat
             mesh = mesh.copy()
             mesh.apply_scale(max_extent / ext)
             parts = [p * (max_extent / ext) for p in parts]
-        out.append(ObjectSpec(fam, params, mesh, tuple(parts), _colour(rng),
-                              float(rng.uniform(0.0, 0.8)),
-                              float(rng.uniform(0.0, 0.9)), float(rng.uniform(250, 900))))
+        out.append(
+            ObjectSpec(
+                fam,
+                params,
+                mesh,
+                tuple(parts),
+                _colour(rng),
+                float(rng.uniform(0.0, 0.8)),
+                float(rng.uniform(0.0, 0.9)),
+                float(rng.uniform(250, 900)),
+            )
+        )
     return out

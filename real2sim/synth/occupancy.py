@@ -14,15 +14,9 @@ import trimesh
 from real2sim.observation import Workspace
 
 
-def voxel_centers(workspace: Workspace, resolution: int) -> np.ndarray:
-    """(R, R, R, 3) float64 voxel-centre coordinates [m], world frame."""
-    step = workspace.size / resolution
-    ax = [workspace.lower[a] + (np.arange(resolution) + 0.5) * step[a] for a in range(3)]
-    return np.stack(np.meshgrid(*ax, indexing="ij"), axis=-1)
-
-
-def mesh_occupancy(mesh: trimesh.Trimesh, workspace: Workspace, resolution: int,
-                   seed: int = 0) -> np.ndarray:
+def mesh_occupancy(
+    mesh: trimesh.Trimesh, workspace: Workspace, resolution: int, seed: int = 0
+) -> np.ndarray:
     """(R, R, R) bool occupancy of one watertight world-frame mesh."""
     R = resolution
     step = workspace.size / R
@@ -38,7 +32,7 @@ def mesh_occupancy(mesh: trimesh.Trimesh, workspace: Workspace, resolution: int,
         inside = np.all((pts >= mesh.bounds[0]) & (pts <= mesh.bounds[1]), axis=1)
     else:
         inside = _inside_by_columns(mesh, ax[0], ax[1], ax[2]).reshape(-1)
-    occ[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]] = inside.reshape(hi - lo)
+    occ[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]] = inside.reshape(hi - lo)
     # Surface samples: about 4 per voxel face area, at least one per face.
     n = int(min(200000, max(len(mesh.faces), 4 * mesh.area / float(step.min()) ** 2)))
     samples, _ = trimesh.sample.sample_surface(mesh, n, seed=seed)
@@ -49,21 +43,23 @@ def mesh_occupancy(mesh: trimesh.Trimesh, workspace: Workspace, resolution: int,
     return occ
 
 
-def _inside_by_columns(mesh: trimesh.Trimesh, xs: np.ndarray, ys: np.ndarray,
-                       zs: np.ndarray) -> np.ndarray:
+def _inside_by_columns(
+    mesh: trimesh.Trimesh, xs: np.ndarray, ys: np.ndarray, zs: np.ndarray
+) -> np.ndarray:
     """(nx, ny, nz) bool: voxel centres inside a watertight mesh, by parity of the crossings of
     one vertical ray per (x, y) column (one ray per column instead of one per point)."""
     X, Y = np.meshgrid(xs, ys, indexing="ij")
     n = X.size
     # A tiny fixed offset keeps rays off mesh edges and vertices (no double-counted crossings).
-    origins = np.stack([X.ravel() + 1.3e-7, Y.ravel() + 0.7e-7,
-                        np.full(n, mesh.bounds[0, 2] - 1.0)], 1)
+    origins = np.stack(
+        [X.ravel() + 1.3e-7, Y.ravel() + 0.7e-7, np.full(n, mesh.bounds[0, 2] - 1.0)], 1
+    )
     dirs = np.tile([0.0, 0.0, 1.0], (n, 1))
     locs, ray_idx, _ = mesh.ray.intersects_location(origins, dirs, multiple_hits=True)
     locs, ray_idx = np.asarray(locs).reshape(-1, 3), np.asarray(ray_idx, int).reshape(-1)
     nz = len(zs)
     counts = np.zeros((n, nz + 1), np.int32)
-    k = np.searchsorted(zs, locs[:, 2], side="right")   # the hit is below centres k, k+1, ...
+    k = np.searchsorted(zs, locs[:, 2], side="right")  # the hit is below centres k, k+1, ...
     np.add.at(counts, (ray_idx, k), 1)
     inside = (np.cumsum(counts[:, :nz], axis=1) % 2) == 1
     return inside.reshape(len(xs), len(ys), nz)
@@ -73,8 +69,9 @@ def _is_box(mesh: trimesh.Trimesh) -> bool:
     return len(mesh.faces) == 12 and abs(mesh.volume - np.prod(mesh.extents)) < 1e-9
 
 
-def scene_occupancy(object_meshes, env_meshes, workspace: Workspace,
-                    resolution: int = 64) -> tuple[np.ndarray, np.ndarray]:
+def scene_occupancy(
+    object_meshes, env_meshes, workspace: Workspace, resolution: int = 64
+) -> tuple[np.ndarray, np.ndarray]:
     """Occupancy of a whole scene.
 
     Returns:

@@ -17,13 +17,13 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from real2sim.reconstruction import object_name
 from real2sim.render import ensure_offscreen_size
 from real2sim.synth.appearance import texture_image
-from real2sim.reconstruction import object_name
 
 TIMESTEP = 0.002
-FRICTION = (0.9, 0.005, 0.001)   # sliding, torsional [m], rolling [m] (unused at condim 4)
-CONDIM = 4   # sliding + torsional friction; condim 6 (rolling) made settling 30 % slower
+FRICTION = (0.9, 0.005, 0.001)  # sliding, torsional [m], rolling [m] (unused at condim 4)
+CONDIM = 4  # sliding + torsional friction; condim 6 (rolling) made settling 30 % slower
 
 
 @dataclass(frozen=True)
@@ -45,12 +45,19 @@ def sample_lighting(rng: np.random.Generator, target: np.ndarray) -> Lighting:
     lights = []
     for k in range(int(rng.integers(1, 4))):
         az, el, d = rng.uniform(0, 2 * np.pi), rng.uniform(0.6, 1.4), rng.uniform(1.0, 2.5)
-        pos = np.asarray(target) + d * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az),
-                                                 np.sin(el)])
+        pos = np.asarray(target) + d * np.array(
+            [np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)]
+        )
         direction = np.asarray(target) - pos
         tint = np.clip(1 + rng.normal(0, 0.08, 3), 0.7, 1.2)
-        lights.append((tuple(pos), tuple(direction / np.linalg.norm(direction)),
-                       tuple(np.clip(rng.uniform(0.35, 0.85) * tint, 0, 1)), k == 0))
+        lights.append(
+            (
+                tuple(pos),
+                tuple(direction / np.linalg.norm(direction)),
+                tuple(np.clip(rng.uniform(0.35, 0.85) * tint, 0, 1)),
+                k == 0,
+            )
+        )
     amb = rng.uniform(0.15, 0.4)
     return Lighting(tuple(lights), (amb,) * 3, tuple([float(rng.uniform(0.1, 0.4))] * 3))
 
@@ -72,8 +79,9 @@ def qpos_to_pose(qpos: np.ndarray) -> np.ndarray:
     return T
 
 
-def build_spec(env_parts, objects, poses, lighting: Lighting | None = None,
-               width: int = 640, height: int = 480) -> mujoco.MjSpec:
+def build_spec(
+    env_parts, objects, poses, lighting: Lighting | None = None, width: int = 640, height: int = 480
+) -> mujoco.MjSpec:
     """Assemble the MuJoCo spec of a scene.
 
     Args:
@@ -91,41 +99,57 @@ def build_spec(env_parts, objects, poses, lighting: Lighting | None = None,
     spec.option.timestep = TIMESTEP
     spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
     spec.option.noslip_iterations = 5
-    spec.option.impratio = 10.0   # stiffer friction: no slow creep of leaning objects
+    spec.option.impratio = 10.0  # stiffer friction: no slow creep of leaning objects
     ensure_offscreen_size(spec, width, height)
     spec.stat.extent = 2.0
     spec.stat.center = [0.0, 0.0, 0.0]
     spec.visual.map.znear = 0.005
     spec.visual.map.zfar = 5.0
     spec.visual.quality.shadowsize = 2048
-    lighting = lighting or Lighting(((( 0.0, 0.0, 2.0), (0.0, 0.0, -1.0), (0.6,) * 3, True),),
-                                    (0.25,) * 3, (0.3,) * 3)
+    lighting = lighting or Lighting(
+        (((0.0, 0.0, 2.0), (0.0, 0.0, -1.0), (0.6,) * 3, True),), (0.25,) * 3, (0.3,) * 3
+    )
     spec.visual.headlight.ambient = list(lighting.ambient)
     spec.visual.headlight.diffuse = list(lighting.headlight)
     spec.visual.headlight.specular = [0.1, 0.1, 0.1]
     for pos, direction, diffuse, shadow in lighting.lights:
-        spec.worldbody.add_light(pos=list(pos), dir=list(direction), diffuse=list(diffuse),
-                                 specular=[0.3, 0.3, 0.3], castshadow=bool(shadow))
+        spec.worldbody.add_light(
+            pos=list(pos),
+            dir=list(direction),
+            diffuse=list(diffuse),
+            specular=[0.3, 0.3, 0.3],
+            castshadow=bool(shadow),
+        )
     textures: dict = {}
     for p in env_parts:
-        g = spec.worldbody.add_geom(name=p.name, type=mujoco.mjtGeom.mjGEOM_BOX,
-                                    pos=list(p.center), size=list(p.half), rgba=list(p.rgba),
-                                    friction=list(FRICTION), condim=CONDIM)
+        g = spec.worldbody.add_geom(
+            name=p.name,
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            pos=list(p.center),
+            size=list(p.half),
+            rgba=list(p.rgba),
+            friction=list(FRICTION),
+            condim=CONDIM,
+        )
         tex = getattr(p, "texture", None)
         if tex is not None:
-            key = tuple(tex[:1]) + tuple(tuple(x) if isinstance(x, (list, tuple)) else x
-                                         for x in tex[1:])
+            key = tuple(tex[:1]) + tuple(
+                tuple(x) if isinstance(x, (list, tuple)) else x for x in tex[1:]
+            )
             if key not in textures:
                 textures[key] = _add_texture(spec, f"envtex_{len(textures):02d}", key)
             g.material = textures[key]
             g.rgba = [1.0, 1.0, 1.0, 1.0]
     for i, (o, pose) in enumerate(zip(objects, poses)):
         name = object_name(i)
-        spec.add_mesh(name=f"{name}_mesh", uservert=np.asarray(o.mesh.vertices, np.float32)
-                      .reshape(-1).tolist(), userface=np.asarray(o.mesh.faces, np.int32)
-                      .reshape(-1).tolist())
-        spec.add_material(name=f"{name}_mat", rgba=list(o.rgba), specular=o.specular,
-                          shininess=o.shininess)
+        spec.add_mesh(
+            name=f"{name}_mesh",
+            uservert=np.asarray(o.mesh.vertices, np.float32).reshape(-1).tolist(),
+            userface=np.asarray(o.mesh.faces, np.int32).reshape(-1).tolist(),
+        )
+        spec.add_material(
+            name=f"{name}_mat", rgba=list(o.rgba), specular=o.specular, shininess=o.shininess
+        )
         qp = pose_to_qpos(np.asarray(pose))
         body = spec.worldbody.add_body(name=name, pos=qp[:3].tolist(), quat=qp[3:].tolist())
         body.add_freejoint(name=f"{name}_joint")
@@ -134,28 +158,50 @@ def build_spec(env_parts, objects, poses, lighting: Lighting | None = None,
         body.mass = mass
         body.ipos = o.mesh.center_mass.tolist()
         body.fullinertia = inertia
-        body.add_geom(name=f"{name}_geom", type=mujoco.mjtGeom.mjGEOM_MESH,
-                      meshname=f"{name}_mesh", material=f"{name}_mat", group=1, contype=0,
-                      conaffinity=0, density=0)
+        body.add_geom(
+            name=f"{name}_geom",
+            type=mujoco.mjtGeom.mjGEOM_MESH,
+            meshname=f"{name}_mesh",
+            material=f"{name}_mat",
+            group=1,
+            contype=0,
+            conaffinity=0,
+            density=0,
+        )
         parts = getattr(o, "parts", None) or (np.asarray(o.mesh.vertices),)
         for j, pts in enumerate(parts):
-            spec.add_mesh(name=f"{name}_c{j:02d}_mesh", uservert=np.asarray(pts, np.float32)
-                          .reshape(-1).tolist())
-            body.add_geom(name=f"{name}_c{j:02d}", type=mujoco.mjtGeom.mjGEOM_MESH,
-                          meshname=f"{name}_c{j:02d}_mesh", group=3, density=0,
-                          friction=list(FRICTION), condim=CONDIM, rgba=list(o.rgba))
+            spec.add_mesh(
+                name=f"{name}_c{j:02d}_mesh",
+                uservert=np.asarray(pts, np.float32).reshape(-1).tolist(),
+            )
+            body.add_geom(
+                name=f"{name}_c{j:02d}",
+                type=mujoco.mjtGeom.mjGEOM_MESH,
+                meshname=f"{name}_c{j:02d}_mesh",
+                group=3,
+                density=0,
+                friction=list(FRICTION),
+                condim=CONDIM,
+                rgba=list(o.rgba),
+            )
     return spec
 
 
 def _add_texture(spec: mujoco.MjSpec, name: str, texture: tuple) -> str:
     """Add a procedural 2-D texture and its material; returns the material name."""
     img = texture_image(texture)
-    t = spec.add_texture(name=name, type=mujoco.mjtTexture.mjTEXTURE_2D, width=img.shape[1],
-                         height=img.shape[0], nchannel=3)
+    t = spec.add_texture(
+        name=name,
+        type=mujoco.mjtTexture.mjTEXTURE_2D,
+        width=img.shape[1],
+        height=img.shape[0],
+        nchannel=3,
+    )
     t.data = img.tobytes()
     rep = float(texture[3])
-    m = spec.add_material(name=name, texrepeat=[rep, rep], texuniform=True, specular=0.2,
-                          shininess=0.2)
+    m = spec.add_material(
+        name=name, texrepeat=[rep, rep], texuniform=True, specular=0.2, shininess=0.2
+    )
     tx = list(m.textures)
     tx[int(mujoco.mjtTextureRole.mjTEXROLE_RGB)] = name
     m.textures = tx
@@ -166,9 +212,15 @@ def mass_properties(mesh, density: float) -> tuple[float, list]:
     """Mass [kg] and full inertia about the centre of mass [kg m^2] (ixx, iyy, izz, ixy, ixz, iyz)
     of a watertight mesh of uniform ``density`` [kg/m^3]."""
     mass = float(density * mesh.volume)
-    inertia = np.asarray(mesh.moment_inertia) * density   # trimesh: unit density, about COM
-    return mass, [float(inertia[0, 0]), float(inertia[1, 1]), float(inertia[2, 2]),
-                  float(inertia[0, 1]), float(inertia[0, 2]), float(inertia[1, 2])]
+    inertia = np.asarray(mesh.moment_inertia) * density  # trimesh: unit density, about COM
+    return mass, [
+        float(inertia[0, 0]),
+        float(inertia[1, 1]),
+        float(inertia[2, 2]),
+        float(inertia[0, 1]),
+        float(inertia[0, 2]),
+        float(inertia[1, 2]),
+    ]
 
 
 def object_poses(model: mujoco.MjModel, data: mujoco.MjData, n: int) -> np.ndarray:
@@ -176,7 +228,7 @@ def object_poses(model: mujoco.MjModel, data: mujoco.MjData, n: int) -> np.ndarr
     out = np.zeros((n, 4, 4))
     for i in range(n):
         adr = model.jnt_qposadr[model.joint(f"{object_name(i)}_joint").id]
-        out[i] = qpos_to_pose(data.qpos[adr:adr + 7])
+        out[i] = qpos_to_pose(data.qpos[adr : adr + 7])
     return out
 
 
@@ -185,20 +237,27 @@ def max_speeds(data: mujoco.MjData) -> tuple[float, float]:
     if data.qvel.size == 0:
         return 0.0, 0.0
     v = data.qvel.reshape(-1, 6)
-    return (float(np.linalg.norm(v[:, :3], axis=1).max()),
-            float(np.linalg.norm(v[:, 3:], axis=1).max()))
+    return (
+        float(np.linalg.norm(v[:, :3], axis=1).max()),
+        float(np.linalg.norm(v[:, 3:], axis=1).max()),
+    )
 
 
-def settle(model: mujoco.MjModel, data: mujoco.MjData, max_time: float = 4.0,
-           speed: float = 0.002, ang_speed: float = 0.03, min_time: float = 0.5
-           ) -> tuple[bool, float]:
+def settle(
+    model: mujoco.MjModel,
+    data: mujoco.MjData,
+    max_time: float = 4.0,
+    speed: float = 0.002,
+    ang_speed: float = 0.03,
+    min_time: float = 0.5,
+) -> tuple[bool, float]:
     """Simulate until every body is slower than ``speed`` [m/s] and ``ang_speed`` [rad/s]
     at two consecutive checks 0.05 s apart.
 
     Returns:
         (settled, simulated time [s]).
     """
-    chunk = max(1, int(round(0.05 / model.opt.timestep)))
+    chunk = max(1, round(0.05 / model.opt.timestep))
     t = 0.0
     calm = 0
     while t < max_time:
@@ -216,11 +275,12 @@ def max_penetration(model: mujoco.MjModel, data: mujoco.MjData) -> float:
     mujoco.mj_forward(model, data)
     if data.ncon == 0:
         return 0.0
-    return float(max(0.0, -min(c.dist for c in data.contact[:data.ncon])))
+    return float(max(0.0, -min(c.dist for c in data.contact[: data.ncon])))
 
 
-def displacement_after(model: mujoco.MjModel, data: mujoco.MjData, n: int,
-                       duration: float = 1.0, meshes=None) -> tuple[np.ndarray, np.ndarray]:
+def displacement_after(
+    model: mujoco.MjModel, data: mujoco.MjData, n: int, duration: float = 1.0, meshes=None
+) -> tuple[np.ndarray, np.ndarray]:
     """Simulate ``duration`` [s] more and measure how far each object moved.
 
     Args:
@@ -231,7 +291,7 @@ def displacement_after(model: mujoco.MjModel, data: mujoco.MjData, n: int,
         (n,) displacement [m], (n,) rotation angle [rad]. ``data`` is advanced in place.
     """
     before = object_poses(model, data, n)
-    mujoco.mj_step(model, data, nstep=int(round(duration / model.opt.timestep)))
+    mujoco.mj_step(model, data, nstep=round(duration / model.opt.timestep))
     after = object_poses(model, data, n)
     trans = np.linalg.norm(after[:, :3, 3] - before[:, :3, 3], axis=1)
     if meshes is not None:

@@ -24,8 +24,13 @@ def random_rotation(rng: np.random.Generator, upright_prob: float = 0.55) -> np.
     return Rotation.from_quat(q / np.linalg.norm(q)).as_matrix()
 
 
-def place_objects(meshes, regions: tuple[Region, ...], rng: np.random.Generator,
-                  gap: float = 0.004, tries: int = 30) -> tuple[np.ndarray, list[int], list[int]]:
+def place_objects(
+    meshes,
+    regions: tuple[Region, ...],
+    rng: np.random.Generator,
+    gap: float = 0.004,
+    tries: int = 30,
+) -> tuple[np.ndarray, list[int], list[int]]:
     """Initial poses for ``meshes`` (object frame) in ``regions``.
 
     Args:

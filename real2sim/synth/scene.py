@@ -25,16 +25,23 @@ from real2sim.synth.config import SynthConfig
 from real2sim.synth.layouts import LAYOUTS, Environment, make_environment
 from real2sim.synth.mesh_library import MeshLibrary
 from real2sim.synth.objects import sample_objects
-from real2sim.synth.physics import (Lighting, build_spec, displacement_after, max_penetration,
-                                    object_poses, sample_lighting, settle)
+from real2sim.synth.physics import (
+    Lighting,
+    build_spec,
+    displacement_after,
+    max_penetration,
+    object_poses,
+    sample_lighting,
+    settle,
+)
 from real2sim.synth.placement import place_objects
 
 log = logging.getLogger(__name__)
 
-MAX_PENETRATION = 0.003   # [m]
+MAX_PENETRATION = 0.003  # [m]
 REST_TRANSLATION = 0.001  # [m] largest vertex displacement in 1 s after rebuilding (tests: 2 mm)
-REST_ROTATION = 0.02      # [rad]
-EJECT_MARGIN = 0.06       # [m] beyond a placement rectangle (Region.keep_bounds)
+REST_ROTATION = 0.02  # [rad]
+EJECT_MARGIN = 0.06  # [m] beyond a placement rectangle (Region.keep_bounds)
 REPLAY_ROUNDS = 3
 
 
@@ -95,22 +102,27 @@ def _ejected(env: Environment, objects, poses, region_of) -> list[int]:
     for i, (o, T) in enumerate(zip(objects, poses)):
         v = np.asarray(o.mesh.vertices) @ T[:3, :3].T + T[:3, 3]
         c = v.mean(0)
-        inside = any((c[:2] >= r.keep_bounds(EJECT_MARGIN)[0]).all()
-                     and (c[:2] <= r.keep_bounds(EJECT_MARGIN)[1]).all()
-                     and v[:, 2].min() >= r.z - 0.01 for r in env.regions)
+        inside = any(
+            (c[:2] >= r.keep_bounds(EJECT_MARGIN)[0]).all()
+            and (c[:2] <= r.keep_bounds(EJECT_MARGIN)[1]).all()
+            and v[:, 2].min() >= r.z - 0.01
+            for r in env.regions
+        )
         if not inside or v[:, 2].min() < zmin_all - 0.01:
             bad.append(i)
     return bad
 
 
-def _try_once(config: SynthConfig, rng: np.random.Generator, library: MeshLibrary | None,
-              reasons: dict):
+def _try_once(
+    config: SynthConfig, rng: np.random.Generator, library: MeshLibrary | None, reasons: dict
+):
     layout = config.layout if config.layout != "mixed" else LAYOUTS[int(rng.integers(3))]
     env = make_environment(layout, rng, config.workspace_size)
     n = int(rng.integers(config.min_objects, config.max_objects + 1))
     max_ext = min(r.max_height for r in env.regions) * 0.95
-    objs = sample_objects(n + 3, config.families, config.split, rng, library,
-                          config.mesh_fraction, max_ext)
+    objs = sample_objects(
+        n + 3, config.families, config.split, rng, library, config.mesh_fraction, max_ext
+    )
     poses, kept, region_of = place_objects([o.mesh for o in objs], env.regions, rng)
     if len(kept) < config.min_objects:
         reasons["no_room"] = reasons.get("no_room", 0) + 1
@@ -133,10 +145,14 @@ def _try_once(config: SynthConfig, rng: np.random.Generator, library: MeshLibrar
     # ground truth is replayed (ground_truth.scene_spec); if objects still creep, adopt the
     # poses after that second and replay again (a few rounds).
     for _ in range(REPLAY_ROUNDS):
-        replay = [replace(o, mesh=_as_stored(o.mesh, T),
-                          parts=tuple(np.asarray(p, np.float32).astype(np.float64)
-                                      for p in o.parts))
-                  for o, T in zip(objs, settled)]
+        replay = [
+            replace(
+                o,
+                mesh=_as_stored(o.mesh, T),
+                parts=tuple(np.asarray(p, np.float32).astype(np.float64) for p in o.parts),
+            )
+            for o, T in zip(objs, settled)
+        ]
         model2 = build_spec(env.parts, replay, settled, lighting, 64, 64).compile()
         data2 = mujoco.MjData(model2)
         if max_penetration(model2, data2) > MAX_PENETRATION:
@@ -156,8 +172,9 @@ def _try_once(config: SynthConfig, rng: np.random.Generator, library: MeshLibrar
     return layout, env, objs, settled, lighting, t
 
 
-def generate_scene(config: SynthConfig, index: int, seed: int,
-                   library: MeshLibrary | None = None) -> SettledScene:
+def generate_scene(
+    config: SynthConfig, index: int, seed: int, library: MeshLibrary | None = None
+) -> SettledScene:
     """Draw, settle and validate scene ``index`` of a run with ``seed``.
 
     Raises:
@@ -170,9 +187,18 @@ def generate_scene(config: SynthConfig, index: int, seed: int,
         if res is None:
             continue
         layout, env, objs, poses, lighting, t = res
-        log.debug("scene %d (seed %d): attempt %d accepted, rejections %s", index, seed, k,
-                  reasons)
-        return SettledScene(index, seed, k, layout, env, tuple(objs), poses, lighting,
-                            {"settle_time": t, "rejections": dict(reasons)})
-    raise SceneRejected(f"scene {index} (seed {seed}): all {config.max_attempts} attempts "
-                        f"rejected: {reasons}")
+        log.debug("scene %d (seed %d): attempt %d accepted, rejections %s", index, seed, k, reasons)
+        return SettledScene(
+            index,
+            seed,
+            k,
+            layout,
+            env,
+            tuple(objs),
+            poses,
+            lighting,
+            {"settle_time": t, "rejections": dict(reasons)},
+        )
+    raise SceneRejected(
+        f"scene {index} (seed {seed}): all {config.max_attempts} attempts rejected: {reasons}"
+    )

@@ -55,9 +55,14 @@ def _blobby_uniform(rng: np.random.Generator, h: int, w: int, sigma: float) -> n
     return ndtr(f / max(float(f.std()), 1e-6)).astype(np.float32)
 
 
-def apply_sensor_model(depth: np.ndarray, rgb: np.ndarray, K: np.ndarray,
-                       cfg: SensorConfig, rng: np.random.Generator,
-                       albedo: np.ndarray | None = None) -> np.ndarray:
+def apply_sensor_model(
+    depth: np.ndarray,
+    rgb: np.ndarray,
+    K: np.ndarray,
+    cfg: SensorConfig,
+    rng: np.random.Generator,
+    albedo: np.ndarray | None = None,
+) -> np.ndarray:
     """Noisy depth (H, W) float32 [m], 0 = dropped; ``depth`` is not modified.
 
     Args:
@@ -70,7 +75,7 @@ def apply_sensor_model(depth: np.ndarray, rgb: np.ndarray, K: np.ndarray,
     z = depth.astype(np.float32).copy()
     valid = z > 0
     h, w = z.shape
-    sigma = cfg.sigma_base + cfg.sigma_quad * z ** 2
+    sigma = cfg.sigma_base + cfg.sigma_quad * z**2
     coarse = rng.normal(0, 1, (max(2, h // 16), max(2, w // 16))).astype(np.float32)
     smooth = cv2.resize(coarse, (w, h), interpolation=cv2.INTER_LINEAR)
     fine = rng.normal(0, 1, (h, w)).astype(np.float32)
@@ -90,8 +95,11 @@ def apply_sensor_model(depth: np.ndarray, rgb: np.ndarray, K: np.ndarray,
     jump = cv2.dilate(jump.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
     drop |= jump & (rng.random((h, w)) < cfg.edge_dropout)
     # Dark surfaces.
-    lum = (rgb.astype(np.float32) @ np.array([0.299, 0.587, 0.114], np.float32)
-           if albedo is None else np.asarray(albedo, np.float32))
+    lum = (
+        rgb.astype(np.float32) @ np.array([0.299, 0.587, 0.114], np.float32)
+        if albedo is None
+        else np.asarray(albedo, np.float32)
+    )
     p_dark = cfg.dark_dropout * np.clip((cfg.dark_threshold - lum) / cfg.dark_threshold, 0, 1)
     drop |= _blobby_uniform(rng, h, w, max(1.0, w / 320)) < p_dark
     # Grazing incidence.

@@ -14,12 +14,12 @@ import mujoco
 import numpy as np
 
 from real2sim.camera import invert_rigid, project_points, transform_points
+from real2sim.reconstruction import object_name
 from real2sim.render import PinholeCamera, Renderer
 from real2sim.synth.cameras import ViewSpec, sample_view
 from real2sim.synth.config import SynthConfig
 from real2sim.synth.scene import SettledScene
 from real2sim.synth.sensor import apply_sensor_model
-from real2sim.reconstruction import object_name
 
 MIN_PIXELS = 20
 
@@ -74,8 +74,9 @@ def _pixel_box(points_world: np.ndarray, view: ViewSpec, pad: int = 2):
     return (int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1]))
 
 
-def render_views(scene: SettledScene, config: SynthConfig, rng: np.random.Generator,
-                 tries_per_view: int = 10) -> list[RenderedView]:
+def render_views(
+    scene: SettledScene, config: SynthConfig, rng: np.random.Generator, tries_per_view: int = 10
+) -> list[RenderedView]:
     """Render ``config.views`` views of ``scene``.
 
     A sampled view is redrawn (up to ``tries_per_view``) when fewer than half of the objects
@@ -112,8 +113,7 @@ def render_views(scene: SettledScene, config: SynthConfig, rng: np.random.Genera
             vis = np.where(area > 0, counts / np.maximum(area, 1), 0.0).clip(0, 1)
             if config.sensor.enabled:
                 albedo = albedo_lut[np.where(res.geom_id >= 0, res.geom_id, model.ngeom)]
-                depth = apply_sensor_model(res.depth, res.rgb, view.K, config.sensor, rng,
-                                           albedo)
+                depth = apply_sensor_model(res.depth, res.rgb, view.K, config.sensor, rng, albedo)
             else:
                 depth = res.depth.copy()
             out.append(RenderedView(view, res.rgb, depth, res.depth, inst, amodal, vis))

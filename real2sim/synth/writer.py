@@ -19,15 +19,15 @@ import numpy as np
 
 from real2sim.errors import OutputError
 from real2sim.observation import Workspace
+from real2sim.reconstruction import object_name
 from real2sim.synth.layouts import PANDA_BASE_POSE
 from real2sim.synth.occupancy import scene_occupancy
 from real2sim.synth.scene import SettledScene
 from real2sim.synth.views import RenderedView
-from real2sim.reconstruction import object_name
 
 FORMAT_VERSION = 1
-DEPTH_SCALE = 0.001        # depth.png: metres per unit (the sensor's millimetres)
-CLEAN_DEPTH_SCALE = 1e-4   # gt/depth_clean.png: 0.1 mm per unit (max 6.55 m)
+DEPTH_SCALE = 0.001  # depth.png: metres per unit (the sensor's millimetres)
+CLEAN_DEPTH_SCALE = 1e-4  # gt/depth_clean.png: 0.1 mm per unit (max 6.55 m)
 
 
 def save_npz(path: Path, **arrays: np.ndarray) -> None:
@@ -63,70 +63,135 @@ def write_scene_gt(scene: SettledScene, gt_dir: Path, occupancy_resolution: int)
     for k, (o, T, m) in enumerate(zip(scene.objects, scene.poses, obj_meshes)):
         name = object_name(k)
         m.export(str(gt_dir / "meshes" / f"{name}.ply"), encoding="binary")
-        objects.append({"name": name, "instance_id": k + 1, "family": o.family,
-                        "params": list(o.params), "pose": T.tolist(), "rgba": list(o.rgba),
-                        "mesh": f"meshes/{name}.ply", "volume": float(m.volume),
-                        "density": o.density, "specular": o.specular,
-                        "shininess": o.shininess})
+        objects.append(
+            {
+                "name": name,
+                "instance_id": k + 1,
+                "family": o.family,
+                "params": list(o.params),
+                "pose": T.tolist(),
+                "rgba": list(o.rgba),
+                "mesh": f"meshes/{name}.ply",
+                "volume": float(m.volume),
+                "density": o.density,
+                "specular": o.specular,
+                "shininess": o.shininess,
+            }
+        )
     environment = []
     for p, m in zip(scene.env.parts, env_meshes):
         m.export(str(gt_dir / "meshes" / f"{p.name}.ply"), encoding="binary")
-        environment.append({"name": p.name, "kind": p.kind, "center": list(p.center),
-                            "half_extents": list(p.half), "rgba": list(p.rgba),
-                            "texture": None if p.texture is None else list(p.texture),
-                            "mesh": f"meshes/{p.name}.ply"})
-    save_npz(gt_dir / "collision.npz", **{
-        f"{object_name(k)}_c{j:02d}": np.asarray(pts, np.float32)
-        for k, o in enumerate(scene.objects) for j, pts in enumerate(o.parts)})
+        environment.append(
+            {
+                "name": p.name,
+                "kind": p.kind,
+                "center": list(p.center),
+                "half_extents": list(p.half),
+                "rgba": list(p.rgba),
+                "texture": None if p.texture is None else list(p.texture),
+                "mesh": f"meshes/{p.name}.ply",
+            }
+        )
+    save_npz(
+        gt_dir / "collision.npz",
+        **{
+            f"{object_name(k)}_c{j:02d}": np.asarray(pts, np.float32)
+            for k, o in enumerate(scene.objects)
+            for j, pts in enumerate(o.parts)
+        },
+    )
     ws = workspace_of(scene)
-    occ, labels = scene_occupancy(obj_meshes, env_meshes, ws, occupancy_resolution)
+    _occ, labels = scene_occupancy(obj_meshes, env_meshes, ws, occupancy_resolution)
     save_npz(gt_dir / "occupancy.npz", labels=labels)
-    _json(gt_dir / "scene.json", {
-        "format_version": FORMAT_VERSION, "generator": "real2sim synth",
-        "layout": scene.layout, "scene_index": scene.index,
-        "scene_seed": [scene.seed, scene.index, scene.attempt],
-        "workspace": ws.to_dict(), "panda_base_pose": PANDA_BASE_POSE.tolist(),
-        "objects": objects, "environment": environment,
-        "collision": {"file": "collision.npz", "frame": "object",
-                      "keys": "object_XX_cYY: (V, 3) float32 points, convex hull = one part"},
-        "occupancy": {"file": "occupancy.npz", "resolution": occupancy_resolution,
-                      "labels": "0 free, 1 environment, 1 + instance_id object"},
-        "layout_info": {k: float(v) for k, v in scene.env.info.items()},
-        "settle": {k: v for k, v in scene.info.items()},
-    })
+    _json(
+        gt_dir / "scene.json",
+        {
+            "format_version": FORMAT_VERSION,
+            "generator": "real2sim synth",
+            "layout": scene.layout,
+            "scene_index": scene.index,
+            "scene_seed": [scene.seed, scene.index, scene.attempt],
+            "workspace": ws.to_dict(),
+            "panda_base_pose": PANDA_BASE_POSE.tolist(),
+            "objects": objects,
+            "environment": environment,
+            "collision": {
+                "file": "collision.npz",
+                "frame": "object",
+                "keys": "object_XX_cYY: (V, 3) float32 points, convex hull = one part",
+            },
+            "occupancy": {
+                "file": "occupancy.npz",
+                "resolution": occupancy_resolution,
+                "labels": "0 free, 1 environment, 1 + instance_id object",
+            },
+            "layout_info": {k: float(v) for k, v in scene.env.info.items()},
+            "settle": {k: v for k, v in scene.info.items()},
+        },
+    )
 
 
-def write_view(view: RenderedView, scene: SettledScene, view_dir: Path, scene_gt_rel: str,
-               view_index: int) -> None:
+def write_view(
+    view: RenderedView, scene: SettledScene, view_dir: Path, scene_gt_rel: str, view_index: int
+) -> None:
     """One view in the RGB-D folder format plus ``gt/`` (instance, amodal, clean depth)."""
     gt = view_dir / "gt"
     gt.mkdir(parents=True, exist_ok=True)
     _png(view_dir / "color.png", view.rgb[:, :, ::-1])
-    _png(view_dir / "depth.png", np.clip(np.round(view.depth / DEPTH_SCALE), 0, 65535)
-         .astype(np.uint16))
+    _png(
+        view_dir / "depth.png",
+        np.clip(np.round(view.depth / DEPTH_SCALE), 0, 65535).astype(np.uint16),
+    )
     K, T = view.view.K, view.view.T_wc
-    _json(view_dir / "camera.json", {
-        "fx": float(K[0, 0]), "fy": float(K[1, 1]), "cx": float(K[0, 2]), "cy": float(K[1, 2]),
-        "width": view.view.width, "height": view.view.height, "depth_scale": DEPTH_SCALE,
-        "T_wc": T.tolist(), "B": workspace_of(scene).to_dict()})
+    _json(
+        view_dir / "camera.json",
+        {
+            "fx": float(K[0, 0]),
+            "fy": float(K[1, 1]),
+            "cx": float(K[0, 2]),
+            "cy": float(K[1, 2]),
+            "width": view.view.width,
+            "height": view.view.height,
+            "depth_scale": DEPTH_SCALE,
+            "T_wc": T.tolist(),
+            "B": workspace_of(scene).to_dict(),
+        },
+    )
     _png(gt / "instance.png", view.instance.astype(np.uint16))
-    _png(gt / "depth_clean.png", np.clip(np.round(view.depth_clean / CLEAN_DEPTH_SCALE), 0,
-                                         65535).astype(np.uint16))
+    _png(
+        gt / "depth_clean.png",
+        np.clip(np.round(view.depth_clean / CLEAN_DEPTH_SCALE), 0, 65535).astype(np.uint16),
+    )
     save_npz(gt / "amodal.npz", masks=view.amodal)
     n = len(scene.objects)
-    _json(gt / "view.json", {
-        "format_version": FORMAT_VERSION, "scene_gt": scene_gt_rel, "view_index": view_index,
-        "objects": [object_name(k) for k in range(n)],
-        "visible_fraction": [float(x) for x in view.visible_fraction],
-        "visible_pixels": [int((view.instance == k + 1).sum()) for k in range(n)],
-        "amodal_pixels": [int(a.sum()) for a in view.amodal],
-        "clean_depth_scale": CLEAN_DEPTH_SCALE,
-        "camera": {"distance": view.view.distance, "elevation": view.view.elevation,
-                   "azimuth": view.view.azimuth, "roll": view.view.roll}})
+    _json(
+        gt / "view.json",
+        {
+            "format_version": FORMAT_VERSION,
+            "scene_gt": scene_gt_rel,
+            "view_index": view_index,
+            "objects": [object_name(k) for k in range(n)],
+            "visible_fraction": [float(x) for x in view.visible_fraction],
+            "visible_pixels": [int((view.instance == k + 1).sum()) for k in range(n)],
+            "amodal_pixels": [int(a.sum()) for a in view.amodal],
+            "clean_depth_scale": CLEAN_DEPTH_SCALE,
+            "camera": {
+                "distance": view.view.distance,
+                "elevation": view.view.elevation,
+                "azimuth": view.view.azimuth,
+                "roll": view.view.roll,
+            },
+        },
+    )
 
 
-def write_scene(scene: SettledScene, views: list[RenderedView], final_dir: Path,
-                occupancy_resolution: int = 64, flat: bool = False) -> Path:
+def write_scene(
+    scene: SettledScene,
+    views: list[RenderedView],
+    final_dir: Path,
+    occupancy_resolution: int = 64,
+    flat: bool = False,
+) -> Path:
     """Write a scene atomically to ``final_dir``.
 
     Args:

@@ -39,20 +39,44 @@ import zlib
 from pathlib import Path
 
 os.environ.setdefault("OPENCV_IO_MAX_IMAGE_PIXELS", str(1 << 24))  # before cv2 is imported
-import cv2  # noqa: E402
-import numpy as np  # noqa: E402
+import cv2
+import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from synthetic_capture import render_boxes, write_capture  # noqa: E402
+from synthetic_capture import render_boxes, write_capture
 
-from real2sim.errors import Real2SimError  # noqa: E402
-from real2sim.io import load_observation  # noqa: E402
+from real2sim.errors import Real2SimError
+from real2sim.io import load_observation
 
 DEEP = "<5000 nested lists>"  # replaced by the text itself after json.dumps
 LAYOUTS = ("folder_png", "folder_npy", "folder_nopose", "bop", "loose")
-INTERESTING = [0, -1, 1, -0.0, 1e-300, 1e308, -1e308, float("nan"), float("inf"),
-               float("-inf"), 10 ** 400, 2 ** 63, "", "abc", "1e3", None, True, False, [], {},
-               [1, 2], [[1, 2], [3]], [[0] * 4] * 4, "\x00" * 10, "é" * 50]
+INTERESTING = [
+    0,
+    -1,
+    1,
+    -0.0,
+    1e-300,
+    1e308,
+    -1e308,
+    float("nan"),
+    float("inf"),
+    float("-inf"),
+    10**400,
+    2**63,
+    "",
+    "abc",
+    "1e3",
+    None,
+    True,
+    False,
+    [],
+    {},
+    [1, 2],
+    [[1, 2], [3]],
+    [[0] * 4] * 4,
+    "\x00" * 10,
+    "é" * 50,
+]
 
 
 def make_corpus(root: Path) -> dict[str, Path]:
@@ -69,15 +93,25 @@ def make_corpus(root: Path) -> dict[str, Path]:
     cv2.imwrite(str(bop / "rgb" / "000003.png"), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
     cv2.imwrite(str(bop / "depth" / "000003.png"), np.round(depth * 10000).astype(np.uint16))
     T_cw = np.linalg.inv(T_wc)
-    (bop / "scene_camera.json").write_text(json.dumps({"3": {
-        "cam_K": K.ravel().tolist(), "depth_scale": 0.1,
-        "cam_R_w2c": T_cw[:3, :3].ravel().tolist(), "cam_t_w2c": (T_cw[:3, 3] * 1000).tolist()}}))
+    (bop / "scene_camera.json").write_text(
+        json.dumps(
+            {
+                "3": {
+                    "cam_K": K.ravel().tolist(),
+                    "depth_scale": 0.1,
+                    "cam_R_w2c": T_cw[:3, :3].ravel().tolist(),
+                    "cam_t_w2c": (T_cw[:3, 3] * 1000).tolist(),
+                }
+            }
+        )
+    )
     corpus["bop"] = bop
     corpus["loose"] = corpus["folder_png"]
     return corpus
 
 
 # ---- mutations ----------------------------------------------------------------------------
+
 
 def mutate_bytes(data: bytes, rng) -> bytes:
     b = bytearray(data)
@@ -92,18 +126,18 @@ def mutate_bytes(data: bytes, rng) -> bytes:
     elif op == 2:  # overwrite a run
         i = rng.integers(n)
         k = min(int(rng.integers(1, 64)), n - i)
-        b[i:i + k] = rng.integers(0, 256, k, dtype=np.uint8).tobytes()
+        b[i : i + k] = rng.integers(0, 256, k, dtype=np.uint8).tobytes()
     elif op == 3:  # insert
         i = rng.integers(n + 1)
         b[i:i] = rng.integers(0, 256, rng.integers(1, 256), dtype=np.uint8).tobytes()
     elif op == 4:  # delete
         i = rng.integers(n)
-        del b[i:i + int(rng.integers(1, 256))]
+        del b[i : i + int(rng.integers(1, 256))]
     elif op == 5:  # truncate
-        b = b[:rng.integers(n)]
+        b = b[: rng.integers(n)]
     elif op == 6:  # duplicate a run
         i = rng.integers(n)
-        b[i:i] = b[i:i + int(rng.integers(1, 512))]
+        b[i:i] = b[i : i + int(rng.integers(1, 512))]
     elif op == 7:  # the header region only
         for _ in range(rng.integers(1, 6)):
             i = rng.integers(min(n, 128))
@@ -124,9 +158,9 @@ def mutate_png_header(data: bytes, rng) -> bytes:
     w, h, depth, ctype, comp, filt, inter = struct.unpack(">IIBBBBB", data[16:29])
     choice = rng.integers(6)
     if choice == 0:
-        w = int(rng.choice([0, 1, w + 1, w * 2, 2 ** 31 - 1, 40000]))
+        w = int(rng.choice([0, 1, w + 1, w * 2, 2**31 - 1, 40000]))
     elif choice == 1:
-        h = int(rng.choice([0, 1, h - 1, h * 3, 2 ** 31 - 1, 40000]))
+        h = int(rng.choice([0, 1, h - 1, h * 3, 2**31 - 1, 40000]))
     elif choice == 2:
         depth = int(rng.choice([1, 2, 4, 8, 16, 7, 32]))
     elif choice == 3:
@@ -165,8 +199,9 @@ def mutate_json_text(text: str, rng) -> str:
                 else:
                     visit(o[k], depth + 1)
             else:
-                o[str(rng.choice(["fx", "B", "T_wc", "extra", "3", "depth_scale"]))] = \
-                    _interesting(rng)
+                o[str(rng.choice(["fx", "B", "T_wc", "extra", "3", "depth_scale"]))] = _interesting(
+                    rng
+                )
         elif isinstance(o, list) and o:
             i = rng.integers(len(o))
             if isinstance(o[i], (list, dict)) and rng.random() < 0.6:
@@ -175,6 +210,7 @@ def mutate_json_text(text: str, rng) -> str:
                 o.pop(i)
             else:
                 o[i] = _interesting(rng)
+
     for _ in range(rng.integers(1, 4)):
         visit(obj)
     if rng.random() < 0.1:
@@ -210,8 +246,9 @@ def random_depth(rng, h=120, w=160):
     if kind == 6:
         return base[:, :, None].astype(np.float32) * np.ones((1, 1, int(rng.integers(1, 5))))
     if kind == 7:
-        return rng.uniform(0.3, 1.2, (int(rng.integers(1, 300)), int(rng.integers(1, 300))))\
-            .astype(np.float32)
+        return rng.uniform(0.3, 1.2, (int(rng.integers(1, 300)), int(rng.integers(1, 300)))).astype(
+            np.float32
+        )
     if kind == 8:
         return np.full((h, w), rng.choice([0.01, 0.05, 19.9, 25.0]), np.float32)
     return base.astype(np.float32)
@@ -231,8 +268,9 @@ def random_color(rng, h=120, w=160):
     if kind == 0:
         return rng.integers(0, 65535, (h, w, 3)).astype(np.uint16)
     if kind == 1:
-        return rng.integers(0, 255, (int(rng.integers(1, 200)), int(rng.integers(1, 200)), 3))\
-            .astype(np.uint8)
+        return rng.integers(
+            0, 255, (int(rng.integers(1, 200)), int(rng.integers(1, 200)), 3)
+        ).astype(np.uint8)
     if kind == 2:
         return rng.integers(0, 255, (h, w)).astype(np.uint8)
     if kind == 3:
@@ -241,6 +279,7 @@ def random_color(rng, h=120, w=160):
 
 
 # ---- one input ----------------------------------------------------------------------------
+
 
 def build_input(i: int, seed: int, corpus: dict, work: Path) -> tuple[dict, str]:
     """Write fuzzed input ``i`` under ``work``; return load_observation kwargs and a label."""
@@ -253,15 +292,22 @@ def build_input(i: int, seed: int, corpus: dict, work: Path) -> tuple[dict, str]
         dst = work / layout
     shutil.copytree(src, dst)
     if layout == "bop":
-        files = {"json": dst / "scene_camera.json", "color": dst / "rgb" / "000003.png",
-                 "depth": dst / "depth" / "000003.png"}
-        kwargs = {"path": dst, "frame": int(rng.choice([3, 3, 3, 0, -1, 10 ** 12]))}
+        files = {
+            "json": dst / "scene_camera.json",
+            "color": dst / "rgb" / "000003.png",
+            "depth": dst / "depth" / "000003.png",
+        }
+        kwargs = {"path": dst, "frame": int(rng.choice([3, 3, 3, 0, -1, 10**12]))}
     else:
         depth_file = dst / ("depth.npy" if layout == "folder_npy" else "depth.png")
         files = {"json": dst / "camera.json", "color": dst / "color.png", "depth": depth_file}
         kwargs = {"path": dst}
-    strategy = str(rng.choice(["bytes", "bytes", "png_header", "json", "json", "array",
-                               "array", "exr"] + (["loose"] * 2 if layout == "loose" else [])))
+    strategy = str(
+        rng.choice(
+            ["bytes", "bytes", "png_header", "json", "json", "array", "array", "exr"]
+            + (["loose"] * 2 if layout == "loose" else [])
+        )
+    )
     target = str(rng.choice(list(files)))
     if strategy == "bytes":
         p = files[target]
@@ -294,13 +340,33 @@ def build_input(i: int, seed: int, corpus: dict, work: Path) -> tuple[dict, str]
         intr = "144,144,79.5,59.5"
         scale = 0.0001
         if strategy == "loose" or rng.random() < 0.3:
-            intr = str(rng.choice(["144,144,79.5,59.5", "1,2,3", "a,b,c,d", "nan,1,1,1",
-                                   "1e999,144,80,60", "144,144,79.5,59.5,1", "", ",,,",
-                                   "-144,144,80,60", "144;144;80;60", "0x10,1,1,1"]))
-            scale = float(rng.choice([0.0001, 0.0, -1.0, float("nan"), float("inf"), 1e-12,
-                                      1.0]))
-        return ({"color": files["color"], "depth": files["depth"], "intrinsics": intr,
-                 "depth_scale": scale}, f"{layout}/{strategy}/{target}")
+            intr = str(
+                rng.choice(
+                    [
+                        "144,144,79.5,59.5",
+                        "1,2,3",
+                        "a,b,c,d",
+                        "nan,1,1,1",
+                        "1e999,144,80,60",
+                        "144,144,79.5,59.5,1",
+                        "",
+                        ",,,",
+                        "-144,144,80,60",
+                        "144;144;80;60",
+                        "0x10,1,1,1",
+                    ]
+                )
+            )
+            scale = float(rng.choice([0.0001, 0.0, -1.0, float("nan"), float("inf"), 1e-12, 1.0]))
+        return (
+            {
+                "color": files["color"],
+                "depth": files["depth"],
+                "intrinsics": intr,
+                "depth_scale": scale,
+            },
+            f"{layout}/{strategy}/{target}",
+        )
     return kwargs, f"{layout}/{strategy}/{target}"
 
 
@@ -334,8 +400,14 @@ def _message_kind(msg: str) -> str:
     return " ".join(words)
 
 
-def run_fuzz(count: int, seed: int = 0, out: Path | None = None, only: int | None = None,
-             verbose: bool = False, log=print) -> dict:
+def run_fuzz(
+    count: int,
+    seed: int = 0,
+    out: Path | None = None,
+    only: int | None = None,
+    verbose: bool = False,
+    log=print,
+) -> dict:
     """Run ``count`` inputs (or only input ``only``); returns the summary dict."""
     t0 = time.perf_counter()
     outcomes = collections.Counter()
@@ -362,10 +434,16 @@ def run_fuzz(count: int, seed: int = 0, out: Path | None = None, only: int | Non
             shutil.rmtree(tmp / f"in_{i}", ignore_errors=True)
             if not verbose and (n + 1) % 1000 == 0:
                 log(f"{n + 1} inputs, {dict(outcomes)}, {time.perf_counter() - t0:.0f} s")
-    summary = {"inputs": len(ids), "seed": seed, "seconds": round(time.perf_counter() - t0, 1),
-               "accepted": outcomes["accepted"], "rejected": outcomes["rejected"],
-               "crashes": len(crashes), "crash_inputs": [c["index"] for c in crashes],
-               "messages": dict(labels.most_common())}
+    summary = {
+        "inputs": len(ids),
+        "seed": seed,
+        "seconds": round(time.perf_counter() - t0, 1),
+        "accepted": outcomes["accepted"],
+        "rejected": outcomes["rejected"],
+        "crashes": len(crashes),
+        "crash_inputs": [c["index"] for c in crashes],
+        "messages": dict(labels.most_common()),
+    }
     return summary
 
 
@@ -374,16 +452,22 @@ def main(argv=None) -> int:
     ap.add_argument("--count", type=int, default=10000)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--only", type=int, default=None, help="replay one input index")
-    ap.add_argument("--out", type=Path, default=Path("fuzz_crashes"),
-                    help="where crashing inputs are saved (default ./fuzz_crashes)")
+    ap.add_argument(
+        "--out",
+        type=Path,
+        default=Path("fuzz_crashes"),
+        help="where crashing inputs are saved (default ./fuzz_crashes)",
+    )
     ap.add_argument("--json", type=Path, default=None, help="write the summary here")
     ap.add_argument("-v", "--verbose", action="store_true")
     args = ap.parse_args(argv)
     s = run_fuzz(args.count, args.seed, args.out, args.only, args.verbose)
     if args.json:
         args.json.write_text(json.dumps(s, indent=1))
-    print(f"{s['inputs']} inputs in {s['seconds']} s: {s['accepted']} accepted, "
-          f"{s['rejected']} rejected with a Real2SimError, {s['crashes']} crashes")
+    print(
+        f"{s['inputs']} inputs in {s['seconds']} s: {s['accepted']} accepted, "
+        f"{s['rejected']} rejected with a Real2SimError, {s['crashes']} crashes"
+    )
     for m, k in list(s["messages"].items())[:40]:
         print(f"  {k:6d}  {m}")
     return 1 if s["crashes"] else 0

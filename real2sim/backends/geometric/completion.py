@@ -41,28 +41,20 @@ import trimesh
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from real2sim.camera import invert_rigid, project_points, transform_points
+from real2sim.backends.geometric.config import CompletionConfig
+from real2sim.backends.geometric.visibility import observed_depth
 
+__all__ = [
+    "CompletionConfig",
+    "ObjectEvidence",
+    "candidate_voxels",
+    "complete_objects",
+    "mesh_occupancy",
+    "observed_depth",
+    "reflected_footprint",
+]
 
-@dataclass(frozen=True)
-class CompletionConfig:
-    """Attributes:
-        voxel: voxel edge [m].
-        carve_margin: a voxel is seen-through when the observed depth lies this much beyond it [m].
-        smooth_sigma: Gaussian smoothing of the occupancy before marching cubes [voxels].
-        max_voxels: per-object guard; coarser voxels are used above it.
-        gap: contested hidden space within this margin of the Voronoi boundary stays empty [m].
-        reflect: add the footprint's reflection through its estimated centre (rule 1).
-        grazing_fraction: the share of points at each bearing extreme that locates the centre.
-    """
-
-    voxel: float = 0.005
-    carve_margin: float = 0.006
-    smooth_sigma: float = 0.6
-    max_voxels: int = 1_500_000
-    gap: float = 0.006
-    reflect: bool = True
-    grazing_fraction: float = 0.02
+_DEFAULT = CompletionConfig()
 
 
 @dataclass(frozen=True)
@@ -81,8 +73,9 @@ class ObjectEvidence:
     hidden_scale: float = 1.0
 
 
-def reflected_footprint(points_xy: np.ndarray, camera_xy: np.ndarray,
-                        grazing_fraction: float = 0.02, scale: float = 1.0) -> np.ndarray:
+def reflected_footprint(
+    points_xy: np.ndarray, camera_xy: np.ndarray, grazing_fraction: float = 0.02, scale: float = 1.0
+) -> np.ndarray:
     """The visible footprint reflected through its estimated centre (the prior of rule 1).
 
     Args:
@@ -106,7 +99,7 @@ def reflected_footprint(points_xy: np.ndarray, camera_xy: np.ndarray,
     perp = np.array([-d[1], d[0]])
     depth, lateral = rel @ d, rel @ perp
     bearing = np.arctan2(lateral, depth)
-    k = max(3, int(round(grazing_fraction * len(points_xy))))
+    k = max(3, round(grazing_fraction * len(points_xy)))
     order = np.argsort(bearing)
     # near a grazing point the visible surface only runs towards the camera, so a group mean
     # would sit in front of it: take the group's far depth (90th percentile, robust to noise)
@@ -142,29 +135,20 @@ def _hull_raster(xy: np.ndarray, xs: np.ndarray, ys: np.ndarray, vox: float) -> 
     return foot.T.astype(bool)
 
 
-def observed_depth(points: np.ndarray, depth: np.ndarray, K: np.ndarray, T_wc: np.ndarray):
-    """For (N, 3) world points: the observed depth at their pixel (0 = outside the image or
-    invalid) and their own depth along the camera axis, both (N,) [m]."""
-    uv, z = project_points(transform_points(invert_rigid(T_wc), points), K)
-    h, w = depth.shape
-    inside = np.isfinite(uv).all(axis=1)
-    uv = np.round(np.where(inside[:, None], uv, -1.0))
-    inside &= (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
-    d_obs = np.zeros(len(z))
-    d_obs[inside] = depth[uv[inside, 1].astype(np.int64), uv[inside, 0].astype(np.int64)]
-    return d_obs, z
-
-
-def candidate_voxels(ev: ObjectEvidence, depth: np.ndarray, K: np.ndarray, T_wc: np.ndarray,
-                     cfg: CompletionConfig):
+def candidate_voxels(
+    ev: ObjectEvidence, depth: np.ndarray, K: np.ndarray, T_wc: np.ndarray, cfg: CompletionConfig
+):
     """Rules (1)-(3) for one object.
 
     Returns:
         occ: (nx, ny, nz) bool; origin (3,) of voxel (0, 0, 0)'s centre [m]; voxel [m].
     """
     vis_xy = ev.points[:, :2]
-    ref_xy = reflected_footprint(vis_xy, T_wc[:2, 3], cfg.grazing_fraction, ev.hidden_scale) \
-        if cfg.reflect else vis_xy[:0]
+    ref_xy = (
+        reflected_footprint(vis_xy, T_wc[:2, 3], cfg.grazing_fraction, ev.hidden_scale)
+        if cfg.reflect
+        else vis_xy[:0]
+    )
     xy = np.concatenate([vis_xy, ref_xy])
     grid_pts = np.column_stack([xy, np.full(len(xy), ev.points[:, 2].max())])
     xs, ys, zs, vox = _voxel_grid(grid_pts, ev.support_z, cfg.voxel, cfg.max_voxels)
@@ -191,9 +175,13 @@ def candidate_voxels(ev: ObjectEvidence, depth: np.ndarray, K: np.ndarray, T_wc:
     return occ, np.array([xs[0], ys[0], zs[0]]), vox
 
 
-def complete_objects(evidence: list[ObjectEvidence], depth: np.ndarray, K: np.ndarray,
-                     T_wc: np.ndarray, cfg: CompletionConfig = CompletionConfig()
-                     ) -> list[trimesh.Trimesh | None]:
+def complete_objects(
+    evidence: list[ObjectEvidence],
+    depth: np.ndarray,
+    K: np.ndarray,
+    T_wc: np.ndarray,
+    cfg: CompletionConfig = _DEFAULT,
+) -> list[trimesh.Trimesh | None]:
     """Complete every object (rules 1-4) and mesh it.
 
     Args:
@@ -222,8 +210,9 @@ def complete_objects(evidence: list[ObjectEvidence], depth: np.ndarray, K: np.nd
     return meshes
 
 
-def mesh_occupancy(occ: np.ndarray, origin: np.ndarray, voxel: float, sigma: float,
-                   floor_z: float | None = None) -> trimesh.Trimesh | None:
+def mesh_occupancy(
+    occ: np.ndarray, origin: np.ndarray, voxel: float, sigma: float, floor_z: float | None = None
+) -> trimesh.Trimesh | None:
     """Watertight mesh of the largest 6-connected component of a voxel set.
 
     Args:

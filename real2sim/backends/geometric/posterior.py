@@ -22,8 +22,15 @@ from __future__ import annotations
 import numpy as np
 
 # (level, ratio of true to reflected hidden extent), fixed-small, see the module docstring
-HIDDEN_SCALE_QUANTILES = ((0.05, 0.12), (0.10, 0.26), (0.25, 0.47), (0.50, 0.94),
-                          (0.75, 1.22), (0.90, 1.58), (0.95, 2.28))
+HIDDEN_SCALE_QUANTILES = (
+    (0.05, 0.12),
+    (0.10, 0.26),
+    (0.25, 0.47),
+    (0.50, 0.94),
+    (0.75, 1.22),
+    (0.90, 1.58),
+    (0.95, 2.28),
+)
 
 
 def draw_hidden_scales(rng: np.random.Generator, n: int) -> np.ndarray:

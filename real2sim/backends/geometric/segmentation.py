@@ -8,61 +8,22 @@ merged back when they touch in 3D and share colour. No 2D masks, no known object
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import cv2
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
+from real2sim.backends.geometric.config import SegmentationConfig
 
-@dataclass(frozen=True)
-class SegmentationConfig:
-    """Attributes:
-        depth_jump_rel: neighbours split when |dz| > depth_jump_abs + depth_jump_rel * z.
-        depth_jump_abs: [m].
-        color_split: Lab distance above which a neighbour pair with some depth change
-            (> 1/3 of the jump threshold) is split.
-        flying_rel: a pixel is a flying pixel when it differs from its 5x5 median depth by more
-            than flying_abs + flying_rel * z.
-        flying_abs: [m].
-        min_pixels: smaller components are dropped.
-        min_size: components whose 3D extent is below this [m] are dropped.
-        merge_distance: fragments closer than this in 3D [m] ...
-        merge_color: ... with mean Lab colours closer than this are merged.
-        crease: concavity (normal change per unit length along the surface, dimensionless
-            sin-like measure) above which a pixel lies in a concave crease; creases are where
-            touching objects meet, so they separate instances and are re-attached afterwards
-            to the nearest instance.
-        crease_step: pixel baseline for normals and concavity.
-        reattach_distance: crease pixels within this 3D distance of an instance join it [m].
-    """
+__all__ = ["SegmentationConfig", "crease_pixels", "segment_instances", "surface_normals"]
 
-    depth_jump_rel: float = 0.015
-    depth_jump_abs: float = 0.006
-    color_split: float = 28.0
-    flying_rel: float = 0.02
-    flying_abs: float = 0.01
-    min_pixels: int = 60
-    min_size: float = 0.015
-    merge_distance: float = 0.006
-    merge_color: float = 18.0
-    crease: float = 0.35
-    crease_step: int = 3
-    reattach_distance: float = 0.01
+_DEFAULT = SegmentationConfig()
 
 
-def flying_pixels(depth: np.ndarray, cfg: SegmentationConfig = SegmentationConfig()) -> np.ndarray:
-    """(H, W) float32 metres -> (H, W) bool, pixels at depth edges that float between surfaces."""
-    d = depth.astype(np.float32)
-    med = cv2.medianBlur(d, 5)
-    valid = d > 0
-    return valid & (np.abs(d - med) > cfg.flying_abs + cfg.flying_rel * d)
-
-
-def surface_normals(points: np.ndarray, valid: np.ndarray, camera: np.ndarray,
-                    step: int = 3) -> np.ndarray:
+def surface_normals(
+    points: np.ndarray, valid: np.ndarray, camera: np.ndarray, step: int = 3
+) -> np.ndarray:
     """Normals of a point map by central differences over ``step`` pixels.
 
     Args:
@@ -72,13 +33,17 @@ def surface_normals(points: np.ndarray, valid: np.ndarray, camera: np.ndarray,
     p = points
     dx = np.zeros_like(p)
     dy = np.zeros_like(p)
-    dx[:, step:-step] = p[:, 2 * step:] - p[:, :-2 * step]
-    dy[step:-step] = p[2 * step:] - p[:-2 * step]
+    dx[:, step:-step] = p[:, 2 * step :] - p[:, : -2 * step]
+    dy[step:-step] = p[2 * step :] - p[: -2 * step]
     n = np.cross(dx, dy)
     ok = np.zeros(valid.shape, bool)
-    ok[step:-step, step:-step] = (valid[2 * step:, step:-step] & valid[:-2 * step, step:-step]
-                                  & valid[step:-step, 2 * step:] & valid[step:-step, :-2 * step]
-                                  & valid[step:-step, step:-step])
+    ok[step:-step, step:-step] = (
+        valid[2 * step :, step:-step]
+        & valid[: -2 * step, step:-step]
+        & valid[step:-step, 2 * step :]
+        & valid[step:-step, : -2 * step]
+        & valid[step:-step, step:-step]
+    )
     norm = np.linalg.norm(n, axis=-1)
     ok &= norm > 1e-12
     n[ok] /= norm[ok][:, None]
@@ -88,8 +53,9 @@ def surface_normals(points: np.ndarray, valid: np.ndarray, camera: np.ndarray,
     return n
 
 
-def crease_pixels(points: np.ndarray, normals: np.ndarray, valid: np.ndarray,
-                  cfg: "SegmentationConfig") -> np.ndarray:
+def crease_pixels(
+    points: np.ndarray, normals: np.ndarray, valid: np.ndarray, cfg: SegmentationConfig
+) -> np.ndarray:
     """(H, W) bool: pixels in a concave crease (see SegmentationConfig.crease)."""
     s = cfg.crease_step
     conc = np.zeros(valid.shape)
@@ -101,7 +67,9 @@ def crease_pixels(points: np.ndarray, normals: np.ndarray, valid: np.ndarray,
         dn = normals[tuple(a)] - normals[tuple(b)]
         dp = points[tuple(a)] - points[tuple(b)]
         length = np.linalg.norm(dp, axis=-1)
-        ok = (np.linalg.norm(normals[tuple(a)], axis=-1) > 0) & (np.linalg.norm(normals[tuple(b)], axis=-1) > 0)
+        ok = (np.linalg.norm(normals[tuple(a)], axis=-1) > 0) & (
+            np.linalg.norm(normals[tuple(b)], axis=-1) > 0
+        )
         with np.errstate(divide="ignore", invalid="ignore"):
             # (n_b - n_a) . d / |d|: negative where the surface folds towards the camera's side
             k = np.where(ok & (length > 0), np.einsum("hwc,hwc->hw", dn, dp) / length, 0.0)
@@ -110,10 +78,14 @@ def crease_pixels(points: np.ndarray, normals: np.ndarray, valid: np.ndarray,
     return valid & (conc < -cfg.crease)
 
 
-def segment_instances(candidate: np.ndarray, depth: np.ndarray, rgb: np.ndarray,
-                      points_world: np.ndarray,
-                      cfg: SegmentationConfig = SegmentationConfig(),
-                      camera: np.ndarray | None = None) -> np.ndarray:
+def segment_instances(
+    candidate: np.ndarray,
+    depth: np.ndarray,
+    rgb: np.ndarray,
+    points_world: np.ndarray,
+    cfg: SegmentationConfig = _DEFAULT,
+    camera: np.ndarray | None = None,
+) -> np.ndarray:
     """Label object pixels.
 
     Args:
@@ -140,14 +112,15 @@ def segment_instances(candidate: np.ndarray, depth: np.ndarray, rgb: np.ndarray,
         y0, y1 = 0, h - dy
         x0, x1 = max(0, -dx), w - max(0, dx)
         a = idx[y0:y1, x0:x1]
-        b = idx[y0 + dy:y1 + dy, x0 + dx:x1 + dx]
+        b = idx[y0 + dy : y1 + dy, x0 + dx : x1 + dx]
         both = (a >= 0) & (b >= 0)
         za = depth[y0:y1, x0:x1][both]
-        zb = depth[y0 + dy:y1 + dy, x0 + dx:x1 + dx][both]
+        zb = depth[y0 + dy : y1 + dy, x0 + dx : x1 + dx][both]
         jump = np.abs(za - zb)
         thr = cfg.depth_jump_abs + cfg.depth_jump_rel * np.minimum(za, zb)
-        dcol = np.linalg.norm(lab[y0:y1, x0:x1][both] - lab[y0 + dy:y1 + dy, x0 + dx:x1 + dx][both],
-                              axis=-1)
+        dcol = np.linalg.norm(
+            lab[y0:y1, x0:x1][both] - lab[y0 + dy : y1 + dy, x0 + dx : x1 + dx][both], axis=-1
+        )
         keep = (jump < thr) & ~((dcol > cfg.color_split) & (jump > thr / 3))
         rows.append(a[both][keep])
         cols.append(b[both][keep])
@@ -177,8 +150,9 @@ def segment_instances(candidate: np.ndarray, depth: np.ndarray, rgb: np.ndarray,
     return _reattach(labels, all_candidate, points_world, cfg.reattach_distance)
 
 
-def _reattach(labels: np.ndarray, candidate: np.ndarray, points: np.ndarray,
-              max_dist: float) -> np.ndarray:
+def _reattach(
+    labels: np.ndarray, candidate: np.ndarray, points: np.ndarray, max_dist: float
+) -> np.ndarray:
     """Give unlabelled candidate pixels the label of the nearest labelled point within max_dist."""
     todo = candidate & (labels == 0)
     done = labels > 0
@@ -194,8 +168,9 @@ def _reattach(labels: np.ndarray, candidate: np.ndarray, points: np.ndarray,
     return out
 
 
-def _merge_fragments(comp: np.ndarray, pts: np.ndarray, lab: np.ndarray,
-                     cfg: SegmentationConfig) -> np.ndarray:
+def _merge_fragments(
+    comp: np.ndarray, pts: np.ndarray, lab: np.ndarray, cfg: SegmentationConfig
+) -> np.ndarray:
     """Union components that touch in 3D (< merge_distance) and share mean colour."""
     counts = np.bincount(comp)
     big = np.nonzero(counts >= max(10, cfg.min_pixels // 3))[0]
@@ -218,7 +193,7 @@ def _merge_fragments(comp: np.ndarray, pts: np.ndarray, lab: np.ndarray,
         return k
 
     for i, a in enumerate(big):
-        for b in big[i + 1:]:
+        for b in big[i + 1 :]:
             if np.linalg.norm(colors[a] - colors[b]) > cfg.merge_color:
                 continue
             if trees[a].count_neighbors(trees[b], cfg.merge_distance) > 0:

@@ -17,12 +17,11 @@ from __future__ import annotations
 import time
 from dataclasses import replace
 
-from real2sim.reconstruction import Reconstruction
 from real2sim.backends.registry import register_backend
-from real2sim.backends.oracle import reference_from_extras
 from real2sim.errors import ReconstructionError
+from real2sim.eval.reference import reference_from_extras
 from real2sim.observation import Observation
-from real2sim.reconstruction import object_name
+from real2sim.reconstruction import Reconstruction, object_name
 
 
 @register_backend("object-first")
@@ -38,8 +37,9 @@ class ObjectFirstBackend:
         self.config = config or GeometricConfig()
         self.min_pixels = int(min_pixels)
 
-    def reconstruct(self, obs: Observation, seed: int = 0,
-                    samples: int = 1) -> list[Reconstruction]:
+    def reconstruct(
+        self, obs: Observation, seed: int = 0, samples: int = 1
+    ) -> list[Reconstruction]:
         from real2sim.backends.geometric import environment_model, objects_from_masks
 
         ref = reference_from_extras(obs, self.name)
@@ -56,10 +56,15 @@ class ObjectFirstBackend:
                 objects.append(replace(ob, name=object_name(len(objects))))
         t2 = time.perf_counter()
         if not env.parts and not objects:
-            raise ReconstructionError(f"{obs.source}: no environment surface and no object "
-                                      "could be completed from the ground-truth masks.")
+            raise ReconstructionError(
+                f"{obs.source}: no environment surface and no object "
+                "could be completed from the ground-truth masks."
+            )
         info = {"timings": {"environment": t1 - t0, "objects": t2 - t1}}
-        rec = Reconstruction(environment=env.parts, objects=objects, backend=self.name,
-                             seed=seed, info=info)
-        return [rec] + [Reconstruction(rec.environment, rec.objects, rec.backend, seed + k, info)
-                        for k in range(1, samples)]
+        rec = Reconstruction(
+            environment=env.parts, objects=objects, backend=self.name, seed=seed, info=info
+        )
+        return [rec] + [
+            Reconstruction(rec.environment, rec.objects, rec.backend, seed + k, info)
+            for k in range(1, samples)
+        ]

@@ -19,24 +19,24 @@ from dataclasses import dataclass, replace
 import numpy as np
 import trimesh
 
-from real2sim.reconstruction import ReconstructedObject, Reconstruction, median_rgba
 from real2sim.backends.registry import register_backend
 from real2sim.camera import backproject_pixels, transform_points
 from real2sim.errors import InputError, ReconstructionError
+from real2sim.eval.reference import reference_from_extras
 from real2sim.observation import Observation
-from real2sim.reconstruction import object_name
+from real2sim.reconstruction import ReconstructedObject, Reconstruction, median_rgba, object_name
 
 
 @dataclass(frozen=True)
 class VisibleOnlyConfig:
     """Attributes:
-        thickness: extrusion along the viewing rays [m] (4 mm: below the 5 mm F threshold, so the
-            back sheet does not count against the shell's own precision).
-        stride: pixel stride of the triangulation (1 = every pixel).
-        jump_abs, jump_rel: a grid cell is left open when its depth range exceeds
-            ``jump_abs + jump_rel * z`` [m].
-        min_pixels: masks with fewer usable pixels are skipped.
-        use_gt_masks: take the instance masks from the ground truth instead of segmenting.
+    thickness: extrusion along the viewing rays [m] (4 mm: below the 5 mm F threshold, so the
+        back sheet does not count against the shell's own precision).
+    stride: pixel stride of the triangulation (1 = every pixel).
+    jump_abs, jump_rel: a grid cell is left open when its depth range exceeds
+        ``jump_abs + jump_rel * z`` [m].
+    min_pixels: masks with fewer usable pixels are skipped.
+    use_gt_masks: take the instance masks from the ground truth instead of segmenting.
     """
 
     thickness: float = 0.004
@@ -48,12 +48,19 @@ class VisibleOnlyConfig:
 
     def __post_init__(self):
         if not self.thickness > 0 or self.stride < 1:
-            raise InputError(f"VisibleOnlyConfig: thickness must be > 0 m and stride >= 1, got "
-                             f"{self.thickness}, {self.stride}.")
+            raise InputError(
+                f"VisibleOnlyConfig: thickness must be > 0 m and stride >= 1, got "
+                f"{self.thickness}, {self.stride}."
+            )
 
 
-def thickened_surface(depth: np.ndarray, mask: np.ndarray, K: np.ndarray, T_wc: np.ndarray,
-                      cfg: VisibleOnlyConfig = VisibleOnlyConfig()) -> trimesh.Trimesh | None:
+def thickened_surface(
+    depth: np.ndarray,
+    mask: np.ndarray,
+    K: np.ndarray,
+    T_wc: np.ndarray,
+    cfg: VisibleOnlyConfig = VisibleOnlyConfig(),
+) -> trimesh.Trimesh | None:
     """Watertight shell of the observed surface under ``mask``.
 
     Args:
@@ -70,7 +77,7 @@ def thickened_surface(depth: np.ndarray, mask: np.ndarray, K: np.ndarray, T_wc: 
     h, w = d.shape
     a, b = m[:-1, :-1], m[:-1, 1:]
     c, e = m[1:, :-1], m[1:, 1:]
-    dd = np.stack([d[:-1, :-1], d[:-1, 1:], d[1:, :-1], d[1:, 1:]])
+    np.stack([d[:-1, :-1], d[:-1, 1:], d[1:, :-1], d[1:, 1:]])
     # cells with all four corners: two triangles; the depth range test per triangle
     lim = cfg.jump_abs + cfg.jump_rel * d[:-1, :-1]
     idx = np.arange(h * w).reshape(h, w)
@@ -116,11 +123,15 @@ class VisibleOnlyBackend:
         self.config = replace(config or VisibleOnlyConfig(), **overrides)
         self.needs_ground_truth = self.config.use_gt_masks
 
-    def reconstruct(self, obs: Observation, seed: int = 0,
-                    samples: int = 1) -> list[Reconstruction]:
-        from real2sim.backends.geometric import GeometricConfig, build_slabs, environment_model
-        from real2sim.backends.geometric.segmentation import segment_instances
-        from real2sim.backends.oracle import reference_from_extras
+    def reconstruct(
+        self, obs: Observation, seed: int = 0, samples: int = 1
+    ) -> list[Reconstruction]:
+        from real2sim.backends.geometric import (
+            GeometricConfig,
+            build_slabs,
+            environment_model,
+            segment_instances,
+        )
 
         gcfg = GeometricConfig()
         gcfg = replace(gcfg, environment=replace(gcfg.environment, seed=seed))
@@ -131,8 +142,13 @@ class VisibleOnlyBackend:
         if self.config.use_gt_masks:
             masks = [o.visible_mask for o in reference_from_extras(obs, self.name).objects]
         else:
-            labels = segment_instances(env.usable & ~env.env_pixels, obs.depth, obs.rgb,
-                                       env.points_world, gcfg.segmentation)
+            labels = segment_instances(
+                env.usable & ~env.env_pixels,
+                obs.depth,
+                obs.rgb,
+                env.points_world,
+                gcfg.segmentation,
+            )
             masks = [labels == k for k in range(1, int(labels.max()) + 1)]
         t2 = time.perf_counter()
         objects = []
@@ -143,15 +159,25 @@ class VisibleOnlyBackend:
             mesh = thickened_surface(obs.depth, mk, obs.K, obs.T_wc, self.config)
             if mesh is None or len(mesh.faces) == 0:
                 continue
-            objects.append(ReconstructedObject(name=object_name(len(objects)), mesh=mesh,
-                                               rgba=median_rgba(obs.rgb, mk), pixel_mask=mk))
+            objects.append(
+                ReconstructedObject(
+                    name=object_name(len(objects)),
+                    mesh=mesh,
+                    rgba=median_rgba(obs.rgb, mk),
+                    pixel_mask=mk,
+                )
+            )
         t3 = time.perf_counter()
         if not env.parts and not objects:
-            raise ReconstructionError(f"{obs.source}: found neither environment surfaces nor "
-                                      "objects inside the workspace B. Check B and T_wc.")
-        info = {"timings": {"environment": t1 - t0, "segmentation": t2 - t1,
-                            "surfaces": t3 - t2}}
-        rec = Reconstruction(environment=env.parts, objects=objects, backend=self.name,
-                             seed=seed, info=info)
-        return [rec] + [Reconstruction(rec.environment, rec.objects, rec.backend, seed + k, info)
-                        for k in range(1, samples)]
+            raise ReconstructionError(
+                f"{obs.source}: found neither environment surfaces nor "
+                "objects inside the workspace B. Check B and T_wc."
+            )
+        info = {"timings": {"environment": t1 - t0, "segmentation": t2 - t1, "surfaces": t3 - t2}}
+        rec = Reconstruction(
+            environment=env.parts, objects=objects, backend=self.name, seed=seed, info=info
+        )
+        return [rec] + [
+            Reconstruction(rec.environment, rec.objects, rec.backend, seed + k, info)
+            for k in range(1, samples)
+        ]

@@ -1,0 +1,333 @@
+"""Environment planes: table tops, shelf boards, walls, bin floors and walls (step 1).
+
+Horizontal surfaces are hypotheses at the peaks of the height histogram, walls random RANSAC
+hypotheses; a plane counts only if its patch is large, fills its rectangle and does not cover
+space the camera saw through (``visibility.py``). A board seen edge-on is inferred from its
+front edge (``edge_boards.py``). Pure functions on numpy arrays, metres, world frame (+z up).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy import ndimage
+
+from real2sim.backends.geometric.config import EnvironmentConfig
+from real2sim.backends.geometric.edge_boards import edge_board
+from real2sim.backends.geometric.visibility import seen_through_fraction
+from real2sim.geometry.plane import Plane, fit_plane_ransac, orient_towards, plane_basis
+
+__all__ = ["EnvPlane", "detect_planes", "surface_residual"]
+
+_DEFAULT = EnvironmentConfig()
+
+
+@dataclass(frozen=True)
+class EnvPlane:
+    """A detected environment surface.
+
+    Attributes:
+        plane: normal facing the camera, world frame.
+        kind: "support" (horizontal, facing up), "ceiling" (horizontal, facing down) or "wall".
+        corners: (4, 3) float64, rectangle of the patch on the plane [m], world frame.
+        point_idx: (M,) int indices (into the points given to detect_planes) of the patch.
+        edge_only: only the front edge was seen (a board inferred by ``edge_boards.edge_board``).
+    """
+
+    plane: Plane
+    kind: str
+    corners: np.ndarray
+    point_idx: np.ndarray
+    edge_only: bool = False
+
+    @property
+    def height(self) -> float:
+        """Mean z of the patch [m] (meaningful for horizontal planes)."""
+        return float(self.corners[:, 2].mean())
+
+    def contains_xy(self, xy: np.ndarray, margin: float = 0.0) -> np.ndarray:
+        """(N, 2) world xy -> (N,) bool, inside the patch rectangle's xy footprint (+margin)."""
+        c = self.corners[:, :2]
+        o, a, b = c[0], c[1] - c[0], c[3] - c[0]
+        la, lb = np.linalg.norm(a), np.linalg.norm(b)
+        d = np.asarray(xy) - o
+        s, t = d @ a / la, d @ b / lb
+        return (s >= -margin) & (s <= la + margin) & (t >= -margin) & (t <= lb + margin)
+
+
+def _height_peaks(points: np.ndarray, min_count: int, bin_size: float = 0.005) -> list[float]:
+    """Heights [m] of the local maxima of the z histogram holding >= min_count points within
+    +-1 cm, most populated first."""
+    z = points[:, 2]
+    if len(z) == 0:
+        return []
+    edges = np.arange(z.min() - bin_size, z.max() + 2 * bin_size, bin_size)
+    hist, _ = np.histogram(z, edges)
+    win = np.convolve(hist, np.ones(5, int), mode="same")  # counts within +-1 cm
+    peaks = [
+        i
+        for i in range(len(win))
+        if win[i] >= min_count and win[i] == win[max(0, i - 3) : i + 4].max()
+    ]
+    peaks.sort(key=lambda i: -win[i])
+    centres = (edges[:-1] + edges[1:]) / 2
+    out: list[float] = []
+    for i in peaks:
+        if all(abs(centres[i] - h) > 0.02 for h in out):
+            out.append(float(centres[i]))
+    return out
+
+
+def _surface_patch(
+    p2: np.ndarray, cfg: EnvironmentConfig, seen_fraction, fill_needed: float, min_length: float
+):
+    """The environment surface among a plane's inlier points, or (None, None).
+
+    Patches are found on an occupancy raster after a morphological opening that removes strips
+    thinner than ~10 cm (edges of boards and panels, which are not surfaces to stand on). The
+    patch must span ``min_extent`` x ``min_length`` and be free of observed free space; the
+    pieces of the same surface seen between occluders (a tenth of its size or more) join it when
+    the joined rectangle is free of observed free space too. The result must cover
+    ``fill_needed`` of its rectangle.
+
+    Returns:
+        (N,) bool points of the surface, and its cv2 rotated rectangle (in-plane coordinates).
+    """
+    lo = p2.min(axis=0)
+    ij = np.floor((p2 - lo) / cfg.cell).astype(np.int64)
+    shape = ij.max(axis=0) + 1
+    occupied = np.zeros(shape, bool)
+    occupied[ij[:, 0], ij[:, 1]] = True
+    grid = ndimage.binary_closing(occupied, iterations=1) | occupied
+    grid = ndimage.binary_opening(grid, iterations=2)
+    lab, n = ndimage.label(grid, structure=np.ones((3, 3)))
+    if n == 0:
+        return None, None
+    cells = np.bincount(lab[occupied & grid], minlength=n + 1)
+    cells[0] = 0
+    point_lab = lab[ij[:, 0], ij[:, 1]]
+
+    def rect_of(labels):
+        m = np.isin(point_lab, labels)
+        return m, cv2.minAreaRect(p2[m].astype(np.float32))
+
+    main = int(cells.argmax())
+    pieces = np.nonzero(cells >= max(0.1 * cells[main], 10))[0]
+    choice = None
+    for used in ([*pieces], [main]) if len(pieces) > 1 else ([main],):
+        patch, rect = rect_of(used)
+        if seen_fraction(rect) <= cfg.max_seen_through:
+            choice = (patch, rect, used)
+            break
+    if choice is None:
+        return None, None
+    patch, rect, used = choice
+    fill = cells[used].sum() * cfg.cell**2 / max(rect[1][0] * rect[1][1], 1e-9)
+    if min(rect[1]) < cfg.min_extent or max(rect[1]) < min_length or fill < fill_needed:
+        return None, None
+    return patch, rect
+
+
+def detect_planes(
+    points: np.ndarray,
+    camera_pos: np.ndarray,
+    cfg: EnvironmentConfig = _DEFAULT,
+    seen_through=None,
+    image_pixels: int | None = None,
+) -> list[EnvPlane]:
+    """Find environment planes in a world-frame point cloud.
+
+    Args:
+        points: (N, 3) float64, metres, world frame (+z up), the observed points inside B.
+        camera_pos: (3,) camera centre, world frame.
+        seen_through: optional ``(M, 3) world points -> (M,) bool``, True where the camera saw
+            past the point (free space). A surface cannot be where the camera saw through, so
+            patches are joined into one rectangle only if the camera did not see through it
+            (the table behind clutter joins; the front edges of shelf boards do not).
+
+        image_pixels: pixels of the view (H * W) the points come from; scales
+            ``cfg.min_plane_points`` (given at 640x480). None: no scaling.
+
+    Returns:
+        Environment planes, horizontal ones first, each a large connected patch.
+    """
+    n_total = len(points)
+    scale = 1.0 if image_pixels is None else image_pixels / (640 * 480)
+    min_pts = max(int(cfg.min_plane_points * scale), int(cfg.min_plane_fraction * n_total))
+    remaining = np.arange(n_total)
+    out: list[EnvPlane] = []
+    filters = [
+        ("h", lambda n: abs(n[2]) > cfg.horizontal_cos),
+        ("v", lambda n: abs(n[2]) < cfg.vertical_sin),
+    ]
+
+    def _try_edge(idx) -> bool:
+        """A board seen edge-on (camera near its height, top hidden by its clutter): only its
+        front edge is observed; infer the board behind it (appends it; True if found)."""
+        nonlocal remaining
+        if len(out) >= cfg.max_planes:
+            return False
+        found = edge_board(
+            points[idx],
+            camera_pos,
+            points,
+            cfg,
+            lambda c: seen_through_fraction(c, seen_through),
+            cfg.seed,
+        )
+        if found is None:
+            return False
+        rect_w, run = found
+        idx = idx[run]
+        z = float(rect_w[0, 2])
+        if any(
+            q.kind in ("support", "ceiling") and abs(abs(q.plane.offset) - z) < cfg.min_separation
+            for q in out
+        ):
+            return False
+        out.append(
+            EnvPlane(
+                Plane(np.array([0.0, 0.0, 1.0]), z, None), "support", rect_w, idx, edge_only=True
+            )
+        )
+        remaining = np.setdiff1d(remaining, idx, assume_unique=True)
+        return True
+
+    for tag, filt in filters:
+        failures = 0
+        fill_needed = cfg.min_fill if tag == "h" else cfg.min_fill_wall
+        # weaker peaks than min_pts are kept for boards seen edge-on (see edge_boards.py)
+        heights = (
+            list(_height_peaks(points[remaining], min(min_pts, cfg.min_edge_points)))
+            if tag == "h"
+            else []
+        )
+        # horizontal hypotheses are the finite list of height peaks, so every peak is tried (a
+        # board's peak may come after several failed ones: object tops, floor noise); random
+        # wall hypotheses stop after 4 failures
+        while (
+            len(out) < cfg.max_planes
+            and len(remaining) >= min_pts
+            and (tag == "h" or failures < cfg.max_wall_failures)
+        ):
+            if tag == "h":
+                # horizontal surfaces in a gravity-aligned frame: one hypothesis per peak of the
+                # height histogram (a random triple rarely lands on a small shelf board)
+                if not heights:
+                    break
+                z0 = heights.pop(0)
+                band = remaining[np.abs(points[remaining, 2] - z0) < cfg.height_band]
+                pl = fit_plane_ransac(
+                    points[band],
+                    cfg.plane_threshold,
+                    100,
+                    seed=cfg.seed + len(out),
+                    normal_filter=filt,
+                )
+                if pl is None:
+                    continue
+                # the world frame is gravity-aligned, so supports are exactly horizontal: a fit
+                # tilted by board edges or object bases would make objects slide off
+                zb = points[band][pl.inliers, 2]
+                sign = 1.0 if pl.normal[2] > 0 else -1.0
+                pl = Plane(np.array([0.0, 0.0, sign]), sign * float(np.median(zb)), pl.inliers)
+                # re-evaluate its inliers on all remaining points
+                inl = np.abs(points[remaining] @ pl.normal - pl.offset) < cfg.plane_threshold
+                pl = Plane(pl.normal, pl.offset, inl)
+                if inl.sum() < min_pts:  # too sparse for a surface; maybe a board's edge
+                    _try_edge(remaining[inl])
+                    continue
+            else:
+                pl = fit_plane_ransac(
+                    points[remaining],
+                    cfg.plane_threshold,
+                    250,
+                    seed=cfg.seed + len(out) + 17 * failures,
+                    normal_filter=filt,
+                )
+                if pl is None or pl.inliers.sum() < min_pts:
+                    break
+            pl = orient_towards(pl, camera_pos)
+            idx = remaining[pl.inliers]
+            R = plane_basis(pl.normal)
+            p2 = points[idx] @ R[:, :2]
+
+            def to_world(r, R=R, pl=pl):
+                return cv2.boxPoints(r).astype(np.float64) @ R[:, :2].T + pl.normal * pl.offset
+
+            patch, rect = _surface_patch(
+                p2,
+                cfg,
+                lambda r: seen_through_fraction(to_world(r), seen_through),
+                fill_needed,
+                cfg.min_length if tag == "h" else cfg.min_length_wall,
+            )
+            parallel_near = any(
+                abs(q.plane.normal @ pl.normal) > cfg.parallel_cos
+                and abs(q.plane.offset - pl.offset * (q.plane.normal @ pl.normal))
+                < cfg.min_separation
+                for q in out
+            )
+            if patch is None and tag == "h" and _try_edge(idx):
+                continue
+            if patch is None or patch.sum() < min_pts or parallel_near:
+                failures += 1
+                # exclude these points from further hypotheses of this orientation
+                remaining = np.setdiff1d(remaining, idx, assume_unique=True)
+                continue
+            corners = to_world(rect)
+            if tag == "h":
+                kind = "support" if pl.normal[2] > 0 else "ceiling"
+            else:
+                kind = "wall"
+            out.append(EnvPlane(pl, kind, corners, idx[patch]))
+            remaining = np.setdiff1d(remaining, idx[patch], assume_unique=True)
+    return out
+
+
+def surface_residual(
+    env: EnvPlane,
+    inlier_points: np.ndarray,
+    points: np.ndarray,
+    band: float = 0.03,
+    iterations: int = 3,
+) -> np.ndarray:
+    """Signed distance of ``points`` to a quadratic surface fitted near the plane.
+
+    Real depth sensors bend large planes by a centimetre or more at 1-2 m (lens and baseline
+    calibration); a quadratic height field over the plane absorbs that, so the whole table is
+    recognised as table, not only the part near where the plane fits best.
+
+    Args:
+        inlier_points: (M, 3) the plane's patch points [m], world frame.
+        points: (N, 3) points to evaluate [m], world frame.
+        band: initial inlier band around the plane [m].
+
+    Returns:
+        (N,) float64, metres, positive on the camera side.
+    """
+    R = plane_basis(env.plane.normal)
+
+    def local(p):
+        q = p @ R
+        return q[:, 0], q[:, 1], q[:, 2] - env.plane.offset
+
+    def design(u, v):
+        return np.stack([np.ones_like(u), u, v, u * u, u * v, v * v], axis=1)
+
+    if len(inlier_points) > 20000:  # the fit needs no more; evenly spaced, deterministic
+        inlier_points = inlier_points[:: len(inlier_points) // 20000 + 1]
+    u, v, w = local(inlier_points)
+    keep = np.abs(w) < band
+    coef = np.zeros(6)
+    for _ in range(iterations):
+        if keep.sum() < 50:
+            break
+        coef, *_ = np.linalg.lstsq(design(u[keep], v[keep]), w[keep], rcond=None)
+        r = w - design(u, v) @ coef
+        sigma = 1.4826 * np.median(np.abs(r[keep])) + 1e-4
+        keep = np.abs(r) < max(3 * sigma, 0.004)
+    pu, pv, pw = local(points)
+    return pw - design(pu, pv) @ coef

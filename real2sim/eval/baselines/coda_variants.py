@@ -1,0 +1,56 @@
+"""The evaluation-only CODA variants, on :class:`real2sim.backends.coda.CodaBackend`.
+
+- ``coda-object-first``: the paper's object-first comparison with ground-truth visible masks.
+  One unmasked run gives the environment; then every mask gets its own run with stage 1
+  grounded in that mask's pixels only, and the sampled object that best explains the mask's
+  observed points is kept. The shipped model is the scene model (no mask-trained object
+  model), so this isolates "one object at a time" from "one scene at once", not the paper's
+  separately trained object-first network.
+- ``coda-<variant>`` for the Table II variants (``no-matching``, ``genrecon``, ``points3d``,
+  ``neither``): the same weights with the grounding switched off *at inference* (observed
+  initialisation and/or depth-guided feature matching); see :meth:`CodaPipeline.ablate`.
+"""
+
+from __future__ import annotations
+
+from coda_model.configs import ABLATIONS
+from real2sim.backends.coda import CodaBackend
+from real2sim.backends.registry import register_backend
+from real2sim.eval.reference import reference_from_extras
+from real2sim.observation import Observation
+from real2sim.reconstruction import Reconstruction
+
+
+@register_backend("coda-object-first")
+class CodaObjectFirstBackend(CodaBackend):
+    """``coda-object-first``: object-first CODA with ground-truth visible masks (evaluation)."""
+
+    name = "coda-object-first"
+    needs_ground_truth = True
+
+    def __init__(self, run_dir=None, steps: int | None = None, min_pixels: int = 10):
+        super().__init__(run_dir, steps)
+        self.min_pixels = int(min_pixels)
+
+    def reconstruct(
+        self, obs: Observation, seed: int = 0, samples: int = 1
+    ) -> list[Reconstruction]:
+        ref = reference_from_extras(obs, self.name)
+        masks = [o.visible_mask for o in ref.objects if o.visible_pixels >= self.min_pixels]
+        return self.reconstruct_object_first(obs, masks, seed, samples, self.min_pixels)
+
+
+def _register_ablation(variant: str) -> None:
+    @register_backend(f"coda-{variant}")
+    class _Ablated(CodaBackend):
+        __doc__ = f"``coda-{variant}``: the coda weights with Table II's {variant!r} grounding."
+        name = f"coda-{variant}"
+
+        def __init__(self, run_dir=None, steps: int | None = None, masks_path=None):
+            super().__init__(run_dir, steps, masks_path, ablation=variant)
+
+    _Ablated.__name__ = _Ablated.__qualname__ = f"Coda_{variant.replace('-', '_')}"
+
+
+for _v in ABLATIONS:
+    _register_ablation(_v)
