@@ -32,6 +32,7 @@ from coda_model.errors import CheckpointError
 from coda_model.flows.feature_matching import without_feature_matching
 from coda_model.flows.path import FlowPath, grounded_init, seeded_noise
 from coda_model.flows.solver import ODESolver
+from coda_model.fusion import fuse_observation
 from coda_model.models import load_model
 from coda_model.observe import (
     ObservationArrays,
@@ -88,6 +89,9 @@ class CodaPipeline:
         models: {"vae-occ", "vae-shape", "vae-id", "occ", "shape", "id"} -> module (eval mode).
         steps: ODE steps per stage (default: each flow config's ``steps``).
         solver: "euler" or "heun" (default: each flow config's ``solver``).
+        fuse: fuse the observed surface into every decoded sample before meshing and splitting
+            (``coda_model/fusion.py``: the seen surface stays the measured one, the hidden part
+            the sample's); False decodes the samples as the model gives them.
     """
 
     def __init__(
@@ -97,12 +101,13 @@ class CodaPipeline:
         device: str = "cpu",
         steps: int | None = None,
         solver: str | None = None,
+        fuse: bool = True,
     ):
         missing = [s for s in STAGES if s not in models]
         if missing:
             raise CheckpointError(f"CodaPipeline needs all six models; missing {missing}.")
         self.cfg, self.models, self.device = cfg, models, device
-        self.steps, self.solver = steps, solver
+        self.steps, self.solver, self.fuse = steps, solver, fuse
         self.path = FlowPath()
         self.codebook = make_codebook(cfg.codebook.size, cfg.codebook.dim)
 
@@ -146,7 +151,7 @@ class CodaPipeline:
         for stage in ("occ", "shape", "id"):
             if not cfg.flow(stage).feature_matching and getattr(models[stage], "injector", None):
                 models[stage] = without_feature_matching(models[stage])
-        return CodaPipeline(cfg, models, self.device, self.steps, self.solver)
+        return CodaPipeline(cfg, models, self.device, self.steps, self.solver, self.fuse)
 
     # -- the method ---------------------------------------------------------------------------
     @torch.no_grad()
@@ -186,6 +191,8 @@ class CodaPipeline:
             n = int(sites["mask"][k].sum())
             coords = sites["coords"][k, :n].cpu().numpy()
             field = self.decode_field(coords, z[k, :n])
+            if self.fuse:  # the seen surface is the measured one, in every sample
+                field = fuse_observation(field, coords, obs, self.cfg)
             mesh = extract_mesh(field, obs.workspace)
             split = self.decompose(mesh, coords, a[k, :n], obs.workspace, field)
             out.append(

@@ -154,7 +154,7 @@ def _named_reconstructions(
     return recs
 
 
-def _load_pipeline(run_dir, steps: int | None, ablation: str | None):
+def _load_pipeline(run_dir, steps: int | None, ablation: str | None, fuse: bool = True):
     if find_spec("torch") is None:  # the coda extra (looked up, not imported, here)
         raise InputError(f"{CODA_EXTRA} (torch is not installed).")
     run = Path(run_dir or os.environ.get("REAL2SIM_CODA_RUN", DEFAULT_RUN))
@@ -170,7 +170,7 @@ def _load_pipeline(run_dir, steps: int | None, ablation: str | None):
     from coda_model.pipeline import CodaPipeline
 
     try:
-        pipe = CodaPipeline.from_run(run, steps=steps)
+        pipe = CodaPipeline.from_run(run, steps=steps, fuse=fuse)
         if ablation:
             pipe = pipe.ablate(ablation)
     except CodaError as e:
@@ -189,14 +189,21 @@ class CodaBackend:
         masks_path: optional instance-label PNG (0 = none, k = instance k): the object-first
             variant, one grounded run per mask (``real2sim scene --masks``).
         ablation: optional Table II variant applied at inference (see module docstring).
+        fuse: keep the observed surface in every sample (``coda_model/fusion.py``); False gives
+            the samples as decoded (the ``coda-no-fusion`` evaluation variant).
     """
 
     name = "coda"
 
     def __init__(
-        self, run_dir=None, steps: int | None = None, masks_path=None, ablation: str | None = None
+        self,
+        run_dir=None,
+        steps: int | None = None,
+        masks_path=None,
+        ablation: str | None = None,
+        fuse: bool = True,
     ):
-        self.pipeline, self.run_dir = _load_pipeline(run_dir, steps, ablation)
+        self.pipeline, self.run_dir = _load_pipeline(run_dir, steps, ablation, fuse)
         self.masks_path = masks_path
         if ablation:
             self.name = f"coda-{ablation}"

@@ -9,6 +9,8 @@
 - ``coda-<variant>`` for the Table II variants (``no-matching``, ``genrecon``, ``points3d``,
   ``neither``): the same weights with the grounding switched off *at inference* (observed
   initialisation and/or depth-guided feature matching); see :meth:`CodaPipeline.ablate`.
+- ``coda-no-fusion``: the samples as decoded, without the observed surface fused in
+  (``coda_model/fusion.py``), to measure what the fusion moves.
 """
 
 from __future__ import annotations
@@ -38,6 +40,17 @@ class CodaObjectFirstBackend(CodaBackend):
         ref = reference_from_extras(obs, self.name)
         masks = [o.visible_mask for o in ref.objects if o.visible_pixels >= self.min_pixels]
         return self.reconstruct_object_first(obs, masks, seed, samples, self.min_pixels)
+
+
+@register_backend("coda-no-fusion")
+class CodaNoFusionBackend(CodaBackend):
+    """``coda-no-fusion``: the coda samples as decoded, the observed surface not fused in."""
+
+    name = "coda-no-fusion"
+
+    def __init__(self, run_dir=None, steps: int | None = None, masks_path=None):
+        super().__init__(run_dir, steps, masks_path, fuse=False)
+        self.name = "coda-no-fusion"
 
 
 def _register_ablation(variant: str) -> None:

@@ -1,0 +1,92 @@
+"""Keep the seen surface exact: fuse the observation into a sampled fine field.
+
+Each sample's decoded TSDF is the model's guess everywhere, the visible surface included. Where
+the camera measured the surface, that guess can only lose (the model ends worse on visible
+surfaces than the depth map it starts from). So, per fine cell of the active coarse cells, with
+``s`` the projective TSDF of the depth map (KinectFusion's measurement: the distance from the
+cell to the observed surface along the camera ray, in truncation units, > 0 in front of it):
+
+* ``s >= 0`` (the camera saw through the cell, or the cell lies on the surface): the cell takes
+  ``s``. Seen free space is outside, and the zero crossing sits at the measured depth;
+* ``-1 < s < 0`` (the truncation band just behind the surface): the cell takes ``min(field, s)``,
+  so there is inside behind every measured surface point, however thin the sample made it;
+* otherwise (hidden behind the band, or no valid depth): the sample's own value, so the samples
+  differ only where the camera did not see.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from coda_model.representation import fine_cell_centers
+from real2sim.camera import invert_rigid
+
+
+def observed_sdf(
+    centres_world: np.ndarray,
+    depth: np.ndarray,
+    K: np.ndarray,
+    T_wc: np.ndarray,
+    voxel: float,
+    truncation: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Projective TSDF of a depth map at world points, with where it is measured.
+
+    Args:
+        centres_world: (M, 3) float64 cell centres [m], world frame.
+        depth: (H, W) float32 metres, 0 = invalid. K: (3, 3) intrinsics [px].
+        T_wc: (4, 4) camera-to-world.
+        voxel: fine voxel edge [m]. truncation: TSDF truncation [fine voxels].
+
+    Returns:
+        sdf: (M,) float32 in [-1, 1], (measured depth - cell depth) / (voxel * truncation),
+            clipped; > 0 between the camera and the measured surface.
+        valid: (M,) bool, the cell projects into the image onto a valid depth pixel.
+    """
+    T_cw = invert_rigid(T_wc)
+    p = centres_world @ T_cw[:3, :3].T + T_cw[:3, 3]
+    z = p[:, 2]
+    h, w = depth.shape
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = np.round(K[0, 0] * p[:, 0] / z + K[0, 2])
+        v = np.round(K[1, 1] * p[:, 1] / z + K[1, 2])
+    valid = (z > 0) & (u >= 0) & (u < w) & (v >= 0) & (v < h)
+    d = np.zeros_like(z)
+    d[valid] = depth[v[valid].astype(np.int64), u[valid].astype(np.int64)]
+    valid &= d > 0
+    sdf = np.where(valid, (d - z) / (voxel * truncation), 1.0)
+    return np.clip(sdf, -1.0, 1.0).astype(np.float32), valid
+
+
+def fuse_observation(field: np.ndarray, coords: np.ndarray, obs, cfg) -> np.ndarray:
+    """The sampled fine field with the observed surface fused in (module docstring).
+
+    Args:
+        field: (R_f, R_f, R_f) float32 TSDF (< 0 inside), the decoded sample.
+        coords: (N, 3) int active coarse cells (the fine cells of these are fused).
+        obs: the real2sim Observation (depth, K, T_wc, workspace).
+        cfg: the CodaConfig (grid sizes and truncation).
+
+    Returns:
+        A new (R_f, R_f, R_f) float32 field; ``field`` is left unchanged.
+    """
+    g = cfg.grid
+    out = field.copy()
+    coords = np.asarray(coords, np.int64).reshape(-1, 3)
+    if not len(coords):
+        return out
+    idx = (coords[:, None, None, None, :] * g.block + _offsets(g.block)).reshape(-1, 3)
+    centres = obs.workspace.denormalize(fine_cell_centers(coords, g.block, g.fine).reshape(-1, 3))
+    voxel = float(obs.workspace.size.max()) / g.fine
+    sdf, valid = observed_sdf(centres, obs.depth, obs.K, obs.T_wc, voxel, g.truncation)
+    cur = out[idx[:, 0], idx[:, 1], idx[:, 2]]
+    front = valid & (sdf >= 0)
+    band = valid & (sdf < 0) & (sdf > -1)
+    new = np.where(front, sdf, np.where(band, np.minimum(cur, sdf), cur))
+    out[idx[:, 0], idx[:, 1], idx[:, 2]] = new
+    return out
+
+
+def _offsets(block: int) -> np.ndarray:
+    o = np.arange(block)
+    return np.stack(np.meshgrid(o, o, o, indexing="ij"), axis=-1)[None]  # (1, b, b, b, 3)

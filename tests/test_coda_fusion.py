@@ -1,0 +1,78 @@
+"""The observed surface fused into a sampled field (coda_model/fusion.py), on a plane seen from
+above: its zero crossing lands at the measured depth, seen free space is carved, hidden cells
+keep the sample's value."""
+
+from types import SimpleNamespace
+
+import numpy as np
+
+from coda_model.configs import get_config
+from coda_model.fusion import fuse_observation, observed_sdf
+from real2sim.camera import intrinsics_matrix
+from real2sim.observation import Workspace
+
+
+def _looking_down(height: float, depth_m: float, size=(64, 64)):
+    """A camera ``height`` m above the origin looking straight down (-z), seeing a flat surface
+    ``depth_m`` m away everywhere."""
+    w, h = size
+    K = intrinsics_matrix(40.0, 40.0, w / 2, h / 2)
+    T_wc = np.eye(4)
+    T_wc[:3, :3] = np.diag([1.0, -1.0, -1.0])  # camera z = world -z
+    T_wc[:3, 3] = [0.0, 0.0, height]
+    depth = np.full((h, w), depth_m, np.float32)
+    return K, T_wc, depth
+
+
+def test_observed_sdf_is_the_distance_to_the_measured_surface_along_the_ray():
+    K, T_wc, depth = _looking_down(1.0, 0.8)  # surface at world z = 0.2
+    pts = np.array([[0.0, 0.0, 0.23], [0.0, 0.0, 0.2], [0.0, 0.0, 0.17], [0.0, 0.0, -0.5]])
+    sdf, valid = observed_sdf(pts, depth, K, T_wc, voxel=0.01, truncation=3.0)
+    np.testing.assert_allclose(sdf, [1.0, 0.0, -1.0, -1.0], atol=1e-5)
+    assert valid.all()
+    depth[:] = 0.0
+    sdf, valid = observed_sdf(pts, depth, K, T_wc, voxel=0.01, truncation=3.0)
+    assert not valid.any()
+
+
+def test_fusion_puts_the_seen_surface_at_the_measured_depth_and_keeps_hidden_cells():
+    cfg = get_config("tiny")
+    g = cfg.grid
+    ws = Workspace(center=[0.0, 0.0, 0.0], size=[0.64, 0.64, 0.64])
+    K, T_wc, depth = _looking_down(1.0, 1.0, size=(128, 128))  # surface at world z = 0
+    obs = SimpleNamespace(depth=depth, K=K, T_wc=T_wc, workspace=ws)
+    # the whole column of coarse cells under the image centre is active; the sample says
+    # "inside" everywhere (a wrong blob filling seen free space) except one hidden cell
+    c = g.coarse // 2
+    coords = np.array([[c, c, k] for k in range(g.coarse)])
+    field = np.full((g.fine,) * 3, -1.0, np.float32)
+    fused = fuse_observation(field, coords, obs, cfg)
+    assert np.array_equal(field, np.full_like(field, -1.0))  # input untouched
+    voxel = 0.64 / g.fine
+    i = c * g.block  # a fine column in the active coarse column
+    zs = (np.arange(g.fine) + 0.5) / g.fine * 0.64 - 0.32  # fine cell centres along z [m]
+    col = fused[i, i]
+    above = zs > 0.5 * voxel  # seen free space between the camera and the surface
+    assert (col[above] > 0).all()
+    band = (zs < -0.5 * voxel) & (zs > -g.truncation * voxel + 1e-6)
+    assert (col[band] < 0).all()
+    hidden = zs < -(g.truncation + 1) * voxel
+    np.testing.assert_array_equal(col[hidden], -1.0)
+    # the zero crossing lies within one fine voxel of the measured surface (z = 0)
+    k = int(np.argmax(col > 0))
+    assert abs((zs[k - 1] + zs[k]) / 2) <= voxel
+    # cells outside the active coarse cells are never touched
+    assert (fused[0, 0] == -1.0).all()
+
+
+def test_a_model_that_misses_the_object_still_gets_the_seen_surface():
+    cfg = get_config("tiny")
+    g = cfg.grid
+    ws = Workspace(center=[0.0, 0.0, 0.0], size=[0.64, 0.64, 0.64])
+    K, T_wc, depth = _looking_down(1.0, 1.0, size=(128, 128))
+    obs = SimpleNamespace(depth=depth, K=K, T_wc=T_wc, workspace=ws)
+    c = g.coarse // 2
+    coords = np.array([[c, c, k] for k in range(g.coarse)])
+    field = np.ones((g.fine,) * 3, np.float32)  # the sample saw nothing
+    col = fuse_observation(field, coords, obs, cfg)[c * g.block, c * g.block]
+    assert (col < 0).any() and (col > 0).any()  # a surface where the camera measured one
