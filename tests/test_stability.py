@@ -113,15 +113,15 @@ def test_conversion_gives_a_tipping_object_a_foot_and_it_stays_put():
 
 
 def test_a_foot_that_would_reach_into_a_neighbour_is_refused():
-    from real2sim.sim.convert import _clear_of
+    from real2sim.sim.convert import clear_of
 
     foot = _box([0, 0, 0], [0.04, 0.04, 0.01])
     table = _box([-0.3, -0.3, -0.04], [0.3, 0.3, 0.0005])  # the support it rests 0.5 mm into
     beside = _box([0.04, 0.0, 0.0], [0.08, 0.04, 0.05])  # a neighbour touching its side
     inside = _box([0.03, 0.0, 0.0], [0.07, 0.04, 0.05])  # a neighbour 1 cm into it
-    assert _clear_of(foot, [table, beside])
-    assert not _clear_of(foot, [table, inside])
+    assert clear_of(foot, [table, beside])
+    assert not clear_of(foot, [table, inside])
     # against free neighbours (pushed apart later) only a foot mostly inside one is refused
-    assert _clear_of(foot, [inside], fraction=0.5)
+    assert clear_of(foot, [inside], fraction=0.5)
     mostly = _box([0.01, 0.0, 0.0], [0.07, 0.04, 0.05])  # 3 of its 4 cm
-    assert not _clear_of(foot, [mostly], fraction=0.5)
+    assert not clear_of(foot, [mostly], fraction=0.5)

@@ -147,7 +147,7 @@ def test_sensor_noise_grows_with_depth_and_drops_pixels():
 
 
 def test_incidence_of_a_tilted_plane_is_analytic():
-    from real2sim.synth.sensor import _normals_incidence
+    from real2sim.synth.sensor import normals_incidence
 
     K = intrinsics_matrix(300, 310, 80.2, 60.7)
     v, u = np.mgrid[0:120, 0:160].astype(np.float64)
@@ -155,7 +155,7 @@ def test_incidence_of_a_tilted_plane_is_analytic():
     n = np.array([0.3, -0.5, 1.0])
     z = 1.0 / (r @ n)  # plane n . P = 1
     expect = np.abs(r @ n) / np.linalg.norm(n) / np.linalg.norm(r, axis=-1)
-    got = _normals_incidence(z.astype(np.float32), K)
+    got = normals_incidence(z.astype(np.float32), K)
     np.testing.assert_allclose(got[2:-2, 2:-2], expect[2:-2, 2:-2], atol=1e-3)
 
 

@@ -169,10 +169,10 @@ def _add_foot(
     if found is None:
         log.info("%s: no flat base under 5 cm carries its centre of mass", b.name)
         return
-    if not _clear_of(found[0], fixed):
+    if not clear_of(found[0], fixed):
         log.info("%s: a foot would reach into the environment; none added", b.name)
         return
-    if not _clear_of(found[0], free, fraction=0.5):
+    if not clear_of(found[0], free, fraction=0.5):
         log.info("%s: a foot would lie inside a neighbour; none added", b.name)
         return
     b.parts = [*b.parts, found[0]]
@@ -183,7 +183,7 @@ def _add_foot(
     )
 
 
-def _clear_of(
+def clear_of(
     part: trimesh.Trimesh,
     others: list[trimesh.Trimesh],
     inset: float = 0.002,

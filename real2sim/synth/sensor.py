@@ -24,7 +24,7 @@ import numpy as np
 from real2sim.synth.config import SensorConfig
 
 
-def _normals_incidence(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
+def normals_incidence(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
     """(H, W) cosine between the surface normal and the viewing ray (1 = facing the camera).
 
     For P = z(u, v) r(u, v) with r = ((u - cx)/fx, (v - cy)/fy, 1), the normal dP/du x dP/dv is
@@ -103,7 +103,7 @@ def apply_sensor_model(
     p_dark = cfg.dark_dropout * np.clip((cfg.dark_threshold - lum) / cfg.dark_threshold, 0, 1)
     drop |= _blobby_uniform(rng, h, w, max(1.0, w / 320)) < p_dark
     # Grazing incidence.
-    cos_inc = _normals_incidence(d0, K)
+    cos_inc = normals_incidence(d0, K)
     cos_lim = np.cos(np.deg2rad(cfg.grazing_deg))
     p_graze = np.clip((cos_lim - cos_inc) / max(cos_lim, 1e-3), 0, 1)
     drop |= valid & (_blobby_uniform(rng, h, w, max(1.0, w / 320)) < p_graze)
