@@ -4,18 +4,10 @@ Three grounded flows sampled in order, p(Omega, Z, A | O) = p(Omega | O) p(Z | O
 p(A | Z, O), over frozen autoencoders; see :class:`coda_model.pipeline.CodaPipeline`.
 """
 
-import importlib.util as _util
-
-# torch and safetensors come with the coda extra; say so at once instead of a bare
-# ModuleNotFoundError deep in a submodule (looks for them without importing them)
-_missing = [m for m in ("torch", "safetensors") if _util.find_spec(m) is None]
-if _missing:
-    raise ImportError(
-        f'coda_model needs the coda extra: pip install -e ".[coda]" '
-        f"({', '.join(_missing)} not installed).",
-        name=_missing[0],
-    )
-
+# The configs are plain Python and import without the coda extra (the coda backend registers
+# without torch); the networks, training and sampling need torch and safetensors, and the
+# commands that use them (`real2sim train|sample|export`, `--backend coda`) name the extra when
+# they are missing, before importing them.
 from coda_model.configs import CodaConfig, available_configs, get_config
 
 __all__ = ["CodaConfig", "available_configs", "get_config"]

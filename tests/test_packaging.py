@@ -79,8 +79,6 @@ def test_core_modules_do_not_import_the_extras():
 @pytest.mark.parametrize(
     "package,module,extra",
     [
-        ("coda_model", "torch", "coda"),
-        ("coda_model", "safetensors", "coda"),
         ("planners", "pinocchio", "plan"),
         ("planners", "fcl", "plan"),
         ("planners", "ompl", "plan"),
@@ -96,3 +94,17 @@ def test_a_missing_extra_is_named(package, module, extra):
     assert p.returncode == 0, p.stderr
     name, msg = p.stdout.strip().splitlines()
     assert name == module and f'pip install -e ".[{extra}]"' in msg and module in msg, p.stdout
+
+
+def test_the_product_imports_without_the_coda_extra():
+    """Without torch and safetensors, the backends (coda registers, torch-free), the evaluation
+    baselines and coda_model's configs import; the coda backend itself names the extra."""
+    p = _run(
+        "import sys; sys.modules['torch'] = None; sys.modules['safetensors'] = None\n"
+        "import real2sim.backends, real2sim.eval.harness, coda_model.configs\n"
+        "from real2sim.backends import get_backend\n"
+        "from real2sim.errors import InputError\n"
+        "try:\n    get_backend('coda')\nexcept InputError as e:\n    print(e)\n"
+    )
+    assert p.returncode == 0, p.stderr
+    assert 'pip install -e ".[coda]"' in p.stdout, p.stdout
