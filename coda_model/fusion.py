@@ -90,3 +90,50 @@ def fuse_observation(field: np.ndarray, coords: np.ndarray, obs, cfg) -> np.ndar
 def _offsets(block: int) -> np.ndarray:
     o = np.arange(block)
     return np.stack(np.meshgrid(o, o, o, indexing="ij"), axis=-1)[None]  # (1, b, b, b, 3)
+
+
+def lifted_identity(
+    field: np.ndarray, obs, pixel_labels: np.ndarray, min_cells: int = 150
+) -> np.ndarray:
+    """Identity of every fine cell inside ``field`` from an instance labelling of the image.
+
+    The observed points carry their pixel's label into the fine grid; every cell inside the
+    solid takes the label of the nearest labelled cell (hidden parts go to the nearest seen
+    object), and object pieces under ``min_cells`` fine cells become environment, as in
+    :func:`coda_model.decode.label_solids`.
+
+    Args:
+        field: (R, R, R) float32 fused field, < 0 inside.
+        obs: the real2sim Observation (depth, points, workspace).
+        pixel_labels: (H, W) int, 0 environment, k >= 1 instance k, -1 no label (the pixel
+            gives no evidence).
+
+    Returns:
+        (R, R, R) int16: 0 environment, j >= 1 objects, -1 outside; the labels of
+        :func:`coda_model.decode.split_solids`.
+    """
+    from scipy import ndimage
+
+    r = field.shape[0]
+    inside = field < 0
+    sel = (obs.depth > 0) & (pixel_labels >= 0)
+    grid = np.full((r, r, r), -1, np.int16)
+    pn = obs.workspace.normalize(obs.points_world()[sel])  # (M, 3) in [-0.5, 0.5]
+    ijk = np.floor((pn + 0.5) * r).astype(np.int64)
+    ok = ((ijk >= 0) & (ijk < r)).all(axis=1)
+    lab = pixel_labels[sel][ok].astype(np.int16)
+    ijk = ijk[ok]
+    order = np.argsort(lab == 0, kind="stable")  # objects written last win over environment
+    grid[ijk[order, 0], ijk[order, 1], ijk[order, 2]] = lab[order]
+    known = grid >= 0
+    if not inside.any() or not known.any():
+        return np.where(inside, 0, -1).astype(np.int16)
+    idx = ndimage.distance_transform_edt(~known, return_distances=False, return_indices=True)
+    out = np.where(inside, grid[idx[0], idx[1], idx[2]], -1).astype(np.int16)
+    for j in np.unique(out[out > 0]):
+        pieces, _n = ndimage.label(out == j, structure=np.ones((3, 3, 3)))
+        sizes = np.bincount(pieces.ravel())
+        small = np.flatnonzero(sizes[1:] < min_cells) + 1
+        if len(small):
+            out[np.isin(pieces, small)] = 0
+    return out

@@ -32,7 +32,7 @@ from coda_model.errors import CheckpointError
 from coda_model.flows.feature_matching import without_feature_matching
 from coda_model.flows.path import FlowPath, grounded_init, seeded_noise
 from coda_model.flows.solver import ODESolver
-from coda_model.fusion import fuse_observation
+from coda_model.fusion import fuse_observation, lifted_identity
 from coda_model.models import load_model
 from coda_model.observe import (
     ObservationArrays,
@@ -156,13 +156,22 @@ class CodaPipeline:
     # -- the method ---------------------------------------------------------------------------
     @torch.no_grad()
     def run(
-        self, obs, samples: int = 1, seed: int = 0, instance_mask: np.ndarray | None = None
+        self,
+        obs,
+        samples: int = 1,
+        seed: int = 0,
+        instance_mask: np.ndarray | None = None,
+        pixel_labels: np.ndarray | None = None,
     ) -> list[CodaSample]:
         """Complete and decompose the scene of ``obs`` (a real2sim Observation).
 
         Args:
             samples: K completions, seeds seed .. seed + K - 1, sampled as one batch.
             instance_mask: optional (H, W) bool mask of one object (object-first variant).
+            pixel_labels: optional (H, W) int instance labelling of the image (0 environment,
+                k >= 1 instance k, -1 none): the identity comes from it, lifted into each
+                sample's solid (``fusion.lifted_identity``), instead of stage 3, which is not
+                sampled (the samples' identity latents are then empty).
         """
         seeds = [seed + k for k in range(samples)]
         timings: dict[str, float] = {}
@@ -184,7 +193,8 @@ class CodaPipeline:
         sites = self.active_sites(omega)  # fixed coordinates of Z and A
         z = self.sample_shape(batch, sites, obs, seeds, arrays)  # stage 2: (K, N, C_z)
         tick("shape")
-        a = self.sample_identity(batch, sites, z, seeds)  # stage 3: (K, N, C_a)
+        if pixel_labels is None:
+            a = self.sample_identity(batch, sites, z, seeds)  # stage 3: (K, N, C_a)
         tick("identity")
         out = []
         for k, s in enumerate(seeds):
@@ -194,14 +204,21 @@ class CodaPipeline:
             if self.fuse:  # the seen surface is the measured one, in every sample
                 field = fuse_observation(field, coords, obs, self.cfg)
             mesh = extract_mesh(field, obs.workspace)
-            split = self.decompose(mesh, coords, a[k, :n], obs.workspace, field)
+            if pixel_labels is None:
+                split = self.decompose(mesh, coords, a[k, :n], obs.workspace, field)
+                a_k = a[k, :n].cpu().numpy()
+            else:  # identity lifted from the image's instance labels
+                split = split_solids(
+                    field, lifted_identity(field, obs, pixel_labels), obs.workspace
+                )
+                a_k = np.zeros((n, 0), np.float32)
             out.append(
                 CodaSample(
                     s,
                     omega[k].cpu().numpy(),
                     coords,
                     z[k, :n].cpu().numpy(),
-                    a[k, :n].cpu().numpy(),
+                    a_k,
                     mesh,
                     split.face_codes,
                     split.environment,

@@ -76,3 +76,30 @@ def test_a_model_that_misses_the_object_still_gets_the_seen_surface():
     field = np.ones((g.fine,) * 3, np.float32)  # the sample saw nothing
     col = fuse_observation(field, coords, obs, cfg)[c * g.block, c * g.block]
     assert (col < 0).any() and (col > 0).any()  # a surface where the camera measured one
+
+
+def test_lifted_identity_separates_touching_objects_by_their_pixels():
+    """Two boxes touching side by side at the same depth, one solid in the field: the pixel
+    labels of the image split it at the seam; the environment label stays 0."""
+    from coda_model.fusion import lifted_identity
+    from real2sim.observation import Observation
+
+    r = 64
+    ws = Workspace(center=[0.0, 0.0, 0.0], size=[0.64, 0.64, 0.64])
+    K, T_wc, depth = _looking_down(1.0, 1.0, size=(128, 128))  # the top surface at z = 0
+    obs = Observation(np.zeros((128, 128, 3), np.uint8), depth, K, T_wc, "given", ws)
+    labels = np.zeros((128, 128), np.int32)  # the table around them is environment
+    labels[40:88, 24:64] = 1  # left box
+    labels[40:88, 64:104] = 2  # right box, touching at the image centre column
+    field = np.ones((r, r, r), np.float32)
+    x = (np.arange(r) + 0.5) / r * 0.64 - 0.32  # fine cell centres [m]
+    xs, ys, zs = np.meshgrid(x, x, x, indexing="ij")
+    box = (np.abs(xs) < 0.12) & (np.abs(ys) < 0.07) & (zs < 0) & (zs > -0.1)
+    field[box] = -1.0
+    out = lifted_identity(field, obs, labels, min_cells=10)
+    assert set(np.unique(out[box])) == {1, 2}
+    assert (out[~box] == -1).all()
+    # the camera's x runs along world +x: the left half is 1, the right half 2
+    left = box & (xs < -0.02)
+    right = box & (xs > 0.02)
+    assert (out[left] == 1).all() and (out[right] == 2).all()

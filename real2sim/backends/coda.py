@@ -217,8 +217,15 @@ class CodaBackend:
             labels = read_instance_masks(self.masks_path, obs.depth.shape)
             masks = [labels == i for i in range(1, int(labels.max()) + 1)]
             return self.reconstruct_object_first(obs, masks, seed, samples)
-        out = self.pipeline.run(obs, samples=samples, seed=seed)
+        out = self.pipeline.run(
+            obs, samples=samples, seed=seed, pixel_labels=self.pixel_labels(obs)
+        )
         return _named_reconstructions(obs, out, self.name, self.run_dir)
+
+    def pixel_labels(self, obs: Observation) -> np.ndarray | None:
+        """An instance labelling of the image to take the identity from instead of stage 3
+        ((H, W) int: 0 environment, k >= 1 instance k, -1 none), or None (stage 3)."""
+        return None
 
     def reconstruct_object_first(
         self,

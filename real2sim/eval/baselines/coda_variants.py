@@ -11,9 +11,14 @@
   initialisation and/or depth-guided feature matching); see :meth:`CodaPipeline.ablate`.
 - ``coda-no-fusion``: the samples as decoded, without the observed surface fused in
   (``coda_model/fusion.py``), to measure what the fusion moves.
+- ``coda-lifted-identity``: stages 1 and 2 with the observed surface fused, and the identity
+  lifted from the geometric backend's objects (their pixel masks) instead of stage 3: a rung
+  of the oracle ladder that says what a stage 3 giving one code per object would reach.
 """
 
 from __future__ import annotations
+
+import numpy as np
 
 from coda_model.configs import ABLATIONS
 from real2sim.backends.coda import CodaBackend
@@ -51,6 +56,29 @@ class CodaNoFusionBackend(CodaBackend):
     def __init__(self, run_dir=None, steps: int | None = None, masks_path=None):
         super().__init__(run_dir, steps, masks_path, fuse=False)
         self.name = "coda-no-fusion"
+
+
+@register_backend("coda-lifted-identity")
+class CodaLiftedIdentityBackend(CodaBackend):
+    """``coda-lifted-identity``: identity from the geometric backend's segmentation."""
+
+    name = "coda-lifted-identity"
+
+    def __init__(self, run_dir=None, steps: int | None = None, masks_path=None):
+        super().__init__(run_dir, steps, masks_path)
+        self.name = "coda-lifted-identity"
+
+    def pixel_labels(self, obs: Observation) -> np.ndarray:
+        """(H, W) int: k + 1 on the pixels of the geometric backend's k-th free object, 0 on
+        every other valid pixel (the environment, and what it kept fixed), -1 without depth."""
+        from real2sim.backends.geometric import GeometricBackend
+
+        rec = GeometricBackend().reconstruct(obs, seed=0)[0]
+        labels = np.where(obs.depth > 0, 0, -1).astype(np.int32)
+        for k, o in enumerate(rec.objects):
+            if o.pixel_mask is not None:
+                labels[o.pixel_mask] = k + 1
+        return labels
 
 
 def _register_ablation(variant: str) -> None:
