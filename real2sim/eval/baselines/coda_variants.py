@@ -14,6 +14,9 @@
 - ``coda-lifted-identity``: stages 1 and 2 with the observed surface fused, and the identity
   lifted from the geometric backend's objects (their pixel masks) instead of stage 3: a rung
   of the oracle ladder that says what a stage 3 giving one code per object would reach.
+- ``coda-lifted-slabs``: ``coda-lifted-identity`` with the geometric backend's environment
+  (flat slabs, walls, boxes) instead of coda's environment solid, the objects cut clear of it:
+  how much of the lifted rung's lost retention is the environment's.
 """
 
 from __future__ import annotations
@@ -71,14 +74,45 @@ class CodaLiftedIdentityBackend(CodaBackend):
     def pixel_labels(self, obs: Observation) -> np.ndarray:
         """(H, W) int: k + 1 on the pixels of the geometric backend's k-th free object, 0 on
         every other valid pixel (the environment, and what it kept fixed), -1 without depth."""
-        from real2sim.backends.geometric import GeometricBackend
-
-        rec = GeometricBackend().reconstruct(obs, seed=0)[0]
+        rec = self.geometric(obs)
         labels = np.where(obs.depth > 0, 0, -1).astype(np.int32)
         for k, o in enumerate(rec.objects):
             if o.pixel_mask is not None:
                 labels[o.pixel_mask] = k + 1
         return labels
+
+    def geometric(self, obs: Observation) -> Reconstruction:
+        """The geometric backend's point estimate of ``obs`` (seed 0)."""
+        from real2sim.backends.geometric import GeometricBackend
+
+        return GeometricBackend().reconstruct(obs, seed=0)[0]
+
+
+@register_backend("coda-lifted-slabs")
+class CodaLiftedSlabsBackend(CodaLiftedIdentityBackend):
+    """``coda-lifted-slabs``: the lifted identity on the geometric backend's environment."""
+
+    name = "coda-lifted-slabs"
+
+    def __init__(self, run_dir=None, steps: int | None = None, masks_path=None):
+        super().__init__(run_dir, steps, masks_path)
+        self.name = "coda-lifted-slabs"
+
+    def geometric(self, obs: Observation) -> Reconstruction:
+        self._geometric = super().geometric(obs)  # kept for its environment
+        return self._geometric
+
+    def reconstruct(
+        self, obs: Observation, seed: int = 0, samples: int = 1
+    ) -> list[Reconstruction]:
+        from real2sim.backends.geometric import clear_of_environment
+
+        out = super().reconstruct(obs, seed, samples)
+        env = self._geometric.environment
+        for r in out:
+            r.environment = env
+            clear_of_environment(r.objects, env)
+        return out
 
 
 def _register_ablation(variant: str) -> None:
