@@ -207,8 +207,14 @@ def label_solids(
         for new, k in enumerate(sorted(keep, key=lambda k: -sizes[k]), start=1):
             out[pieces == k] = new
         return out
+    return drop_small_pieces(lab, min_cells)
+
+
+def drop_small_pieces(lab: np.ndarray, min_cells: int) -> np.ndarray:
+    """Object pieces (connected, 26-neighbourhood, per code) of fewer than ``min_cells`` fine
+    cells become environment (0): noise in an identity field. In place; returns ``lab``."""
     for j in np.unique(lab[lab > 0]):
-        pieces, n = ndimage.label(lab == j, structure=np.ones((3, 3, 3)))
+        pieces, _n = ndimage.label(lab == j, structure=np.ones((3, 3, 3)))
         sizes = np.bincount(pieces.ravel())
         small = np.flatnonzero(sizes[1:] < min_cells) + 1
         if len(small):

@@ -18,44 +18,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from coda_model.representation import fine_cell_centers
+from coda_model.decode import drop_small_pieces
+from coda_model.representation import (
+    fine_cell_centers,
+    fine_cell_indices,
+    projective_tsdf_evidence,
+)
 from real2sim.camera import invert_rigid
-
-
-def observed_sdf(
-    centres_world: np.ndarray,
-    depth: np.ndarray,
-    K: np.ndarray,
-    T_wc: np.ndarray,
-    voxel: float,
-    truncation: float,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Projective TSDF of a depth map at world points, with where it is measured.
-
-    Args:
-        centres_world: (M, 3) float64 cell centres [m], world frame.
-        depth: (H, W) float32 metres, 0 = invalid. K: (3, 3) intrinsics [px].
-        T_wc: (4, 4) camera-to-world.
-        voxel: fine voxel edge [m]. truncation: TSDF truncation [fine voxels].
-
-    Returns:
-        sdf: (M,) float32 in [-1, 1], (measured depth - cell depth) / (voxel * truncation),
-            clipped; > 0 between the camera and the measured surface.
-        valid: (M,) bool, the cell projects into the image onto a valid depth pixel.
-    """
-    T_cw = invert_rigid(T_wc)
-    p = centres_world @ T_cw[:3, :3].T + T_cw[:3, 3]
-    z = p[:, 2]
-    h, w = depth.shape
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u = np.round(K[0, 0] * p[:, 0] / z + K[0, 2])
-        v = np.round(K[1, 1] * p[:, 1] / z + K[1, 2])
-    valid = (z > 0) & (u >= 0) & (u < w) & (v >= 0) & (v < h)
-    d = np.zeros_like(z)
-    d[valid] = depth[v[valid].astype(np.int64), u[valid].astype(np.int64)]
-    valid &= d > 0
-    sdf = np.where(valid, (d - z) / (voxel * truncation), 1.0)
-    return np.clip(sdf, -1.0, 1.0).astype(np.float32), valid
 
 
 def fuse_observation(field: np.ndarray, coords: np.ndarray, obs, cfg) -> np.ndarray:
@@ -75,21 +44,18 @@ def fuse_observation(field: np.ndarray, coords: np.ndarray, obs, cfg) -> np.ndar
     coords = np.asarray(coords, np.int64).reshape(-1, 3)
     if not len(coords):
         return out
-    idx = (coords[:, None, None, None, :] * g.block + _offsets(g.block)).reshape(-1, 3)
+    idx = fine_cell_indices(coords, g.block).reshape(-1, 3)
     centres = obs.workspace.denormalize(fine_cell_centers(coords, g.block, g.fine).reshape(-1, 3))
     voxel = float(obs.workspace.size.max()) / g.fine
-    sdf, valid = observed_sdf(centres, obs.depth, obs.K, obs.T_wc, voxel, g.truncation)
+    sdf, valid = projective_tsdf_evidence(
+        centres, obs.depth, obs.K, invert_rigid(obs.T_wc), voxel, g.truncation
+    )
     cur = out[idx[:, 0], idx[:, 1], idx[:, 2]]
     front = valid & (sdf >= 0)
     band = valid & (sdf < 0) & (sdf > -1)
     new = np.where(front, sdf, np.where(band, np.minimum(cur, sdf), cur))
     out[idx[:, 0], idx[:, 1], idx[:, 2]] = new
     return out
-
-
-def _offsets(block: int) -> np.ndarray:
-    o = np.arange(block)
-    return np.stack(np.meshgrid(o, o, o, indexing="ij"), axis=-1)[None]  # (1, b, b, b, 3)
 
 
 def lifted_identity(
@@ -123,17 +89,12 @@ def lifted_identity(
     ok = ((ijk >= 0) & (ijk < r)).all(axis=1)
     lab = pixel_labels[sel][ok].astype(np.int16)
     ijk = ijk[ok]
-    order = np.argsort(lab == 0, kind="stable")  # objects written last win over environment
+    # environment points are written last: they win a cell they share with an object's
+    order = np.argsort(lab == 0, kind="stable")
     grid[ijk[order, 0], ijk[order, 1], ijk[order, 2]] = lab[order]
     known = grid >= 0
     if not inside.any() or not known.any():
         return np.where(inside, 0, -1).astype(np.int16)
     idx = ndimage.distance_transform_edt(~known, return_distances=False, return_indices=True)
     out = np.where(inside, grid[idx[0], idx[1], idx[2]], -1).astype(np.int16)
-    for j in np.unique(out[out > 0]):
-        pieces, _n = ndimage.label(out == j, structure=np.ones((3, 3, 3)))
-        sizes = np.bincount(pieces.ravel())
-        small = np.flatnonzero(sizes[1:] < min_cells) + 1
-        if len(small):
-            out[np.isin(pieces, small)] = 0
-    return out
+    return drop_small_pieces(out, min_cells)

@@ -174,12 +174,16 @@ def observed_occupancy(points_norm: np.ndarray, resolution: int) -> np.ndarray:
     return occ
 
 
-def fine_cell_centers(coords: np.ndarray, block: int, fine: int) -> np.ndarray:
-    """(N, 3) coarse coords -> (N, b, b, b, 3) normalised centres of their fine cells."""
+def fine_cell_indices(coords: np.ndarray, block: int) -> np.ndarray:
+    """(N, 3) int coarse coords -> (N, b, b, b, 3) int indices of their fine cells."""
     o = np.arange(block)
     off = np.stack(np.meshgrid(o, o, o, indexing="ij"), axis=-1)  # (b, b, b, 3)
-    idx = coords[:, None, None, None, :] * block + off[None]
-    return (idx + 0.5) / fine - 0.5
+    return coords[:, None, None, None, :] * block + off[None]
+
+
+def fine_cell_centers(coords: np.ndarray, block: int, fine: int) -> np.ndarray:
+    """(N, 3) coarse coords -> (N, b, b, b, 3) normalised centres of their fine cells."""
+    return (fine_cell_indices(coords, block) + 0.5) / fine - 0.5
 
 
 def projective_tsdf(
@@ -202,6 +206,19 @@ def projective_tsdf(
         truncation), clipped; +1 where the cell projects outside the image or on invalid depth
         (no evidence of surface).
     """
+    return projective_tsdf_evidence(centers_world, depth, K, T_cw, voxel_size, truncation)[0]
+
+
+def projective_tsdf_evidence(
+    centers_world: np.ndarray,
+    depth: np.ndarray,
+    K: np.ndarray,
+    T_cw: np.ndarray,
+    voxel_size: float,
+    truncation: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`projective_tsdf` and where it is measured: ``(sdf, valid)``, both of shape
+    (...), ``valid`` True where the cell projects into the image onto a valid depth pixel."""
     shp = centers_world.shape[:-1]
     p = centers_world.reshape(-1, 3) @ T_cw[:3, :3].T + T_cw[:3, 3]
     z = p[:, 2]
@@ -214,4 +231,4 @@ def projective_tsdf(
     d[ok] = depth[v[ok].astype(np.int64), u[ok].astype(np.int64)]
     ok &= d > 0
     sdf = np.where(ok, (d - z) / (voxel_size * truncation), 1.0)
-    return np.clip(sdf, -1, 1).astype(np.float32).reshape(shp)
+    return np.clip(sdf, -1, 1).astype(np.float32).reshape(shp), ok.reshape(shp)

@@ -7,8 +7,9 @@ from types import SimpleNamespace
 import numpy as np
 
 from coda_model.configs import get_config
-from coda_model.fusion import fuse_observation, observed_sdf
-from real2sim.camera import intrinsics_matrix
+from coda_model.fusion import fuse_observation
+from coda_model.representation import projective_tsdf_evidence
+from real2sim.camera import intrinsics_matrix, invert_rigid
 from real2sim.observation import Workspace
 
 
@@ -24,14 +25,14 @@ def _looking_down(height: float, depth_m: float, size=(64, 64)):
     return K, T_wc, depth
 
 
-def test_observed_sdf_is_the_distance_to_the_measured_surface_along_the_ray():
+def test_projective_tsdf_is_the_distance_to_the_measured_surface_along_the_ray():
     K, T_wc, depth = _looking_down(1.0, 0.8)  # surface at world z = 0.2
     pts = np.array([[0.0, 0.0, 0.23], [0.0, 0.0, 0.2], [0.0, 0.0, 0.17], [0.0, 0.0, -0.5]])
-    sdf, valid = observed_sdf(pts, depth, K, T_wc, voxel=0.01, truncation=3.0)
+    sdf, valid = projective_tsdf_evidence(pts, depth, K, invert_rigid(T_wc), 0.01, 3.0)
     np.testing.assert_allclose(sdf, [1.0, 0.0, -1.0, -1.0], atol=1e-5)
     assert valid.all()
     depth[:] = 0.0
-    sdf, valid = observed_sdf(pts, depth, K, T_wc, voxel=0.01, truncation=3.0)
+    sdf, valid = projective_tsdf_evidence(pts, depth, K, invert_rigid(T_wc), 0.01, 3.0)
     assert not valid.any()
 
 
