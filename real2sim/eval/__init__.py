@@ -6,6 +6,8 @@
     harness               -> backend.reconstruct, timed; per-view JSON, resumable
     metrics               -> association (raster + Hungarian), F-scores, retention, diversity
     aggregate / tables    -> Table I and Table III rows, markdown
+    captures / capture_eval -> captures without ground truth: the written scene vs its input
+                             (scene-level input-view F, coverage, depth error, retention)
 
 Entry point: ``real2sim eval`` (:mod:`real2sim.eval.cli`).
 """

@@ -72,9 +72,11 @@ def list_synth_views(root: Path) -> list[ViewRef]:
     views = find_synth_views(root)
     if not views:
         raise InputError(
-            f"No synthetic views (folders with camera.json and gt/view.json) under "
-            f"{root}. Generate some with `real2sim synth --out {root}` or pass a "
-            f"spec: --data real2sim/eval/specs/fixed_small.json."
+            f"No synthetic views (folders with camera.json and gt/view.json) and no RGB-D "
+            f"captures (folders with camera.json, color.png, depth.png, or loose "
+            f"NNNNNN-color.png + NNNNNN-depth.png frames) under {root}. Generate views with "
+            f"`real2sim synth --out {root}`, point --data at your captures, or pass a spec: "
+            f"--data fixed-small."
         )
     out = []
     for d in views:
