@@ -77,6 +77,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="run folder holding the trained autoencoders (default: --out), "
         "e.g. to train an ablation's flows on the full model's VAEs",
     )
+    parser.add_argument(
+        "--init",
+        type=Path,
+        default=None,
+        help="checkpoint folder of the same stage to start from (fine-tuning, e.g. "
+        "coda_model/weights/cpu/shape); ignored when OUT/STAGE holds a run to resume",
+    )
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     parser.add_argument(
         "--cache-workers",
@@ -146,6 +153,7 @@ def run(args: argparse.Namespace) -> int:
         lora=args.lora,
         base=args.base,
         vae_dir=args.vae_run,
+        init=args.init,
         progress=progress,
     )
     result = trainer.fit()

@@ -86,6 +86,39 @@ class SceneExample:
         return cls(**kw)
 
 
+@dataclass
+class TruthGrids:
+    """A scene's ground truth on the model's grids (the targets, before blocking them).
+
+    Attributes:
+        sdf: (R_f, R_f, R_f) float signed distance [fine voxels], > 0 outside every solid.
+        omega: (R_c, R_c, R_c) bool coarse cells whose block holds surface (|sdf| < 1 voxel).
+        labels: (R_f, R_f, R_f) int identity code of every fine cell, that of its nearest
+            occupied cell (0 environment, j >= 1 the j-th object of the given order).
+        truncation: TSDF truncation [fine voxels].
+    """
+
+    sdf: np.ndarray
+    omega: np.ndarray
+    labels: np.ndarray
+    truncation: float
+
+    @property
+    def tsdf(self) -> np.ndarray:
+        """(R_f, R_f, R_f) float TSDF in [-1, 1], positive outside (the shape target)."""
+        return np.clip(self.sdf / self.truncation, -1, 1)
+
+
+def truth_grids(environment, objects, workspace, cfg: CodaConfig) -> TruthGrids:
+    """Watertight environment and object meshes (metres, world frame; objects in code order
+    1, 2, ...) -> :class:`TruthGrids` over the workspace B."""
+    g = cfg.grid
+    labels_f = label_grid(list(environment), list(objects), workspace.normalize, g.fine)
+    sdf = signed_distance(labels_f >= 0)
+    omega = coarse_any(np.abs(sdf) < 1.0, g.block)
+    return TruthGrids(sdf, omega, nearest_labels(labels_f), g.truncation)
+
+
 def build_example(gt, cfg: CodaConfig) -> SceneExample:
     """Ground truth (``real2sim.synth.ground_truth.GroundTruth`` or the same fields) -> targets.
 
@@ -108,17 +141,13 @@ def build_example(gt, cfg: CodaConfig) -> SceneExample:
         else np.zeros(0, np.int64)
     )
     objs = [gt.objects[i] for i in order]
-    labels_f = label_grid(
-        list(gt.environment), [o.mesh for o in objs], obs.workspace.normalize, g.fine
-    )
-    sdf = signed_distance(labels_f >= 0)
-    tsdf = np.clip(sdf / g.truncation, -1, 1)
+    truth = truth_grids(list(gt.environment), [o.mesh for o in objs], obs.workspace, cfg)
+    sdf, omega, lab = truth.sdf, truth.omega, truth.labels
+    tsdf = truth.tsdf
     near = np.abs(sdf) < 1.0
-    omega = coarse_any(near, g.block)
     coords = np.argwhere(omega)
     if len(coords) == 0:
         raise DataError(f"Scene {obs.source!r} has no surface inside the workspace.")
-    lab = nearest_labels(labels_f)
     bits = np.zeros(len(coords), np.int64)
     near_lab = np.where(near, lab, -1)
     for j in range(n + 1):

@@ -19,6 +19,7 @@ import trimesh
 
 from coda_model.checkpoint import read_meta
 from coda_model.configs import STAGES, CodaConfig, config_from_dict
+from coda_model.data import TruthGrids
 from coda_model.decode import (
     assemble_field,
     extract_mesh,
@@ -40,7 +41,7 @@ from coda_model.observe import (
     prepare_observation,
     resize_labels,
 )
-from coda_model.representation import coarse_any, make_codebook, observed_occupancy
+from coda_model.representation import blocks_of, coarse_any, make_codebook, observed_occupancy
 from coda_model.tasks import pad_sites
 
 STAGE_SEED = {"occ": 0, "shape": 1, "id": 2}
@@ -92,6 +93,9 @@ class CodaPipeline:
         fuse: fuse the observed surface into every decoded sample before meshing and splitting
             (``coda_model/fusion.py``: the seen surface stays the measured one, the hidden part
             the sample's); False decodes the samples as the model gives them.
+        observed_cells: every coarse cell holding observed points is kept in each sample's
+            Omega (the camera saw surface there, so it is occupied whatever stage 1 decodes);
+            False takes stage 1's Omega as decoded.
     """
 
     def __init__(
@@ -102,12 +106,14 @@ class CodaPipeline:
         steps: int | None = None,
         solver: str | None = None,
         fuse: bool = True,
+        observed_cells: bool = True,
     ):
         missing = [s for s in STAGES if s not in models]
         if missing:
             raise CheckpointError(f"CodaPipeline needs all six models; missing {missing}.")
         self.cfg, self.models, self.device = cfg, models, device
         self.steps, self.solver, self.fuse = steps, solver, fuse
+        self.observed_cells = observed_cells
         self.path = FlowPath()
         self.codebook = make_codebook(cfg.codebook.size, cfg.codebook.dim)
 
@@ -151,7 +157,9 @@ class CodaPipeline:
         for stage in ("occ", "shape", "id"):
             if not cfg.flow(stage).feature_matching and getattr(models[stage], "injector", None):
                 models[stage] = without_feature_matching(models[stage])
-        return CodaPipeline(cfg, models, self.device, self.steps, self.solver, self.fuse)
+        return CodaPipeline(
+            cfg, models, self.device, self.steps, self.solver, self.fuse, self.observed_cells
+        )
 
     # -- the method ---------------------------------------------------------------------------
     @torch.no_grad()
@@ -162,6 +170,9 @@ class CodaPipeline:
         seed: int = 0,
         instance_mask: np.ndarray | None = None,
         pixel_labels: np.ndarray | None = None,
+        truth: TruthGrids | None = None,
+        from_truth: tuple[str, ...] = (),
+        guide: bool = False,
     ) -> list[CodaSample]:
         """Complete and decompose the scene of ``obs`` (a real2sim Observation).
 
@@ -172,7 +183,24 @@ class CodaPipeline:
                 k >= 1 instance k, -1 none): the identity comes from it, lifted into each
                 sample's solid (``fusion.lifted_identity``), instead of stage 3, which is not
                 sampled (the samples' identity latents are then empty).
+            guide: with ``pixel_labels``, stage 3 is sampled too and decides environment vs
+                object where no object point was observed (``lifted_identity(environment=)``).
+            truth, from_truth: the oracle ladder (``real2sim.eval.baselines.coda_ladder``): the
+                stages named in ``from_truth`` take the ground truth ``truth`` instead of being
+                sampled. ``"occ"``: Omega = truth.omega. ``"shape"``: the field is the true
+                TSDF at the sites, through the same assembly as a decoded one (stage 3, if
+                sampled, is conditioned on its encoding). ``"id"``: every cell inside the
+                sample's solid takes the true label of its nearest occupied cell (codes used as
+                codes); ``"id-split"``: the true codes at the sites go through the split that
+                stage 3's codes go through (:func:`~coda_model.decode.label_solids`).
         """
+        unknown = set(from_truth) - {"occ", "shape", "id", "id-split"}
+        if unknown or (from_truth and truth is None):
+            raise ValueError(
+                f"from_truth takes 'occ', 'shape', 'id', 'id-split' with truth given; got "
+                f"{sorted(from_truth)} (truth {'given' if truth is not None else 'None'})."
+            )
+        id_truth = {"id", "id-split"} & set(from_truth)
         seeds = [seed + k for k in range(samples)]
         timings: dict[str, float] = {}
         clock = time.perf_counter()
@@ -188,30 +216,50 @@ class CodaPipeline:
             arrays = self.masked_arrays(arrays, instance_mask)
         batch = self.observation_batch(arrays, instance_mask).to(self.device)  # one copy
         tick("prepare")
-        omega = self.sample_occupancy(batch, arrays, seeds)  # stage 1: (K, R, R, R) bool
+        if "occ" in from_truth:
+            omega = torch.from_numpy(truth.omega)[None].repeat(len(seeds), 1, 1, 1)
+        else:
+            omega = self.sample_occupancy(batch, arrays, seeds)  # stage 1: (K, R, R, R) bool
         tick("occupancy")
         sites = self.active_sites(omega)  # fixed coordinates of Z and A
-        z = self.sample_shape(batch, sites, obs, seeds, arrays)  # stage 2: (K, N, C_z)
+        if "shape" in from_truth:
+            z = self.truth_latents(sites, truth)
+        else:
+            z = self.sample_shape(batch, sites, obs, seeds, arrays)  # stage 2: (K, N, C_z)
         tick("shape")
-        if pixel_labels is None:
+        stage3 = (pixel_labels is None or guide) and not id_truth
+        if stage3:
             a = self.sample_identity(batch, sites, z, seeds)  # stage 3: (K, N, C_a)
         tick("identity")
         out = []
         for k, s in enumerate(seeds):
             n = int(sites["mask"][k].sum())
             coords = sites["coords"][k, :n].cpu().numpy()
-            field = self.decode_field(coords, z[k, :n])
+            if "shape" in from_truth:
+                blocks = blocks_of(truth.tsdf, coords, self.cfg.grid.block)
+                field = assemble_field(coords, blocks.astype(np.float32), self.cfg.grid.coarse)
+            else:
+                field = self.decode_field(coords, z[k, :n])
             if self.fuse:  # the seen surface is the measured one, in every sample
                 field = fuse_observation(field, coords, obs, self.cfg)
             mesh = extract_mesh(field, obs.workspace)
-            if pixel_labels is None:
+            a_k = a[k, :n].cpu().numpy() if stage3 else np.zeros((n, 0), np.float32)
+            if pixel_labels is not None:  # identity lifted from the image's instance labels
+                env = None
+                if stage3:  # stage 3's environment where the image says nothing
+                    codes = self.models["vae-id"].decode(a[k, :n]).cpu().numpy()
+                    env = label_solids(field, coords, codes, self.codebook) == 0
+                lab = lifted_identity(field, obs, pixel_labels, environment=env)
+                split = split_solids(field, lab, obs.workspace)
+            elif stage3:
                 split = self.decompose(mesh, coords, a[k, :n], obs.workspace, field)
-                a_k = a[k, :n].cpu().numpy()
-            else:  # identity lifted from the image's instance labels
-                split = split_solids(
-                    field, lifted_identity(field, obs, pixel_labels), obs.workspace
-                )
-                a_k = np.zeros((n, 0), np.float32)
+            elif "id" in from_truth:  # true labels, codes used as codes
+                lab = np.where(field < 0, truth.labels, -1).astype(np.int16)
+                split = split_solids(field, lab, obs.workspace)
+            else:  # true codes through stage 3's split
+                codes = self.codebook[blocks_of(truth.labels, coords, self.cfg.grid.block)]
+                lab = label_solids(field, coords, codes.transpose(0, 4, 1, 2, 3), self.codebook)
+                split = split_solids(field, lab, obs.workspace)
             out.append(
                 CodaSample(
                     s,
@@ -231,6 +279,20 @@ class CodaPipeline:
         return out
 
     # -- stages -------------------------------------------------------------------------------
+    def truth_latents(self, sites, truth: TruthGrids) -> torch.Tensor:
+        """(K, N, C_z) shape-VAE encoding of the true TSDF blocks at the sites (what stage 3
+        is conditioned on when the ladder takes stage 2 from the truth)."""
+        vae = self.models["vae-shape"]
+        k, n = sites["mask"].shape
+        z = torch.zeros(k, n, self.cfg.shape_vae.latent_channels, device=self.device)
+        for i in range(k):
+            m = int(sites["mask"][i].sum())
+            if m:
+                c = sites["coords"][i, :m].cpu().numpy()
+                blocks = blocks_of(truth.tsdf, c, self.cfg.grid.block).astype(np.float32)
+                z[i, :m] = vae.encode(torch.from_numpy(blocks).to(self.device))
+        return z
+
     def observation_batch(self, arrays: ObservationArrays, instance_mask=None) -> ObservationBatch:
         rgb = torch.from_numpy(arrays.rgb).permute(2, 0, 1)[None].float() / 255
         pts = torch.from_numpy(arrays.points).permute(2, 0, 1)[None].float()
@@ -277,7 +339,10 @@ class CodaPipeline:
             x0 = grounded_init(x_obs, m[None, None].to(self.device), eps)
         ctx = flow.prepare(None, cond=self._encode(flow, batch, len(seeds)))
         x1 = self._integrate(lambda x, t: flow(x, t, ctx), x0, "occ")
-        return vae.decode(x1)  # (K, R, R, R) bool
+        omega = vae.decode(x1)  # (K, R, R, R) bool
+        if self.observed_cells:  # seen surface is occupied, whatever was decoded
+            omega = omega | torch.from_numpy(arrays.omega_obs).to(omega.device)[None]
+        return omega
 
     def active_sites(self, omega: torch.Tensor) -> dict[str, torch.Tensor]:
         """Padded coords (K, N, 3) int64 and mask (K, N) of Omega's active cells."""

@@ -131,6 +131,9 @@ class Trainer:
         lora: train LoRA adapters on the transformer (rank/alpha from the flow config) on top of
             ``base`` (a checkpoint folder of the same stage), base weights frozen.
         vaes: frozen autoencoders (default: loaded from ``vae_dir``, default run_dir).
+        init: a checkpoint folder of the same stage and representation (a run's stage or shipped
+            weights) whose weights (EMA where stored) start a new run: fine-tuning, step 0,
+            fresh optimiser. Ignored when ``run_dir/stage`` already holds a run to resume.
         progress: optional callable(step, total, metrics) for the CLI's progress bar.
     """
 
@@ -149,6 +152,7 @@ class Trainer:
         base: Path | None = None,
         vaes: dict | None = None,
         vae_dir: Path | None = None,
+        init: Path | None = None,
         val_fraction: float = 0.1,
         progress=None,
     ):
@@ -200,6 +204,8 @@ class Trainer:
         recover_checkpoint(self.out)
         if resume and (self.out / "state.json").exists():
             self._resume()
+        elif init is not None:
+            self._init_from(Path(init))
         self.ddp = self.model
         if self.dist.world > 1:
             ids = [self.dist.local_rank] if device.startswith("cuda") else None
@@ -240,6 +246,22 @@ class Trainer:
             os.replace(self.out, old)
         os.replace(tmp, self.out)
         shutil.rmtree(old, ignore_errors=True)
+
+    def _init_from(self, folder: Path) -> None:
+        """Weights of ``folder`` (same stage, same representation) into model and EMA."""
+        ck_cfg, state, _ = load_checkpoint(folder, self.stage, "ema")
+        net = {"vae-occ": "occ_vae", "vae-shape": "shape_vae", "vae-id": "id_vae"}
+        attr = net.get(self.stage, f"{self.stage}_flow")
+        if ck_cfg.grid != self.cfg.grid or getattr(ck_cfg, attr) != getattr(self.cfg, attr):
+            raise CheckpointError(
+                f"--init {folder} holds a {self.stage!r} model of config {ck_cfg.name!r}, "
+                f"whose grids or network differ from config {self.cfg.name!r}; start from "
+                f"scratch or pick a checkpoint of the same config."
+            )
+        state = {k: v.float() if v.is_floating_point() else v for k, v in state.items()}
+        self.model.load_state_dict(state)
+        self.ema.model.load_state_dict(state)
+        log.info("initialised %s from %s", self.stage, folder)
 
     def _resume(self) -> None:
         meta = read_meta(self.out, self.stage)

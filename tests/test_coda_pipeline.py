@@ -104,6 +104,30 @@ def test_training_resumes_exactly(scene, tmp_path):
         torch.testing.assert_close(v, w, rtol=1e-5, atol=1e-6, msg=k)
 
 
+def test_init_fine_tunes_from_a_checkpoint(scene, tmp_path):
+    """--init starts a new run (step 0, fresh optimiser) from another run's EMA weights; a
+    checkpoint of another network is refused with a message; an existing run still resumes."""
+    from coda_model.errors import CheckpointError
+
+    cfg, _, ex = scene
+    Trainer("vae-shape", cfg, [ex], tmp_path / "a", steps=5, batch_size=1).fit()
+    from coda_model.checkpoint import load_checkpoint
+
+    _, ema, _ = load_checkpoint(tmp_path / "a" / "vae-shape", "vae-shape", "ema")
+    t = Trainer("vae-shape", cfg, [ex], tmp_path / "b", steps=8, init=tmp_path / "a" / "vae-shape")
+    assert t.step == 0
+    for k, v in t.model.state_dict().items():
+        torch.testing.assert_close(v, ema[k].float(), msg=k)
+    t.fit()
+    again = Trainer(
+        "vae-shape", cfg, [ex], tmp_path / "b", steps=9, init=tmp_path / "a" / "vae-shape"
+    )
+    assert again.step == 8  # resuming wins over --init
+    wide = dataclasses.replace(cfg, shape_vae=dataclasses.replace(cfg.shape_vae, hidden=32))
+    with pytest.raises(CheckpointError, match="differ"):
+        Trainer("vae-shape", wide, [ex], tmp_path / "c", steps=1, init=tmp_path / "a" / "vae-shape")
+
+
 def test_cli_train_smoke(tmp_path):
     """`real2sim train` as a user runs it, in its own process: trains, checkpoints, and refuses a
     flow stage without its autoencoders (exit code 2)."""
@@ -251,3 +275,52 @@ def test_lora_training_on_a_base_checkpoint(scene, tmp_path):
 
     with pytest.raises(ConfigError, match="lora_rank"):
         Trainer("occ", cfg, [ex], tmp_path / "x", steps=1, vaes=vae, lora=True)
+
+
+def test_oracle_ladder_takes_stages_from_the_truth(scene):
+    """The ladder's ground-truth stages: Omega is the true one, the field is the true TSDF (its
+    surface within a fine voxel of the targets), and true codes give one solid per object."""
+    from coda_model.data import truth_grids
+    from coda_model.representation import object_order
+
+    cfg, gt, ex = scene
+    pipe = random_pipeline(cfg, steps=2)
+    pipe.fuse = False
+    obs = gt.observation
+    order = object_order(np.array([o.mesh.centroid for o in gt.objects]), obs.T_wc[:3, 3])
+    truth = truth_grids(gt.environment, [gt.objects[i].mesh for i in order], obs.workspace, cfg)
+    np.testing.assert_array_equal(truth.omega, ex.omega)
+    s = pipe.run(obs, truth=truth, from_truth=("occ", "shape", "id"))[0]
+    np.testing.assert_array_equal(s.omega, ex.omega)
+    assert len(s.objects) == len(gt.objects) and len(s.environment) == 1
+    voxel = float(obs.workspace.size.max()) / cfg.grid.fine
+    for i, o in zip(order, s.objects):  # code j is the j-th nearest object
+        _, d, _ = gt.objects[i].mesh.nearest.on_surface(o.vertices)
+        assert np.median(d) < voxel, (gt.objects[i].name, np.median(d), voxel)
+    # stage 2 sampled on the true Omega: the same sites, another field
+    s2 = pipe.run(obs, truth=truth, from_truth=("occ", "id"))[0]
+    np.testing.assert_array_equal(s2.coords, s.coords)
+    assert np.abs(s2.z).sum() > 0 and s2.a.shape[1] == 0
+    # stage 3 sampled on true geometry: identity latents exist
+    s3 = pipe.run(obs, truth=truth, from_truth=("occ", "shape"))[0]
+    assert s3.a.shape == (len(s.coords), cfg.id_vae.latent_channels)
+    with pytest.raises(ValueError, match="from_truth"):
+        pipe.run(obs, from_truth=("occ",))
+    with pytest.raises(ValueError, match="from_truth"):
+        pipe.run(obs, truth=truth, from_truth=("identity",))
+
+
+def test_observed_cells_stay_in_every_sample(scene):
+    """Coarse cells holding observed points are in every sample's Omega (the camera saw surface
+    there), even from untrained networks; switched off, Omega is stage 1's decoding alone."""
+    from coda_model.observe import prepare_observation
+
+    cfg, gt, _ex = scene
+    pipe = random_pipeline(cfg, steps=2)
+    seen = prepare_observation(gt.observation, cfg).omega_obs
+    assert seen.sum() > 10
+    for s in pipe.run(gt.observation, samples=2, seed=0):
+        assert s.omega[seen].all()
+    pipe.observed_cells = False
+    raw = pipe.run(gt.observation, samples=1, seed=0)[0].omega
+    assert not raw[seen].all()  # random weights do not decode the seen cells by themselves

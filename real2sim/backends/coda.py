@@ -217,10 +217,13 @@ class CodaBackend:
             labels = read_instance_masks(self.masks_path, obs.depth.shape)
             masks = [labels == i for i in range(1, int(labels.max()) + 1)]
             return self.reconstruct_object_first(obs, masks, seed, samples)
-        out = self.pipeline.run(
-            obs, samples=samples, seed=seed, pixel_labels=self.pixel_labels(obs)
-        )
+        out = self.pipeline.run(obs, samples=samples, seed=seed, **self.run_options(obs))
         return _named_reconstructions(obs, out, self.name, self.run_dir)
+
+    def run_options(self, obs: Observation) -> dict:
+        """Keyword arguments of :meth:`CodaPipeline.run` for ``obs`` beyond samples and seed
+        (evaluation variants add theirs: an image labelling, the ladder's ground truth)."""
+        return {"pixel_labels": self.pixel_labels(obs)}
 
     def pixel_labels(self, obs: Observation) -> np.ndarray | None:
         """An instance labelling of the image to take the identity from instead of stage 3

@@ -128,12 +128,20 @@ def code_hash(obj) -> str:
     folder for an ``__init__``), every module under ``real2sim/backends`` (the baselines share
     the geometric rule), the baselines and the reference they read (``real2sim/eval/baselines``,
     ``real2sim/eval/reference.py``) and the conversion package ``real2sim/sim``. Editing any of
-    them invalidates stored per-view results instead of silently mixing code versions."""
+    them invalidates stored per-view results instead of silently mixing code versions. A coda
+    backend (a class built on ``real2sim.backends.coda``) adds the model package ``coda_model``
+    and the ``config.json`` of every stage of its checkpoint (they hold the weights' sha256),
+    so results of other weights are not reused either."""
     import sys
 
     pkg = Path(__file__).resolve().parent.parent
     files = sorted((pkg / "backends").rglob("*.py")) + sorted((pkg / "sim").glob("*.py"))
     files += sorted((pkg / "eval" / "baselines").glob("*.py")) + [pkg / "eval" / "reference.py"]
+    if any(c.__module__ == "real2sim.backends.coda" for c in type(obj).__mro__):
+        files += sorted((pkg.parent / "coda_model").rglob("*.py"))
+        run = getattr(obj, "run_dir", None)
+        if run is not None:
+            files += sorted(Path(run).glob("*/config.json"))
     mod = sys.modules.get(getattr(obj, "__module__", "") or type(obj).__module__)
     f = getattr(mod, "__file__", None)
     if f:

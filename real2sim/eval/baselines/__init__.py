@@ -6,10 +6,17 @@
     object-first    ground-truth masks, each object completed alone by the geometric rule
     coda-object-first, coda-{no-matching,genrecon,points3d,neither}
                     the CODA comparisons of the paper (coda_variants)
+    coda-rung-*     the oracle ladder: coda with some stages at ground truth (coda_ladder)
 
 :mod:`real2sim.eval.harness` imports this package; ``real2sim scene --backend NAME`` reaches
 these names because the CLI imports it too. Importing it needs no torch (the coda variants
 load their networks when instantiated, like ``coda``).
 """
 
-from real2sim.eval.baselines import coda_variants, object_first, oracle, visible_only  # noqa: F401
+from real2sim.eval.baselines import (  # noqa: F401
+    coda_ladder,
+    coda_variants,
+    object_first,
+    oracle,
+    visible_only,
+)

@@ -14,6 +14,9 @@
 - ``coda-lifted-identity``: stages 1 and 2 with the observed surface fused, and the identity
   lifted from the geometric backend's objects (their pixel masks) instead of stage 3: a rung
   of the oracle ladder that says what a stage 3 giving one code per object would reach.
+- ``coda-lifted-guided``: ``coda-lifted-identity`` with stage 3 sampled as well, deciding
+  environment vs object in the cells where the image labelled no object point (hidden space
+  under and behind the objects is not handed to the nearest object).
 - ``coda-lifted-slabs``: ``coda-lifted-identity`` with the geometric backend's environment
   (flat slabs, walls, boxes) instead of coda's environment solid, the objects cut clear of it:
   how much of the lifted rung's lost retention is the environment's.
@@ -113,6 +116,21 @@ class CodaLiftedSlabsBackend(CodaLiftedIdentityBackend):
             r.environment = env
             clear_of_environment(r.objects, env)
         return out
+
+
+@register_backend("coda-lifted-guided")
+class CodaLiftedGuidedBackend(CodaLiftedIdentityBackend):
+    """``coda-lifted-guided``: the lifted identity, stage 3 deciding environment vs object
+    where the image labelled no object point."""
+
+    name = "coda-lifted-guided"
+
+    def __init__(self, run_dir=None, steps: int | None = None, masks_path=None):
+        super().__init__(run_dir, steps, masks_path)
+        self.name = "coda-lifted-guided"
+
+    def run_options(self, obs: Observation) -> dict:
+        return {**super().run_options(obs), "guide": True}
 
 
 def _register_ablation(variant: str) -> None:
