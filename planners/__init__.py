@@ -5,7 +5,9 @@
     samples = [load_scene(f) for f in ("out/scene_00.xml", "out/scene_01.xml")]
     plan = solve_retrieval(build_retrieval(robot, samples, "object_03"))
 
-CLI: ``real2sim plan SCENE_OR_DIR --target object_03 --out plan.json``.
+CLI: ``real2sim plan SCENE_OR_DIR --target object_03 --out plan.json`` (or ``--pixel U,V``: the
+object under a pixel of the capture). A target without a plan raises ``UnreachableError`` /
+``NoPlanError`` whose ``.reason`` (``planners.reasons.Unreachable``) says why, per stage.
 """
 
 import importlib.util as _util
@@ -33,6 +35,8 @@ from planners.ompl_plan import (
     planner_names,
     solve_motion,
 )
+from planners.pixel import object_at_pixel
+from planners.reasons import StageFailure, Unreachable
 from planners.retrieval import (
     RetrievalConfig,
     RetrievalPlan,
@@ -63,7 +67,9 @@ __all__ = [
     "RobotSpec",
     "SceneGeom",
     "SceneSample",
+    "StageFailure",
     "TargetError",
+    "Unreachable",
     "UnreachableError",
     "build_ik",
     "build_motion_problem",
@@ -72,6 +78,7 @@ __all__ = [
     "execute_plan",
     "load_robot",
     "load_scene",
+    "object_at_pixel",
     "panda_spec",
     "planner_names",
     "resolve_scene_files",

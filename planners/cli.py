@@ -1,11 +1,17 @@
 """``real2sim plan``: plan a shelf retrieval against one scene or K scene samples.
 
     real2sim plan OUT/ --target object_03 --out plan.json --preview plan.png
+    real2sim plan OUT/ --pixel 412,260 --out plan.json      # the object under pixel (column, row)
     real2sim plan OUT/scene_00.xml --samples 'scene_*.xml' --planner bitstar --time-limit 10 --out plan.json
 
-Exit codes: 0 plan written; 2 bad input (unknown target, missing files); 3 unreachable target;
-4 no plan within the time limit. Nothing is written unless a plan is found (plan.json is written
-to a temporary file and renamed).
+The target is named (``--target``) or picked by a pixel of the capture the scene was built from
+(``--pixel U,V``: ``labels.png`` of the ``real2sim scene`` output, planners.pixel).
+
+Exit codes: 0 plan written; 2 bad input (unknown target, a pixel on no object or outside the
+image, missing files; nothing written); 3 unreachable target; 4 no plan within the time limit.
+With 3 and 4 the plan JSON says why instead of a motion: ``{"status": "unreachable", "target",
+"reason": {"code", "stage", "message", "details", "stages": [...], ...}}`` (planners.reasons); a
+plan has ``"status": "planned"``. plan.json is written to a temporary file and renamed.
 """
 
 from __future__ import annotations
@@ -29,7 +35,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     from planners.ompl_plan import planner_names
 
     p.add_argument("scene", help="scene MJCF (scene.xml / scene_00.xml) or a scene folder")
-    p.add_argument("--target", required=True, help="object to retrieve, e.g. object_03")
+    which = p.add_mutually_exclusive_group(required=True)
+    which.add_argument("--target", help="object to retrieve, e.g. object_03")
+    which.add_argument(
+        "--pixel",
+        type=_pixel_arg,
+        metavar="U,V",
+        help="retrieve the object under this pixel of the capture the scene was built from "
+        "(u = column, v = row; the scene's labels.png)",
+    )
     p.add_argument(
         "--samples",
         nargs="+",
@@ -64,6 +78,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--preview", default=None, help="PNG of the plan (start, grasp, pulled out, end)"
     )
     p.add_argument("-v", "--verbose", action="store_true")
+
+
+def _pixel_arg(text: str) -> tuple[int, int]:
+    from planners.pixel import parse_pixel
+
+    try:
+        return parse_pixel(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
 
 
 def _base_pose(base):
@@ -140,15 +163,45 @@ def _check_out(path: Path) -> None:
             break
 
 
+def unreachable_dict(target: str, files, err: PlanningError, pixel=None) -> dict:
+    """The plan JSON of a target without a plan: status, target, samples, the reason."""
+    from planners.reasons import Unreachable
+
+    reason = getattr(err, "reason", None)
+    d = {
+        "format_version": 1,
+        "status": "unreachable",
+        "target": target,
+        "samples": [str(f) for f in files],
+    }
+    if pixel is not None:
+        d["pixel"] = list(pixel)
+    d["reason"] = (
+        reason.to_dict()
+        if isinstance(reason, Unreachable)
+        else {"code": "unknown", "stage": None, "message": str(err), "details": {}, "stages": []}
+    )
+    return d
+
+
 def run(args: argparse.Namespace) -> int:
     """Run ``real2sim plan``; returns the exit code."""
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO, format="%(message)s")
     base = _base_pose(args.base)
+    target, files = args.target, []
     try:
         _check_out(Path(args.out))
+        if args.pixel is not None:
+            from planners.pixel import object_at_pixel
+
+            target, where = object_at_pixel(args.scene, *args.pixel)
+            print(f"target {target}: the object under {where}")
+        from planners.world import resolve_scene_files
+
+        files = resolve_scene_files(args.scene, args.samples)
         plan, files = plan_from_files(
             args.scene,
-            args.target,
+            target,
             args.samples,
             args.planner,
             args.time_limit,
@@ -162,7 +215,7 @@ def run(args: argparse.Namespace) -> int:
         write_json_atomic(Path(args.out), d)
         s = plan.stats
         print(
-            f"plan for {args.target}: {s['K']} sample(s), {s['planning_time_s']:.2f} s planning "
+            f"plan for {target}: {s['K']} sample(s), {s['planning_time_s']:.2f} s planning "
             f"({s['validity_checks']} checks), {s['duration_s']:.1f} s of motion, min clearance per sample "
             f"{np.round(plan.clearance * 1000, 1).tolist()} mm -> {args.out}"
         )
@@ -175,12 +228,12 @@ def run(args: argparse.Namespace) -> int:
     except TargetError as e:
         log.error("error: %s", e)
         return 2
-    except UnreachableError as e:
-        log.error("unreachable: %s", e)
-        return 3
-    except NoPlanError as e:
-        log.error("no plan: %s", e)
-        return 4
+    except (UnreachableError, NoPlanError) as e:
+        write_json_atomic(Path(args.out), unreachable_dict(target, files, e, args.pixel))
+        timed = isinstance(e, NoPlanError)
+        log.error("%s: %s", "no plan" if timed else "unreachable", e)
+        log.error('-> %s ("status": "unreachable", "reason" says why)', args.out)
+        return 4 if timed else 3
     except PlanningError as e:
         log.error("error: %s", e)
         return 2

@@ -123,6 +123,7 @@ class CollisionChecker:
         self._touch: list[set] = [set() for _ in samples]
         self.n_checks = 0
         self._geom_poses = None
+        self._aabbs: dict[tuple, tuple] = {}
 
     # ------------------------------------------------------------------ obstacle layers
     def _obj(self, g: SceneGeom):
@@ -349,6 +350,80 @@ class CollisionChecker:
             target_layers = self._target_layers()
             return not any(self._target_collides(k, target_layers[k]) for k in range(self.K))
         return True
+
+    def _aabb(self, g: SceneGeom) -> tuple[np.ndarray, np.ndarray]:
+        """World AABB of a scene geom (infinite for a plane)."""
+        k = _geom_key(g)
+        box = self._aabbs.get(k)
+        if box is None:
+            v = g.world_vertices()
+            box = (v.min(0), v.max(0)) if len(v) else (np.full(3, -np.inf), np.full(3, np.inf))
+            self._aabbs[k] = box
+        return box
+
+    def collisions(self, q: np.ndarray) -> list[dict]:
+        """What collides at ``q`` in the current mode, for messages (not a validity check: it
+        does not count in ``n_checks``, and is slower). One entry per colliding pair:
+        ``{"robot": link | "held <target>", "obstacle": body (or link, for self-collision),
+        "geom": scene geom name or None, "samples": [k, ...], "partial_samples": bool}``,
+        in the order robot links, held target; self-collisions first."""
+        import fcl
+
+        self._update(q)
+        req = fcl.CollisionRequest()
+        hit = lambda a, b: fcl.collide(a, b, req, fcl.CollisionResult()) > 0
+        found: dict[tuple, list[int]] = {}
+        every = list(range(self.K))
+        links = [g.link for g in self.robot.geoms]
+        held = f"held {self.target}"
+        for a, b in self.robot.self_pairs:
+            if hit(self.robot_objs[a], self.robot_objs[b]):
+                found.setdefault((links[a], links[b], None), []).extend(every)
+        if self.mode != "free":
+            for k, items in enumerate(self._attached):
+                for o, _, _ in items:
+                    for i in self._nonhand:
+                        if hit(o, self.robot_objs[i]):
+                            found.setdefault((held, links[i], None), []).append(k)
+        P = self._geom_poses
+        centres, radii = P[:, :3, 3], self._radius
+
+        def near(c, r, g):
+            lo, hi = self._aabb(g)
+            return np.linalg.norm(np.clip(c, lo, hi) - c) <= r
+
+        for k in range(self.K):
+            for g in self._obstacles(k, self.mode):
+                o = self._obj(g)
+                for i in range(len(self.robot_objs)):
+                    if near(centres[i], radii[i], g) and hit(self.robot_objs[i], o):
+                        found.setdefault((links[i], g.body, g.name), []).append(k)
+            if self.mode == "free":
+                continue
+            # the padded target against what it did not touch at the grasp; in "attached"
+            # mode the exact target against what it touched
+            against = [(self._attached[k], self._obstacles(k, "lift"))]
+            if self.mode == "attached":
+                touched = [
+                    g for g in self.samples[k].other_geoms(self.target) if g.name in self._touch[k]
+                ]
+                against.append(([(o, T, 0.0) for o, T in self._exact[k]], touched))
+            for items, geoms in against:
+                for o, _, rad in items:
+                    c = np.asarray(o.getTranslation())
+                    for g in geoms:
+                        if (rad == 0.0 or near(c, rad, g)) and hit(o, self._obj(g)):
+                            found.setdefault((held, g.body, g.name), []).append(k)
+        return [
+            {
+                "robot": r,
+                "obstacle": ob,
+                "geom": gn,
+                "samples": sorted(set(ks)),
+                "partial_samples": len(set(ks)) < self.K,
+            }
+            for (r, ob, gn), ks in found.items()
+        ]
 
     def clearance(self, q: np.ndarray) -> np.ndarray:
         """(K,) minimum distance [m] of the robot (and the attached target) to everything in each

@@ -97,6 +97,12 @@ def execute_plan(
     """
     import mujoco
 
+    if plan.get("status", "planned") != "planned":
+        why = (plan.get("reason") or {}).get("message", "no reason given")
+        raise PlanningError(
+            f"The plan for {plan.get('target')!r} holds no motion (status "
+            f"{plan.get('status')!r}): {why}"
+        )
     model = mujoco.MjModel.from_xml_path(str(composed_xml))
     data = mujoco.MjData(model)
     names = plan["joint_names"]

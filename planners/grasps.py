@@ -134,11 +134,30 @@ def _width_at(h, c: np.ndarray, y: np.ndarray, cfg: GraspConfig):
     return (ends[0] + ends[1]) / 2, w
 
 
+def target_widths(target_points: np.ndarray) -> dict:
+    """What decides whether the jaws fit around an object, measured on the convex hull of its
+    (N, 3) world points [m]: ``narrowest_m`` (the smallest width over the hull's face normals,
+    any direction), ``narrowest_horizontal_m`` (the smallest width over horizontal directions,
+    1 degree apart: what a level side grasp closes on), ``height_m`` (z extent)."""
+    h = _hull(target_points)
+    v = h.vertices
+    ext = lambda dirs: (v @ dirs.T).max(0) - (v @ dirs.T).min(0)
+    a = np.deg2rad(np.arange(180.0))
+    horiz = np.stack([np.cos(a), np.sin(a), np.zeros_like(a)], 1)
+    normals = np.vstack([h.face_normals, horiz])
+    return {
+        "narrowest_m": round(float(ext(normals).min()), 4),
+        "narrowest_horizontal_m": round(float(ext(horiz).min()), 4),
+        "height_m": round(float(np.ptp(v[:, 2])), 4),
+    }
+
+
 def sample_grasps(
     target_points: np.ndarray,
     base_position: np.ndarray,
     config: GraspConfig = GraspConfig(),
     rng: np.random.Generator | None = None,
+    rejected: dict | None = None,
 ) -> list[Grasp]:
     """Antipodal side grasps of the object whose collision vertices are ``target_points``.
 
@@ -147,6 +166,13 @@ def sample_grasps(
         base_position: (3,) robot base position, world [m] (defines the "front" direction).
         config: sampling settings.
         rng: random generator (seeded by the caller).
+        rejected: optional dict filled with why candidates were dropped: of the ``points``
+            sampled contacts, ``too_wide`` / ``too_thin`` (the opposite contact farther than
+            ``max_width`` / closer than ``min_width``), ``not_antipodal`` (outside the friction
+            cone), ``along_approach`` (the jaws would close along the approach); of the
+            (contact, approach angle) pairs left, ``no_fit`` (no antipodal contacts once moved
+            to the finger depth or above the support), ``jaw_under`` (a jaw would go under the
+            object).
 
     Returns:
         Up to ``config.max_candidates`` grasps, best score first (may be empty).
@@ -166,7 +192,17 @@ def sample_grasps(
     ok = (width > config.min_width) & (width < config.max_width) & np.isfinite(width)
     axis_u = axis / np.maximum(width, 1e-12)[:, None]
     cos_c = np.cos(config.friction_cone)
+    fits = ok.copy()
     ok &= (np.einsum("ij,ij->i", -n, axis_u) > cos_c) & (np.einsum("ij,ij->i", nq, axis_u) > cos_c)
+    why = {
+        "points": len(p),
+        "too_wide": int(np.sum(~(width < config.max_width))),
+        "too_thin": int(np.sum(width <= config.min_width)),
+        "not_antipodal": int(np.sum(fits & ~ok)),
+        "along_approach": 0,
+        "no_fit": 0,
+        "jaw_under": 0,
+    }
     zmin, zmax = h.vertices[:, 2].min(), h.vertices[:, 2].max()
     out: list[tuple[int, Grasp]] = []
     seen = set()
@@ -176,6 +212,7 @@ def sample_grasps(
         # approach: the front direction made perpendicular to the jaw axis
         a0 = front - (front @ y) * y
         if np.linalg.norm(a0) < 0.3:
+            why["along_approach"] += 1
             continue  # jaw axis nearly along the approach: not a side grasp
         a0 /= np.linalg.norm(a0)
         for ai, ang in enumerate(config.approach_angles):
@@ -189,12 +226,14 @@ def sample_grasps(
                 up[2] = zmin + config.support_clearance
                 fitted = _fit_depth(h, up, y, z, config)
             if fitted is None:
+                why["no_fit"] += 1
                 continue
             c, wdt = fitted
             if (
                 abs(y[2]) > 0.5
                 and min(c[2] - wdt / 2 * abs(y[2]), c[2]) - zmin < config.support_clearance
             ):
+                why["jaw_under"] += 1
                 continue  # a jaw would go under the object, into its support
             T = np.eye(4)
             T[:3, :3] = np.stack([x, y, z], 1)
@@ -220,4 +259,6 @@ def sample_grasps(
         for ai in range(len(config.approach_angles))
     ]
     merged = [g for rnd in zip_longest(*groups) for g in rnd if g is not None]
+    if rejected is not None:
+        rejected.update(why)
     return merged[: config.max_candidates]

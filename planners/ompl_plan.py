@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from planners.errors import NoPlanError, PlanningError
+from planners.reasons import StageFailure
 
 log = logging.getLogger(__name__)
 
@@ -155,7 +156,13 @@ def build_motion_problem(
             )
         if not valid(q):
             raise NoPlanError(
-                f"The {name} configuration {np.round(q, 3).tolist()} is in collision."
+                f"The {name} configuration {np.round(q, 3).tolist()} is in collision.",
+                StageFailure(
+                    "motion",
+                    "motion_in_collision",
+                    f"the motion's {name} configuration is in collision",
+                    {"which": name, "q": np.round(q, 4).tolist()},
+                ),
             )
     return MotionProblem(s, g, lo, hi, valid, config)
 
@@ -214,11 +221,30 @@ def solve_motion(problem: MotionProblem) -> np.ndarray:
         raise NoPlanError(
             f"{PLANNERS[cfg.planner]} found no collision-free motion in {t:.1f} s "
             f"(from {np.round(s, 2).tolist()} to {np.round(g, 2).tolist()}). Try a longer --time-limit "
-            "or another --planner."
+            "or another --planner.",
+            StageFailure(
+                "motion",
+                "planner_timeout",
+                f"{PLANNERS[cfg.planner]} found no collision-free motion within its {t:.2f} s",
+                {
+                    "planner": cfg.planner,
+                    "planner_time_s": round(float(t), 3),
+                    "from": np.round(s, 4).tolist(),
+                    "to": np.round(g, 4).tolist(),
+                },
+            ),
         )
     path = ss.getSolutionPath()
     W = np.array([[path.getState(k)[i] for i in range(n)] for k in range(path.getStateCount())])
     W[0], W[-1] = s, g
     if not path_valid(valid, W, cfg.resolution):
-        raise NoPlanError("OMPL returned a path that fails the re-check at the stated resolution.")
+        raise NoPlanError(
+            "OMPL returned a path that fails the re-check at the stated resolution.",
+            StageFailure(
+                "motion",
+                "recheck_collides",
+                f"{PLANNERS[cfg.planner]}'s path fails the re-check at {cfg.resolution:g} rad steps",
+                {"planner": cfg.planner, "resolution_rad": cfg.resolution},
+            ),
+        )
     return W

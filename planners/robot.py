@@ -9,6 +9,7 @@ gripper joints and the tool frame; ``panda_spec()`` fills it in for the Franka P
 from __future__ import annotations
 
 import importlib.metadata
+import itertools
 import logging
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
@@ -382,6 +383,19 @@ class Robot:
 
     def within_limits(self, q: np.ndarray, tol: float = 1e-9) -> bool:
         return bool(np.all(q >= self.lower - tol) and np.all(q <= self.upper + tol))
+
+    def reach(self) -> tuple[np.ndarray, float]:
+        """(shoulder (3,), radius [m]): the world position of the second arm joint at home and
+        an upper bound of the tool frame's distance from it, the sum of the distances between
+        consecutive arm joint origins and from the last to the tool frame (fixed by the links,
+        whatever the configuration). A point farther from the shoulder cannot be reached."""
+        jids = [self.model.getJointId(j) for j in self.spec.arm_joints]
+        T_tcp = self.tcp_pose(self.home)  # forward kinematics at home: oMi below
+        pts = [self.base[:3, :3] @ self.data.oMi[j].translation + self.base[:3, 3] for j in jids]
+        pts = pts[1:] if len(pts) > 1 else pts
+        chain = [*pts, T_tcp[:3, 3]]
+        radius = float(sum(np.linalg.norm(b - a) for a, b in itertools.pairwise(chain)))
+        return np.asarray(pts[0], np.float64), radius
 
 
 def load_robot(

@@ -9,6 +9,7 @@ frame (+z up), masses in kg, volumes in m^3.
 
 from __future__ import annotations
 
+import logging
 from dataclasses import asdict, dataclass, field, replace
 from typing import TYPE_CHECKING
 
@@ -22,6 +23,8 @@ if TYPE_CHECKING:
     from real2sim.observation import Observation
     from real2sim.reconstruction import Reconstruction
     from real2sim.sim.convert import SimScene
+
+log = logging.getLogger(__name__)
 
 FORMAT_VERSION = 1
 OBJECT_MATCHING = "objects keep their name across samples (same physical object)"
@@ -82,6 +85,9 @@ class SceneManifest:
         backend: {"name", "seed", "samples": K, "info": the backend's own}.
         scene: the main MJCF (relative name).  samples: the per-sample MJCFs (K > 1, else []).
         environment, objects: the bodies of sample 0.
+        labels: the per-pixel object label image (relative name ``labels.png``), or None when
+            the backend gave no pixel masks: a uint16 PNG of the input's size, 0 = no object,
+            k + 1 = ``objects[k]`` (:func:`label_image`).
         timings_s: seconds per stage, rounded to 0.1 ms.  files: every entry the output owns in
             its folder (what the next run may replace), this manifest included.
     """
@@ -96,17 +102,26 @@ class SceneManifest:
     object_matching: str = OBJECT_MATCHING
     environment: list[EnvironmentEntry] = field(default_factory=list)
     objects: list[ObjectEntry] = field(default_factory=list)
+    labels: str | None = None
     timings_s: dict = field(default_factory=dict)
     files: list[str] = field(default_factory=list)
 
     def for_output(
-        self, scene: str, sample_xmls: list[str], seeds: list[int], timings: dict, files: list[str]
+        self,
+        scene: str,
+        sample_xmls: list[str],
+        seeds: list[int],
+        timings: dict,
+        files: list[str],
+        labels: str | None = None,
     ) -> SceneManifest:
         """A copy naming the written files: main MJCF ``scene``, ``sample_xmls`` (one per seed
-        in ``seeds``, or none for K = 1), ``timings`` [s] and the output's ``files``."""
+        in ``seeds``, or none for K = 1), ``timings`` [s], the output's ``files`` and the label
+        image ``labels`` (None: not written)."""
         return replace(
             self,
             scene=scene,
+            labels=labels,
             samples=[SampleEntry(x, s) for x, s in zip(sample_xmls, seeds)],
             timings_s={k: round(v, 4) for k, v in timings.items()},
             files=list(files),
@@ -115,6 +130,33 @@ class SceneManifest:
     def to_dict(self) -> dict:
         """The JSON object written to ``<stem>.json``."""
         return asdict(self)
+
+
+def label_image(obs: Observation, recon: Reconstruction, names: list[str]) -> np.ndarray | None:
+    """(H, W) uint16 object labels of the input's pixels: 0 = no object, k + 1 = the object
+    ``names[k]`` (the manifest's order), from the pixel masks of ``recon`` (sample 0; the visible
+    pixels are the same in every sample). A pixel two masks claim goes to the first; a mask of
+    another size than the input is left out. None when no object has a mask."""
+    masks = {o.name: o.pixel_mask for o in recon.objects if o.pixel_mask is not None}
+    labels = np.zeros((obs.height, obs.width), np.uint16)
+    used = False
+    for k, name in enumerate(names):
+        m = masks.get(name)
+        if m is None:
+            continue
+        m = np.asarray(m, bool)
+        if m.shape != labels.shape:
+            log.warning(
+                "%s: pixel mask of %s is %s, the input %s; left out of the labels",
+                recon.backend,
+                name,
+                m.shape,
+                labels.shape,
+            )
+            continue
+        labels[m & (labels == 0)] = k + 1
+        used = True
+    return labels if used else None
 
 
 def _bbox(mesh) -> dict:

@@ -22,6 +22,7 @@ from real2sim.errors import OutputError
 from real2sim.fsutil import dead_entries, pid_alive
 
 MANIFEST_FORMAT = "real2sim-scene"
+LABELS = "labels.png"  # the per-pixel object label image of a scene output (real2sim.manifest)
 JOURNAL = ".entries.json"  # in the .<stem>.old-* folder of a commit in progress
 
 

@@ -29,10 +29,12 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from real2sim.errors import ConversionError, InputError, OutputError
-from real2sim.output import check_output_dir, publish
+from real2sim.output import LABELS, check_output_dir, publish
 from real2sim.sim.config import SimConfig
 
 if TYPE_CHECKING:  # the heavy modules load when used, so the CLI validates flags at once
+    import numpy as np
+
     from real2sim.backends.registry import Backend
     from real2sim.manifest import SceneManifest
     from real2sim.observation import Observation
@@ -82,6 +84,9 @@ class SceneBundle:
         manifest: the manifest without output names, timings and files.
         timings: seconds per stage {"reconstruct", "repair", "decompose", "write", "anchor"},
             summed over the samples.
+        labels: (H, W) uint16 object labels of the input pixels (0 = no object, k + 1 = the
+            manifest's ``objects[k]``; :func:`real2sim.manifest.label_image`), or None when the
+            backend gave no pixel masks.
     """
 
     obs: Observation
@@ -90,6 +95,7 @@ class SceneBundle:
     sims: list[SimScene]
     manifest: SceneManifest
     timings: dict = field(default_factory=dict)
+    labels: np.ndarray | None = None
 
     def cleanup(self) -> None:
         """Remove the temporary compiled bundles (after :func:`write_bundle`, or instead)."""
@@ -134,7 +140,7 @@ def build_scene(
     Raises:
         InputError (unknown backend, bad backend options), ReconstructionError, ConversionError.
     """
-    from real2sim.manifest import scene_manifest
+    from real2sim.manifest import label_image, scene_manifest
     from real2sim.sim.convert import build_sim_scene
 
     cfg = cfg or SceneConfig()
@@ -156,11 +162,12 @@ def build_scene(
             if any(k in s.timings for s in sims):
                 timings[k] = sum(s.timings.get(k, 0.0) for s in sims)
         manifest = scene_manifest(obs, recons, sims, name, cfg.seed)
+        labels = label_image(obs, recons[0], [o.name for o in manifest.objects])
     except BaseException:
         for s in sims:
             s.cleanup()
         raise
-    return SceneBundle(obs, cfg, recons, sims, manifest, timings)
+    return SceneBundle(obs, cfg, recons, sims, manifest, timings, labels)
 
 
 def _in_out_dir(preview: Path | None, out_dir: Path) -> bool:
@@ -173,7 +180,8 @@ def check_destination(
 ) -> None:
     """Refuse a bad output before any work: ``out_xml`` must be an ``.xml`` path, ``preview`` a
     ``.png`` one, and the names the output will take in ``out_xml``'s folder (``<stem>.xml``,
-    ``<stem>.json``, ``assets``, the preview if it goes there, ``extra_names``) must be free or
+    ``<stem>.json``, ``assets``, ``labels.png``, the preview if it goes there, ``extra_names``)
+    must be free or
     owned by a previous real2sim output there (:func:`real2sim.output.check_output_dir`).
 
     Raises:
@@ -188,7 +196,7 @@ def check_destination(
     check_output_dir(
         out_dir,
         stem,
-        [f"{stem}.xml", f"{stem}.json", "assets"]
+        [f"{stem}.xml", f"{stem}.json", "assets", LABELS]
         + ([Path(preview).name] if _in_out_dir(preview, out_dir) else [])
         + list(extra_names),
     )
@@ -242,6 +250,9 @@ def write_bundle(
     def stage(staging: Path) -> list[str]:
         entries, xmls = _stage(staging, stem, sims)
         sample_xmls.extend(xmls)
+        if bundle.labels is not None:
+            _write_labels(staging / LABELS, bundle.labels)
+            entries.append(LABELS)
         t1 = time.perf_counter()
         for name, write in extra_files.items():
             write(staging / f"{stem}.xml", staging / name)
@@ -258,6 +269,7 @@ def write_bundle(
             [r.seed for r in bundle.recons],
             timings,
             entries + [f"{stem}.json"],
+            labels=LABELS if bundle.labels is not None else None,
         )
         manifest.update(man.to_dict())
         (staging / f"{stem}.json").write_text(json.dumps(manifest, indent=1))
@@ -323,6 +335,17 @@ def make_scene(
     check_destination(out_xml, preview, list(extra))
     with build_scene(obs, cfg) as bundle:
         return write_bundle(bundle, out_xml, preview, extra)
+
+
+def _write_labels(path: Path, labels: np.ndarray) -> None:
+    """The (H, W) uint16 label image as a 16-bit PNG (into the staging folder)."""
+    import cv2
+    import numpy as np
+
+    ok, buf = cv2.imencode(".png", np.ascontiguousarray(labels, np.uint16))
+    if not ok:
+        raise OSError(f"PNG encoding failed for {path}")
+    path.write_bytes(buf.tobytes())
 
 
 def _sample_digest(sim: SimScene) -> str:

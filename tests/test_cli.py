@@ -82,7 +82,7 @@ def test_rerun_replaces_samples_with_single_scene(capture, tmp_path):
     run("scene", capture, "--out", out)
     names = sorted(os.listdir(tmp_path / "re"))
     # stale samples removed with the old output
-    assert names == ["assets", "scene.json", "scene.xml"]
+    assert names == ["assets", "labels.png", "scene.json", "scene.xml"]
 
 
 def test_concurrent_writer_refused(capture, tmp_path):
@@ -154,6 +154,7 @@ MANIFEST_KEYS = [
     "object_matching",
     "environment",
     "objects",
+    "labels",
     "timings_s",
     "files",
 ]
@@ -201,6 +202,7 @@ def test_build_scene_writes_nothing(capture, tmp_path, monkeypatch):
     assert not any(s.bundle_dir.exists() for s in b.sims)
     assert sorted(os.listdir(tmp_path / "o")) == [
         "assets",
+        "labels.png",
         "scene.json",
         "scene.xml",
         "scene_00.xml",
@@ -208,7 +210,14 @@ def test_build_scene_writes_nothing(capture, tmp_path, monkeypatch):
     ]
     written = json.loads((tmp_path / "o" / "scene.json").read_text())
     assert list(written) == MANIFEST_KEYS and written == res.manifest
-    assert written["files"] == ["assets", "scene.xml", "scene_00.xml", "scene_01.xml", "scene.json"]
+    assert written["files"] == [
+        "assets",
+        "scene.xml",
+        "scene_00.xml",
+        "scene_01.xml",
+        "labels.png",
+        "scene.json",
+    ]
     assert [s.name for s in res.samples] == ["scene_00.xml", "scene_01.xml"]
 
 
@@ -246,8 +255,35 @@ def test_write_bundle_leaves_no_half_output_when_an_extra_file_fails(bundle, tmp
         dest.write_text(scene_xml.read_text())
 
     res = write_bundle(bundle, prev, extra_files={"scene_copy.xml": ok})
-    assert res.manifest["files"] == ["assets", "scene.xml", "scene_copy.xml", "scene.json"]
+    assert res.manifest["files"] == [
+        "assets",
+        "scene.xml",
+        "labels.png",
+        "scene_copy.xml",
+        "scene.json",
+    ]
     assert (prev.parent / "scene_copy.xml").read_text() == prev.read_text()
+
+
+def test_labels_png_holds_the_object_of_every_pixel(bundle, tmp_path):
+    """labels.png: uint16 of the input's size, 0 = no object, k + 1 = objects[k] of the
+    manifest, exactly the pixel masks of the reconstruction; named in the manifest."""
+    import cv2
+    import numpy as np
+
+    from real2sim.scene import write_bundle
+
+    res = write_bundle(bundle, tmp_path / "scene.xml")
+    assert res.manifest["labels"] == "labels.png" and "labels.png" in res.manifest["files"]
+    labels = cv2.imread(str(tmp_path / "labels.png"), cv2.IMREAD_UNCHANGED)
+    obs = bundle.obs
+    assert labels.dtype == np.uint16 and labels.shape == (obs.height, obs.width)
+    masks = {o.name: o.pixel_mask for o in bundle.recons[0].objects}
+    objects = res.manifest["objects"]
+    assert int(labels.max()) == len(objects) >= 1
+    for k, o in enumerate(objects):
+        np.testing.assert_array_equal(labels == k + 1, masks[o["name"]])
+        assert o["pixels"] == int((labels == k + 1).sum())
 
 
 def test_write_bundle_refuses_a_foreign_extra_file(bundle, tmp_path):

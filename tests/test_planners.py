@@ -299,7 +299,8 @@ def test_resolve_scene_files(tmp_path):
 
 
 def test_cli_enclosed_target_is_unreachable(tmp_path):
-    """A target inside a closed box: exit 3 with a clear message, no plan.json."""
+    """A target inside a closed box: exit 3 with a clear message, and a plan.json that says
+    why (per stage, with what collides) instead of a motion."""
     scene = write_shelf_scene(tmp_path / "scene.xml")
     xml = scene.read_text().replace(
         "</worldbody>",
@@ -330,7 +331,15 @@ def test_cli_enclosed_target_is_unreachable(tmp_path):
         timeout=120,
     )
     assert r.returncode in (3, 4), r.stderr[-1500:]
-    assert "object_01" in r.stderr and not out.exists()
+    assert "object_01 cannot be retrieved" in r.stderr and "Traceback" not in r.stderr
+    p = json.loads(out.read_text())
+    assert p["status"] == "unreachable" and p["target"] == "object_01" and "positions" not in p
+    reason = p["reason"]
+    assert reason["grasps_tried"] >= 1 and reason["stages"]
+    assert reason["code"] in {s["code"] for s in reason["stages"]}
+    if r.returncode == 3:  # the box's walls are what the hand hits
+        walls = [w for s in reason["stages"] for w in s["details"].get("with", [])]
+        assert any(w["obstacle"] == "env_01" for w in walls), reason
 
 
 def test_generic_robot_from_urdf_and_srdf():
