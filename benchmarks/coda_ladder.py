@@ -22,7 +22,7 @@ from pathlib import Path
 
 from real2sim.eval.baselines.coda_ladder import RUNGS
 
-TOP = ["coda-no-fusion", "coda", "coda-lifted-identity"]
+TOP = ["coda-no-fusion", "coda", "coda-lifted-identity", "coda-lifted-guided"]
 WHAT = {
     "geometric": "the hand-written backend (reference)",
     "coda-rung-gt": "all stages ground truth (the representation)",
@@ -32,9 +32,11 @@ WHAT = {
     "coda-rung-s2-fused": "... with the observed surface fused",
     "coda-rung-s12-fused": "stages 1+2 sampled, true codes, fused",
     "coda-rung-s3": "stage 3 sampled on true Omega and shape, today's split",
+    "coda-rung-lifted-gt": "stages 1+2 fused, identity lifted from the true visible masks",
     "coda-no-fusion": "the full pipeline, as decoded",
     "coda": "the full pipeline, observed surface fused (the backend)",
     "coda-lifted-identity": "stages 1+2 fused, identity lifted from the geometric segmentation",
+    "coda-lifted-guided": "... stage 3 deciding environment where no object was seen",
 }
 
 

@@ -84,6 +84,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="checkpoint folder of the same stage to start from (fine-tuning, e.g. "
         "coda_model/weights/cpu/shape); ignored when OUT/STAGE holds a run to resume",
     )
+    parser.add_argument(
+        "--sample-every",
+        type=int,
+        default=None,
+        help="steps between sampled held-out figures (stages 2, 3; default: config, 0 = off)",
+    )
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     parser.add_argument(
         "--cache-workers",
@@ -154,6 +160,7 @@ def run(args: argparse.Namespace) -> int:
         base=args.base,
         vae_dir=args.vae_run,
         init=args.init,
+        sample_every=args.sample_every,
         progress=progress,
     )
     result = trainer.fit()

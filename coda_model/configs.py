@@ -197,6 +197,8 @@ class TrainConfig:
         batch_size: scenes per step (VAE stages: scenes whose cells form the batch).
         amp: "auto" (bf16 autocast on CUDA, fp32 on CPU), "bf16" or "off".
         val_every, ckpt_every, log_every: periods [steps].
+        sample_every: period [steps] of the sampled held-out figures (stages 2 and 3:
+            :mod:`coda_model.validation`) on ``sample_views`` held-out views; 0 = off.
     """
 
     lr: float = 3e-4
@@ -213,6 +215,8 @@ class TrainConfig:
     val_every: int = 200
     ckpt_every: int = 200
     log_every: int = 10
+    sample_every: int = 1000
+    sample_views: int = 4
 
 
 @dataclass(frozen=True)

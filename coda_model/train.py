@@ -134,6 +134,7 @@ class Trainer:
         init: a checkpoint folder of the same stage and representation (a run's stage or shipped
             weights) whose weights (EMA where stored) start a new run: fine-tuning, step 0,
             fresh optimiser. Ignored when ``run_dir/stage`` already holds a run to resume.
+        sample_every: override of the config's ``sample_every`` (0 = no sampled figures).
         progress: optional callable(step, total, metrics) for the CLI's progress bar.
     """
 
@@ -153,12 +154,21 @@ class Trainer:
         vaes: dict | None = None,
         vae_dir: Path | None = None,
         init: Path | None = None,
+        sample_every: int | None = None,
         val_fraction: float = 0.1,
         progress=None,
     ):
         self.stage, self.cfg, self.device, self.seed = stage, cfg, device, seed
         tc = cfg.train_for(stage)
-        overrides = {k: v for k, v in (("steps", steps), ("batch_size", batch_size)) if v}
+        overrides = {
+            k: v
+            for k, v in (
+                ("steps", steps),
+                ("batch_size", batch_size),
+                ("sample_every", sample_every),
+            )
+            if v is not None and (v or k == "sample_every")
+        }
         self.tc = TrainConfig(**{**tc.__dict__, **overrides})
         self.dist = setup_distributed(device)
         self.out = Path(run_dir) / stage
@@ -330,9 +340,24 @@ class Trainer:
         finally:
             torch.set_flush_denormal(False)
 
-    def _log_metrics(self, losses: list[float], val: float | None, seconds: float) -> None:
+    @torch.no_grad()
+    def sampled(self) -> dict[str, float]:
+        """Sampled held-out figures of the EMA weights (:mod:`coda_model.validation`) on the
+        first ``sample_views`` held-out views; empty for stages without them."""
+        from coda_model.validation import sampled_metrics
+
+        if not self.val_idx:
+            return {}
+        return sampled_metrics(
+            self.task, self.ema.model, self.val_idx[: self.tc.sample_views], self.device
+        )
+
+    def _log_metrics(
+        self, losses: list[float], val: float | None, seconds: float, sampled: dict | None = None
+    ) -> None:
         """Append one line to ``OUT/metrics.jsonl``: step, mean loss of the last steps, the
-        latest validation loss, learning rate and seconds since this process started."""
+        latest validation loss, learning rate, seconds since this process started and, on
+        the steps that compute them, the sampled held-out figures."""
         rec = {
             "step": self.step,
             "loss": sum(losses) / max(len(losses), 1),
@@ -340,6 +365,8 @@ class Trainer:
             "lr": self.sched.get_last_lr()[0],
             "seconds": round(seconds, 2),
         }
+        if sampled:
+            rec["sampled"] = sampled
         self.out.mkdir(parents=True, exist_ok=True)
         with open(self.out / "metrics.jsonl", "a") as f:
             f.write(json.dumps(rec) + "\n")
@@ -353,10 +380,15 @@ class Trainer:
             history.append(loss)
             if tc.val_every and self.step % tc.val_every == 0:
                 val = self.validate()
+            sampled = None
+            if tc.sample_every and self.step % tc.sample_every == 0 and self.dist.main:
+                sampled = self.sampled()
+                if sampled:
+                    log.info("step %d sampled held-out: %s", self.step, sampled)
             if self.progress and self.dist.main:
                 self.progress(self.step, tc.steps, {"loss": loss, "val": val})
-            if tc.log_every and self.step % tc.log_every == 0 and self.dist.main:
-                self._log_metrics(history[-tc.log_every :], val, time.perf_counter() - t0)
+            if (tc.log_every and self.step % tc.log_every == 0 or sampled) and self.dist.main:
+                self._log_metrics(history[-tc.log_every :], val, time.perf_counter() - t0, sampled)
             if tc.ckpt_every and self.step % tc.ckpt_every == 0:
                 self.save()
         dt = time.perf_counter() - t0

@@ -324,3 +324,26 @@ def test_observed_cells_stay_in_every_sample(scene):
     pipe.observed_cells = False
     raw = pipe.run(gt.observation, samples=1, seed=0)[0].omega
     assert not raw[seen].all()  # random weights do not decode the seen cells by themselves
+
+
+def test_training_logs_sampled_held_out_figures(scene, tmp_path):
+    """Every sample_every steps the shape stage samples held-out views and logs the decoded
+    surface's F-score against the target (in [0, 1]); the F-score itself is exact on
+    hand-made point sets."""
+    from coda_model.validation import points_fscore
+
+    a = np.array([[0.0, 0, 0], [10, 0, 0]])
+    assert points_fscore(a, a, 0.5) == 1.0
+    assert points_fscore(a, a + [0, 0, 3], 1.0) == 0.0
+    assert points_fscore(a, a[:1], 1.0) == pytest.approx(2 * 0.5 * 1 / 1.5)
+
+    cfg, _, ex = scene
+    cfg = dataclasses.replace(
+        cfg, train_sparse=dataclasses.replace(cfg.train_sparse, sample_every=2, sample_views=1)
+    )
+    vaes = {s: build_model(s, cfg).eval() for s in ("vae-shape",)}
+    tr = Trainer("shape", cfg, [ex] * 10, tmp_path, steps=2, batch_size=1, vaes=vaes)
+    tr.fit()
+    recs = [json.loads(x) for x in (tmp_path / "shape" / "metrics.jsonl").read_text().splitlines()]
+    got = [r["sampled"] for r in recs if "sampled" in r]
+    assert len(got) == 1 and 0.0 <= got[0]["f1vox"] <= got[0]["f2vox"] <= 1.0

@@ -16,6 +16,8 @@ rung            stage 1    stage 2    identity       fused    isolates
 ``s2-fused``    truth      sampled    truth codes    yes      stage 2 with the seen surface kept
 ``s12-fused``   sampled    sampled    truth codes    yes      the geometry of the whole pipeline
 ``s3``          truth      truth      sampled        no       stage 3 and the split
+``lifted-gt``   sampled    sampled    lifted GT mask yes      lifting an image labelling (true
+                                                              visible masks) into the solid
 =============== ========== ========== ============== ======== =====================================
 
 ``coda`` (all sampled, fused), ``coda-no-fusion`` and ``coda-lifted-identity`` (identity from
@@ -30,7 +32,8 @@ from real2sim.errors import InputError
 from real2sim.eval.reference import reference_from_extras
 from real2sim.observation import Observation
 
-#: rung -> (stages taken from the truth, observed surface fused)
+#: rung -> (stages taken from the truth, observed surface fused); ``lifted-gt`` also takes the
+#: identity from the true visible masks (see :data:`LIFTED_FROM_GT`)
 RUNGS: dict[str, tuple[tuple[str, ...], bool]] = {
     "gt": (("occ", "shape", "id"), False),
     "gt-split": (("occ", "shape", "id-split"), False),
@@ -39,7 +42,9 @@ RUNGS: dict[str, tuple[tuple[str, ...], bool]] = {
     "s2-fused": (("occ", "id"), True),
     "s12-fused": (("id",), True),
     "s3": (("occ", "shape"), False),
+    "lifted-gt": ((), True),
 }
+LIFTED_FROM_GT = {"lifted-gt"}
 
 
 class CodaRungBackend(CodaBackend):
@@ -66,6 +71,11 @@ class CodaRungBackend(CodaBackend):
                 f"{self.name} needs the reference environment (synthetic views have it; "
                 f"BOP datasets do not): evaluate the ladder on `--data fixed-small`."
             )
+        if self.rung in LIFTED_FROM_GT:  # identity from the true visible masks
+            labels = np.where(obs.depth > 0, 0, -1).astype(np.int32)
+            for k, o in enumerate(ref.objects):
+                labels[np.asarray(o.visible_mask, bool)] = k + 1
+            return {"pixel_labels": labels}
         cents = np.array([o.mesh.centroid for o in ref.objects]).reshape(-1, 3)
         order = object_order(cents, obs.T_wc[:3, 3]) if len(cents) else []
         truth = truth_grids(
