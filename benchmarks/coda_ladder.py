@@ -5,7 +5,7 @@
 Runs ``real2sim eval`` on ``benchmarks/ladder_views.json`` (12 views of the fixed set: its first
 2 scenes x 2 views per layout) for the rungs of
 :mod:`real2sim.eval.baselines.coda_ladder` (``coda-rung-*``), the full ``coda`` pipeline with and
-without fusion, ``coda-lifted-identity``, and ``geometric`` for reference, with the coda weights of ``--run`` (default: the shipped checkpoint), and
+without fusion, ``coda-stage3`` (identity from stage 3), and ``geometric`` for reference, with the coda weights of ``--run`` (default: the shipped checkpoint), and
 prints one table: complete F@5, input-view F@5, matched targets, pose retention. Per-view results
 resume from ``--out`` (delete it, or pass another, after changing the weights). A change to one
 stage is judged by the rung that isolates it (see the module docstring of ``coda_ladder``).
@@ -22,7 +22,7 @@ from pathlib import Path
 
 from real2sim.eval.baselines.coda_ladder import RUNGS
 
-TOP = ["coda-no-fusion", "coda", "coda-lifted-identity", "coda-lifted-guided"]
+TOP = ["coda-stage3", "coda-no-fusion", "coda"]
 WHAT = {
     "geometric": "the hand-written backend (reference)",
     "coda-rung-gt": "all stages ground truth (the representation)",
@@ -33,10 +33,9 @@ WHAT = {
     "coda-rung-s12-fused": "stages 1+2 sampled, true codes, fused",
     "coda-rung-s3": "stage 3 sampled on true Omega and shape, today's split",
     "coda-rung-lifted-gt": "stages 1+2 fused, identity lifted from the true visible masks",
-    "coda-no-fusion": "the full pipeline, as decoded",
-    "coda": "the full pipeline, observed surface fused (the backend)",
-    "coda-lifted-identity": "stages 1+2 fused, identity lifted from the geometric segmentation",
-    "coda-lifted-guided": "... stage 3 deciding environment where no object was seen",
+    "coda-stage3": "stages 1+2 fused, identity from stage 3's codes",
+    "coda-no-fusion": "stages 1+2 as decoded, identity lifted from the image segmentation",
+    "coda": "stages 1+2 fused, identity lifted from the image segmentation (the backend)",
 }
 
 

@@ -263,13 +263,16 @@ def environment_boxes(labels: np.ndarray, workspace, pool: int = 2) -> np.ndarra
     """Collision boxes of the environment solid (labels == 0), metres, world frame.
 
     The grid is pooled ``pool``^3 (a pooled cell is environment if at least half its cells
-    are), so a shelf becomes tens to hundreds of boxes instead of one box per fine cell.
-    Returns (M, 2, 3) float64 [min corner, max corner] per box.
+    are and none is an object's: a box never reaches into an object resting on the
+    environment), so a shelf becomes tens to hundreds of boxes instead of one box per fine
+    cell. Returns (M, 2, 3) float64 [min corner, max corner] per box.
     """
     env = labels == 0
     r = env.shape[0] // pool * pool
-    e = env[:r, :r, :r].reshape(r // pool, pool, r // pool, pool, r // pool, pool)
-    pooled = e.sum(axis=(1, 3, 5)) * 2 >= pool**3
+    blocks = (r // pool, pool, r // pool, pool, r // pool, pool)
+    e = env[:r, :r, :r].reshape(blocks)
+    obj = (labels[:r, :r, :r] > 0).reshape(blocks)
+    pooled = (e.sum(axis=(1, 3, 5)) * 2 >= pool**3) & ~obj.any(axis=(1, 3, 5))
     cells = grid_boxes(pooled)
     if not len(cells):
         return np.zeros((0, 2, 3))

@@ -63,7 +63,6 @@ def lifted_identity(
     obs,
     pixel_labels: np.ndarray,
     min_cells: int = 150,
-    environment: np.ndarray | None = None,
 ) -> np.ndarray:
     """Identity of every fine cell inside ``field`` from an instance labelling of the image.
 
@@ -77,9 +76,6 @@ def lifted_identity(
         obs: the real2sim Observation (depth, points, workspace).
         pixel_labels: (H, W) int, 0 environment, k >= 1 instance k, -1 no label (the pixel
             gives no evidence).
-        environment: optional (R, R, R) bool, cells another source (stage 3) calls
-            environment: those stay environment unless an observed object point lies in them,
-            so hidden space under and behind objects is not handed to the nearest object.
 
     Returns:
         (R, R, R) int16: 0 environment, j >= 1 objects, -1 outside; the labels of
@@ -104,6 +100,4 @@ def lifted_identity(
         return np.where(inside, 0, -1).astype(np.int16)
     idx = ndimage.distance_transform_edt(~known, return_distances=False, return_indices=True)
     out = np.where(inside, grid[idx[0], idx[1], idx[2]], -1).astype(np.int16)
-    if environment is not None:
-        out[inside & environment & ~(grid > 0)] = 0
     return drop_small_pieces(out, min_cells)

@@ -158,7 +158,13 @@ class CodaPipeline:
             if not cfg.flow(stage).feature_matching and getattr(models[stage], "injector", None):
                 models[stage] = without_feature_matching(models[stage])
         return CodaPipeline(
-            cfg, models, self.device, self.steps, self.solver, self.fuse, self.observed_cells
+            cfg,
+            models,
+            self.device,
+            self.steps,
+            self.solver,
+            self.fuse,
+            self.observed_cells,
         )
 
     # -- the method ---------------------------------------------------------------------------
@@ -172,7 +178,6 @@ class CodaPipeline:
         pixel_labels: np.ndarray | None = None,
         truth: TruthGrids | None = None,
         from_truth: tuple[str, ...] = (),
-        guide: bool = False,
     ) -> list[CodaSample]:
         """Complete and decompose the scene of ``obs`` (a real2sim Observation).
 
@@ -183,8 +188,6 @@ class CodaPipeline:
                 k >= 1 instance k, -1 none): the identity comes from it, lifted into each
                 sample's solid (``fusion.lifted_identity``), instead of stage 3, which is not
                 sampled (the samples' identity latents are then empty).
-            guide: with ``pixel_labels``, stage 3 is sampled too and decides environment vs
-                object where no object point was observed (``lifted_identity(environment=)``).
             truth, from_truth: the oracle ladder (``real2sim.eval.baselines.coda_ladder``): the
                 stages named in ``from_truth`` take the ground truth ``truth`` instead of being
                 sampled. ``"occ"``: Omega = truth.omega. ``"shape"``: the field is the true
@@ -227,7 +230,7 @@ class CodaPipeline:
         else:
             z = self.sample_shape(batch, sites, obs, seeds, arrays)  # stage 2: (K, N, C_z)
         tick("shape")
-        stage3 = (pixel_labels is None or guide) and not id_truth
+        stage3 = pixel_labels is None and not id_truth
         if stage3:
             a = self.sample_identity(batch, sites, z, seeds)  # stage 3: (K, N, C_a)
         tick("identity")
@@ -245,11 +248,7 @@ class CodaPipeline:
             mesh = extract_mesh(field, obs.workspace)
             a_k = a[k, :n].cpu().numpy() if stage3 else np.zeros((n, 0), np.float32)
             if pixel_labels is not None:  # identity lifted from the image's instance labels
-                env = None
-                if stage3:  # stage 3's environment where the image says nothing
-                    codes = self.models["vae-id"].decode(a[k, :n]).cpu().numpy()
-                    env = label_solids(field, coords, codes, self.codebook) == 0
-                lab = lifted_identity(field, obs, pixel_labels, environment=env)
+                lab = lifted_identity(field, obs, pixel_labels)
                 split = split_solids(field, lab, obs.workspace)
             elif stage3:
                 split = self.decompose(mesh, coords, a[k, :n], obs.workspace, field)

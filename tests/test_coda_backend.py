@@ -69,8 +69,10 @@ def tiny_run(tmp_path_factory):
 
 
 def test_coda_backend_samples_convert_to_mjcf(tiny_run):
+    """Stage 3's identity (the tiny scene is too small for the image segmentation)."""
     run, gt = tiny_run
-    recs = get_backend("coda", run_dir=run).reconstruct(gt.observation, seed=0, samples=2)
+    coda = get_backend("coda", run_dir=run, identity="stage3")
+    recs = coda.reconstruct(gt.observation, seed=0, samples=2)
     assert len(recs) == 2 and all(r.objects for r in recs)
     names0 = {o.name for o in recs[0].objects}
     assert len(names0 & {o.name for o in recs[1].objects}) >= 1  # same objects, same names
@@ -82,6 +84,37 @@ def test_coda_backend_samples_convert_to_mjcf(tiny_run):
         sim.cleanup()
 
 
+def test_coda_lifts_the_image_segmentation_into_every_sample(tiny_run, tmp_path):
+    """The default identity: the instances of the mask-free image segmentation (the geometric
+    backend's) lifted into every sample: each coda object lies in one instance's pixels, and
+    the instances give separate objects (an instance whose solid the tiny model, trained on
+    another scene, breaks into pieces gives several bodies)."""
+    from synthetic_capture import write_capture
+
+    from real2sim.backends.geometric import GeometricBackend
+    from real2sim.io import load_observation
+
+    run, _ = tiny_run
+    obs = load_observation(write_capture(tmp_path / "rgbd"))
+    seg = GeometricBackend().reconstruct(obs)[0]
+    assert len(seg.objects) == 3
+    recs = get_backend("coda", run_dir=run).reconstruct(obs, seed=0, samples=2)
+    for r in recs:
+        assert r.objects
+        for o in (o for o in r.objects if o.pixel_mask.any()):  # none spans two instances
+            share = [(o.pixel_mask & s.pixel_mask).sum() / o.pixel_mask.sum() for s in seg.objects]
+            second, first = sorted(share)[-2:]
+            assert first > 0.5 and second < 0.05, share
+        seen = {
+            int(np.argmax([(o.pixel_mask & s.pixel_mask).sum() for s in seg.objects]))
+            for o in r.objects
+            if o.pixel_mask.any()
+        }
+        assert len(seen) >= 2  # touching or not, the instances stay apart
+    with pytest.raises(InputError, match="identity"):
+        get_backend("coda", run_dir=run, identity="codes")
+
+
 def test_export_ships_ema_weights_that_the_backend_loads_and_checks(tiny_run, tmp_path):
     from real2sim.cli import main  # `real2sim export` (coda_model.cli.run_export)
 
@@ -91,15 +124,16 @@ def test_export_ships_ema_weights_that_the_backend_loads_and_checks(tiny_run, tm
     for stage in STAGES:
         files = sorted(p.name for p in (out / stage).iterdir())
         assert files == ["config.json", "model.safetensors"]  # no optimiser state, no raw weights
-    a = get_backend("coda", run_dir=run).reconstruct(gt.observation, seed=3)[0]
-    b = get_backend("coda", run_dir=out).reconstruct(gt.observation, seed=3)[0]
+    a = get_backend("coda", run_dir=run, identity="stage3").reconstruct(gt.observation, seed=3)[0]
+    b = get_backend("coda", run_dir=out, identity="stage3").reconstruct(gt.observation, seed=3)[0]
     assert [len(o.mesh.faces) for o in a.objects] == [len(o.mesh.faces) for o in b.objects]
     # the default float16 export is half the size and still samples a scene
     half = tmp_path / "half"
     assert main(["export", "--run", str(run), "--out", str(half)]) == 0
     size = lambda d: sum(f.stat().st_size for f in d.rglob("*.safetensors"))
     assert size(half) < 0.6 * size(out)
-    assert get_backend("coda", run_dir=half).reconstruct(gt.observation, seed=3)[0].objects
+    half_coda = get_backend("coda", run_dir=half, identity="stage3")
+    assert half_coda.reconstruct(gt.observation, seed=3)[0].objects
     # a corrupt shipped file fails loudly, naming the file
     with open(out / "shape" / "model.safetensors", "r+b") as f:
         f.seek(200)
@@ -143,7 +177,7 @@ def test_object_first_keeps_one_object_per_mask_named_by_mask(tiny_run):
 
 def test_scene_backend_objects_get_colour_and_pixels(tiny_run):
     run, gt = tiny_run
-    rec = get_backend("coda", run_dir=run).reconstruct(gt.observation, seed=0)[0]
+    rec = get_backend("coda", run_dir=run, identity="stage3").reconstruct(gt.observation)[0]
     assert any(o.pixels > 0 for o in rec.objects)
     for o in rec.objects:
         assert o.rgba.shape == (4,) and 0 <= o.rgba.min() and o.rgba.max() <= 1

@@ -104,28 +104,3 @@ def test_lifted_identity_separates_touching_objects_by_their_pixels():
     left = box & (xs < -0.02)
     right = box & (xs > 0.02)
     assert (out[left] == 1).all() and (out[right] == 2).all()
-
-
-def test_lifted_identity_keeps_what_stage_3_calls_environment():
-    """A box standing on a slab, seen from above: without guidance the hidden slab under the box
-    goes to the box (its nearest labelled cells); with an environment mask (stage 3's
-    decision) it stays environment, and the seen box top stays the box's."""
-    from coda_model.fusion import lifted_identity
-    from real2sim.observation import Observation
-
-    r = 64
-    ws = Workspace(center=[0.0, 0.0, 0.0], size=[0.64, 0.64, 0.64])
-    K, T_wc, depth = _looking_down(1.0, 1.0, size=(128, 128))
-    obs = Observation(np.zeros((128, 128, 3), np.uint8), depth, K, T_wc, "given", ws)
-    labels = np.full((128, 128), -1, np.int32)
-    labels[40:88, 40:88] = 1  # the box top, seen at z = 0
-    x = (np.arange(r) + 0.5) / r * 0.64 - 0.32
-    xs, ys, zs = np.meshgrid(x, x, x, indexing="ij")
-    box = (np.abs(xs) < 0.08) & (np.abs(ys) < 0.08) & (zs < 0) & (zs > -0.1)
-    slab = (zs <= -0.1) & (zs > -0.2)  # hidden under the box
-    field = np.where(box | slab, -1.0, 1.0).astype(np.float32)
-    plain = lifted_identity(field, obs, labels, min_cells=10)
-    assert (plain[slab] == 1).all()  # nothing but the box was labelled
-    guided = lifted_identity(field, obs, labels, min_cells=10, environment=slab)
-    assert (guided[slab] == 0).all()
-    assert (guided[box] == 1).all()

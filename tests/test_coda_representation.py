@@ -188,3 +188,26 @@ def test_backend_collision_parts_replace_coacd(tmp_path):
         assert res.finite and res.objects[0].retained
     finally:
         sim.cleanup()
+
+
+def test_environment_boxes_never_reach_into_an_object():
+    """A slab whose top layer shares a 2x2x2 pooling block with the bottom layer of an object
+    resting on it: the block is half environment, but holds object cells, so no box covers it
+    (a box there would push the object up in simulation)."""
+    from coda_model.decode import environment_boxes
+    from real2sim.observation import Workspace
+
+    r = 16
+    lab = np.full((r, r, r), -1, np.int16)
+    lab[:, :, :5] = 0  # slab: z cells 0..4 (the pooled block 4-5 is half slab)
+    lab[6:10, 6:10, 5:9] = 1  # object resting on it from z cell 5
+    ws = Workspace(center=[0.0, 0.0, 0.0], size=[1.6, 1.6, 1.6])  # 0.1 m cells
+    boxes = environment_boxes(lab, ws)
+    cell = 1.6 / r
+    obj_lo = ws.denormalize((np.array([6, 6, 5]) / r - 0.5)[None])[0]
+    obj_hi = obj_lo + np.array([4, 4, 4]) * cell
+    inter = np.all((boxes[:, 0] < obj_hi - 1e-9) & (boxes[:, 1] > obj_lo + 1e-9), axis=1)
+    assert not inter.any()
+    assert boxes[:, 1, 2].max() == pytest.approx(
+        ws.denormalize(np.array([[0, 0, 6 / r - 0.5]]))[0, 2]
+    )

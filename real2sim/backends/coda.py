@@ -3,7 +3,10 @@
     coda_model.CodaPipeline.run(obs, K, seed) -> K samples, each a scene mesh split into
     environment and object meshes -> K Reconstructions with objects named consistently.
 
-``coda`` is scene-first (complete once, decompose afterward); ``--masks FILE`` switches it to
+``coda`` is scene-first (complete once, decompose afterward): stages 1 and 2 complete the
+scene, the observed surface is fused into every sample, and the completed solid is decomposed
+by lifting the image's mask-free instance segmentation into it (``identity="lifted"``, the
+default) or by stage 3's identity codes (``identity="stage3"``). ``--masks FILE`` switches it to
 the object-first variant (:meth:`CodaBackend.reconstruct_object_first`) with the user's
 instance masks: one unmasked run gives the environment; then every mask gets its own run with
 stage 1 grounded in that mask's pixels only, and the sampled object that best explains the
@@ -191,6 +194,13 @@ class CodaBackend:
         ablation: optional Table II variant applied at inference (see module docstring).
         fuse: keep the observed surface in every sample (``coda_model/fusion.py``); False gives
             the samples as decoded (the ``coda-no-fusion`` evaluation variant).
+        identity: how the completed solid is decomposed. ``"lifted"`` (default): the
+            mask-free instance segmentation of the image (the geometric backend's rules: depth,
+            planes, structure) is lifted into each sample's solid, every hidden cell going to
+            the nearest seen instance (``fusion.lifted_identity``); stage 3 is not sampled.
+            ``"stage3"``: the identity flow's codes (the ``coda-stage3`` evaluation variant).
+            On the fixed set's ladder views the lift scores complete F@5 0.46 against stage
+            3's 0.20 with the shipped weights (coda_model/weights/README.md).
     """
 
     name = "coda"
@@ -202,8 +212,12 @@ class CodaBackend:
         masks_path=None,
         ablation: str | None = None,
         fuse: bool = True,
+        identity: str = "lifted",
     ):
+        if identity not in ("lifted", "stage3"):
+            raise InputError(f"identity={identity!r}: choose 'lifted' or 'stage3'.")
         self.pipeline, self.run_dir = _load_pipeline(run_dir, steps, ablation, fuse)
+        self.identity = identity
         self.masks_path = masks_path
         if ablation:
             self.name = f"coda-{ablation}"
@@ -226,9 +240,25 @@ class CodaBackend:
         return {"pixel_labels": self.pixel_labels(obs)}
 
     def pixel_labels(self, obs: Observation) -> np.ndarray | None:
-        """An instance labelling of the image to take the identity from instead of stage 3
-        ((H, W) int: 0 environment, k >= 1 instance k, -1 none), or None (stage 3)."""
-        return None
+        """The instance labelling of the image the identity is lifted from ((H, W) int: k + 1
+        on the pixels of the geometric backend's k-th free object, 0 on every other valid pixel
+        (the environment and what it keeps fixed), -1 without depth), or None with
+        ``identity="stage3"``."""
+        if self.identity == "stage3":
+            return None
+        rec = self.segmentation(obs)
+        labels = np.where(obs.depth > 0, 0, -1).astype(np.int32)
+        for k, o in enumerate(rec.objects):
+            if o.pixel_mask is not None:
+                labels[o.pixel_mask] = k + 1
+        return labels
+
+    def segmentation(self, obs: Observation) -> Reconstruction:
+        """The mask-free instance segmentation the lift uses: the geometric backend's point
+        estimate of ``obs`` (seed 0; its pixel masks)."""
+        from real2sim.backends.geometric import GeometricBackend
+
+        return GeometricBackend().reconstruct(obs, seed=0)[0]
 
     def reconstruct_object_first(
         self,

@@ -20,8 +20,9 @@ rung            stage 1    stage 2    identity       fused    isolates
                                                               visible masks) into the solid
 =============== ========== ========== ============== ======== =====================================
 
-``coda`` (all sampled, fused), ``coda-no-fusion`` and ``coda-lifted-identity`` (identity from
-the geometric segmentation) are the ladder's top rungs.
+``coda-stage3`` (everything sampled, fused), ``coda-no-fusion`` and ``coda`` (stages 1 and 2
+sampled, the identity lifted from the image's mask-free segmentation, fused) are the ladder's
+top rungs.
 """
 
 from __future__ import annotations

@@ -11,20 +11,14 @@
   initialisation and/or depth-guided feature matching); see :meth:`CodaPipeline.ablate`.
 - ``coda-no-fusion``: the samples as decoded, without the observed surface fused in
   (``coda_model/fusion.py``), to measure what the fusion moves.
-- ``coda-lifted-identity``: stages 1 and 2 with the observed surface fused, and the identity
-  lifted from the geometric backend's objects (their pixel masks) instead of stage 3: a rung
-  of the oracle ladder that says what a stage 3 giving one code per object would reach.
-- ``coda-lifted-guided``: ``coda-lifted-identity`` with stage 3 sampled as well, deciding
-  environment vs object in the cells where the image labelled no object point (hidden space
-  under and behind the objects is not handed to the nearest object).
-- ``coda-lifted-slabs``: ``coda-lifted-identity`` with the geometric backend's environment
+- ``coda-stage3``: the identity from stage 3's codes (``identity="stage3"``) instead of the lifted
+  segmentation that ``coda`` uses: the ladder's measure of the identity flow.
+- ``coda-lifted-slabs``: ``coda`` with the geometric backend's environment
   (flat slabs, walls, boxes) instead of coda's environment solid, the objects cut clear of it:
   how much of the lifted rung's lost retention is the environment's.
 """
 
 from __future__ import annotations
-
-import numpy as np
 
 from coda_model.configs import ABLATIONS
 from real2sim.backends.coda import CodaBackend
@@ -64,36 +58,20 @@ class CodaNoFusionBackend(CodaBackend):
         self.name = "coda-no-fusion"
 
 
-@register_backend("coda-lifted-identity")
-class CodaLiftedIdentityBackend(CodaBackend):
-    """``coda-lifted-identity``: identity from the geometric backend's segmentation."""
+@register_backend("coda-stage3")
+class CodaStage3Backend(CodaBackend):
+    """``coda-stage3``: the identity from stage 3's codes instead of the lifted segmentation."""
 
-    name = "coda-lifted-identity"
+    name = "coda-stage3"
 
     def __init__(self, run_dir=None, steps: int | None = None, masks_path=None):
-        super().__init__(run_dir, steps, masks_path)
-        self.name = "coda-lifted-identity"
-
-    def pixel_labels(self, obs: Observation) -> np.ndarray:
-        """(H, W) int: k + 1 on the pixels of the geometric backend's k-th free object, 0 on
-        every other valid pixel (the environment, and what it kept fixed), -1 without depth."""
-        rec = self.geometric(obs)
-        labels = np.where(obs.depth > 0, 0, -1).astype(np.int32)
-        for k, o in enumerate(rec.objects):
-            if o.pixel_mask is not None:
-                labels[o.pixel_mask] = k + 1
-        return labels
-
-    def geometric(self, obs: Observation) -> Reconstruction:
-        """The geometric backend's point estimate of ``obs`` (seed 0)."""
-        from real2sim.backends.geometric import GeometricBackend
-
-        return GeometricBackend().reconstruct(obs, seed=0)[0]
+        super().__init__(run_dir, steps, masks_path, identity="stage3")
+        self.name = "coda-stage3"
 
 
 @register_backend("coda-lifted-slabs")
-class CodaLiftedSlabsBackend(CodaLiftedIdentityBackend):
-    """``coda-lifted-slabs``: the lifted identity on the geometric backend's environment."""
+class CodaLiftedSlabsBackend(CodaBackend):
+    """``coda-lifted-slabs``: ``coda`` on the geometric backend's environment."""
 
     name = "coda-lifted-slabs"
 
@@ -101,8 +79,8 @@ class CodaLiftedSlabsBackend(CodaLiftedIdentityBackend):
         super().__init__(run_dir, steps, masks_path)
         self.name = "coda-lifted-slabs"
 
-    def geometric(self, obs: Observation) -> Reconstruction:
-        self._geometric = super().geometric(obs)  # kept for its environment
+    def segmentation(self, obs: Observation) -> Reconstruction:
+        self._geometric = super().segmentation(obs)  # kept for its environment
         return self._geometric
 
     def reconstruct(
@@ -116,21 +94,6 @@ class CodaLiftedSlabsBackend(CodaLiftedIdentityBackend):
             r.environment = env
             clear_of_environment(r.objects, env)
         return out
-
-
-@register_backend("coda-lifted-guided")
-class CodaLiftedGuidedBackend(CodaLiftedIdentityBackend):
-    """``coda-lifted-guided``: the lifted identity, stage 3 deciding environment vs object
-    where the image labelled no object point."""
-
-    name = "coda-lifted-guided"
-
-    def __init__(self, run_dir=None, steps: int | None = None, masks_path=None):
-        super().__init__(run_dir, steps, masks_path)
-        self.name = "coda-lifted-guided"
-
-    def run_options(self, obs: Observation) -> dict:
-        return {**super().run_options(obs), "guide": True}
 
 
 def _register_ablation(variant: str) -> None:
