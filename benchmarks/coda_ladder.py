@@ -4,8 +4,8 @@
 
 Runs ``real2sim eval`` on ``benchmarks/ladder_views.json`` (12 views of the fixed set: its first
 2 scenes x 2 views per layout) for the rungs of
-:mod:`real2sim.eval.baselines.coda_ladder` (``coda-rung-*``), the full ``coda`` pipeline with and
-without fusion, ``coda-stage3`` (identity from stage 3), and ``geometric`` for reference, with the coda weights of ``--run`` (default: the shipped checkpoint), and
+:mod:`real2sim.eval.baselines.coda_ladder` (``coda-rung-*``), its top rungs (``coda-stage3``,
+``coda-solid-env``, ``coda``), and ``geometric`` for reference, with the coda weights of ``--run`` (default: the shipped checkpoint), and
 prints one table: complete F@5, input-view F@5, matched targets, pose retention. Per-view results
 resume from ``--out`` (delete it, or pass another, after changing the weights). A change to one
 stage is judged by the rung that isolates it (see the module docstring of ``coda_ladder``).
@@ -22,7 +22,7 @@ from pathlib import Path
 
 from real2sim.eval.baselines.coda_ladder import RUNGS
 
-TOP = ["coda-stage3", "coda-no-fusion", "coda"]
+TOP = ["coda-stage3", "coda-solid-env", "coda"]
 WHAT = {
     "geometric": "the hand-written backend (reference)",
     "coda-rung-gt": "all stages ground truth (the representation)",
@@ -34,8 +34,8 @@ WHAT = {
     "coda-rung-s3": "stage 3 sampled on true Omega and shape, today's split",
     "coda-rung-lifted-gt": "stages 1+2 fused, identity lifted from the true visible masks",
     "coda-stage3": "stages 1+2 fused, identity from stage 3's codes",
-    "coda-no-fusion": "stages 1+2 as decoded, identity lifted from the image segmentation",
-    "coda": "stages 1+2 fused, identity lifted from the image segmentation (the backend)",
+    "coda-solid-env": "stages 1+2 fused, identity lifted from the image segmentation",
+    "coda": "... on the geometric backend's planes (the backend)",
 }
 
 
@@ -48,7 +48,7 @@ def main(argv: list[str] | None = None) -> int:
         help="benchmark spec or view folder (default: 12 views of fixed-small)",
     )
     ap.add_argument("--rungs", nargs="+", default=list(RUNGS), choices=list(RUNGS))
-    ap.add_argument("--no-top", action="store_true", help="skip coda, coda-no-fusion, lifted")
+    ap.add_argument("--no-top", action="store_true", help="skip the top rungs (whole pipelines)")
     ap.add_argument("--no-geometric", action="store_true")
     ap.add_argument("--retention", action="store_true", help="also simulate pose retention")
     ap.add_argument("--out", type=Path, default=Path("results/coda_ladder"))

@@ -201,6 +201,12 @@ class CodaBackend:
             ``"stage3"``: the identity flow's codes (the ``coda-stage3`` evaluation variant).
             On the fixed set's ladder views the lift scores complete F@5 0.46 against stage
             3's 0.20 with the shipped weights (coda_model/weights/README.md).
+        environment: ``"planes"`` (default): the fixed environment is the geometric backend's
+            (support slabs, walls, container boxes fitted to the observation) and the objects
+            are cut clear of it; ``"solid"``: the environment solid of the decomposition
+            (the ``coda-solid-env`` evaluation variant). Same F-scores; on the ladder views
+            the planes keep 0.75 of the objects in place against the solid's 0.48, on the 9
+            real UCN frames 0.84 against 0.28.
     """
 
     name = "coda"
@@ -213,11 +219,15 @@ class CodaBackend:
         ablation: str | None = None,
         fuse: bool = True,
         identity: str = "lifted",
+        environment: str = "planes",
     ):
         if identity not in ("lifted", "stage3"):
             raise InputError(f"identity={identity!r}: choose 'lifted' or 'stage3'.")
+        if environment not in ("planes", "solid"):
+            raise InputError(f"environment={environment!r}: choose 'planes' or 'solid'.")
         self.pipeline, self.run_dir = _load_pipeline(run_dir, steps, ablation, fuse)
-        self.identity = identity
+        self.identity, self.environment = identity, environment
+        self._segmented: tuple | None = None  # (observation, its segmentation): one per call
         self.masks_path = masks_path
         if ablation:
             self.name = f"coda-{ablation}"
@@ -231,8 +241,19 @@ class CodaBackend:
             labels = read_instance_masks(self.masks_path, obs.depth.shape)
             masks = [labels == i for i in range(1, int(labels.max()) + 1)]
             return self.reconstruct_object_first(obs, masks, seed, samples)
-        out = self.pipeline.run(obs, samples=samples, seed=seed, **self.run_options(obs))
-        return _named_reconstructions(obs, out, self.name, self.run_dir)
+        try:
+            out = self.pipeline.run(obs, samples=samples, seed=seed, **self.run_options(obs))
+            recs = _named_reconstructions(obs, out, self.name, self.run_dir)
+            if self.environment == "planes":
+                from real2sim.backends.geometric import clear_of_environment
+
+                env = self.segmentation(obs).environment
+                for r in recs:
+                    r.environment = env
+                    clear_of_environment(r.objects, env)
+        finally:
+            self._segmented = None
+        return recs
 
     def run_options(self, obs: Observation) -> dict:
         """Keyword arguments of :meth:`CodaPipeline.run` for ``obs`` beyond samples and seed
@@ -254,11 +275,14 @@ class CodaBackend:
         return labels
 
     def segmentation(self, obs: Observation) -> Reconstruction:
-        """The mask-free instance segmentation the lift uses: the geometric backend's point
-        estimate of ``obs`` (seed 0; its pixel masks)."""
+        """The mask-free instance segmentation the lift uses and the environment the planes
+        come from: the geometric backend's point estimate of ``obs`` (seed 0), computed once
+        per :meth:`reconstruct` call."""
         from real2sim.backends.geometric import GeometricBackend
 
-        return GeometricBackend().reconstruct(obs, seed=0)[0]
+        if self._segmented is None or self._segmented[0] is not obs:
+            self._segmented = (obs, GeometricBackend().reconstruct(obs, seed=0)[0])
+        return self._segmented[1]
 
     def reconstruct_object_first(
         self,

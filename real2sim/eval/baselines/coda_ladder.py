@@ -20,9 +20,10 @@ rung            stage 1    stage 2    identity       fused    isolates
                                                               visible masks) into the solid
 =============== ========== ========== ============== ======== =====================================
 
-``coda-stage3`` (everything sampled, fused), ``coda-no-fusion`` and ``coda`` (stages 1 and 2
-sampled, the identity lifted from the image's mask-free segmentation, fused) are the ladder's
-top rungs.
+Every rung keeps the decomposition's own environment solid (``environment="solid"``), so a rung
+measures the model alone. ``coda-stage3`` (everything sampled, fused), ``coda-solid-env`` (stages
+1 and 2 sampled, the identity lifted from the image's mask-free segmentation, fused) and
+``coda`` (the same on the geometric backend's planes) are the ladder's top rungs.
 """
 
 from __future__ import annotations
@@ -56,7 +57,7 @@ class CodaRungBackend(CodaBackend):
 
     def __init__(self, run_dir=None, steps: int | None = None, masks_path=None):
         from_truth, fuse = RUNGS[self.rung]
-        super().__init__(run_dir, steps, masks_path, fuse=fuse)
+        super().__init__(run_dir, steps, masks_path, fuse=fuse, environment="solid")
         self.name = f"coda-rung-{self.rung}"
         self.from_truth = from_truth
 

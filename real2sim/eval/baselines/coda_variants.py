@@ -12,10 +12,11 @@
 - ``coda-no-fusion``: the samples as decoded, without the observed surface fused in
   (``coda_model/fusion.py``), to measure what the fusion moves.
 - ``coda-stage3``: the identity from stage 3's codes (``identity="stage3"``) instead of the lifted
-  segmentation that ``coda`` uses: the ladder's measure of the identity flow.
-- ``coda-lifted-slabs``: ``coda`` with the geometric backend's environment
-  (flat slabs, walls, boxes) instead of coda's environment solid, the objects cut clear of it:
-  how much of the lifted rung's lost retention is the environment's.
+  segmentation that ``coda`` uses, on the decomposition's own environment
+  (``environment="solid"``): the ladder's measure of the identity flow.
+- ``coda-solid-env``: ``coda`` with the decomposition's own environment solid (its collision
+  geometry boxes from the voxel labels) instead of the geometric backend's planes, walls and
+  boxes: what the learned environment costs in retention.
 """
 
 from __future__ import annotations
@@ -65,35 +66,20 @@ class CodaStage3Backend(CodaBackend):
     name = "coda-stage3"
 
     def __init__(self, run_dir=None, steps: int | None = None, masks_path=None):
-        super().__init__(run_dir, steps, masks_path, identity="stage3")
+        super().__init__(run_dir, steps, masks_path, identity="stage3", environment="solid")
         self.name = "coda-stage3"
 
 
-@register_backend("coda-lifted-slabs")
-class CodaLiftedSlabsBackend(CodaBackend):
-    """``coda-lifted-slabs``: ``coda`` on the geometric backend's environment."""
+@register_backend("coda-solid-env")
+class CodaSolidEnvBackend(CodaBackend):
+    """``coda-solid-env``: ``coda`` with the decomposition's own environment solid instead of
+    the geometric backend's planes."""
 
-    name = "coda-lifted-slabs"
+    name = "coda-solid-env"
 
     def __init__(self, run_dir=None, steps: int | None = None, masks_path=None):
-        super().__init__(run_dir, steps, masks_path)
-        self.name = "coda-lifted-slabs"
-
-    def segmentation(self, obs: Observation) -> Reconstruction:
-        self._geometric = super().segmentation(obs)  # kept for its environment
-        return self._geometric
-
-    def reconstruct(
-        self, obs: Observation, seed: int = 0, samples: int = 1
-    ) -> list[Reconstruction]:
-        from real2sim.backends.geometric import clear_of_environment
-
-        out = super().reconstruct(obs, seed, samples)
-        env = self._geometric.environment
-        for r in out:
-            r.environment = env
-            clear_of_environment(r.objects, env)
-        return out
+        super().__init__(run_dir, steps, masks_path, environment="solid")
+        self.name = "coda-solid-env"
 
 
 def _register_ablation(variant: str) -> None:
