@@ -897,23 +897,25 @@ CASES = [
         ),
         r"^--data .*nodata: no such file or folder",
     ),
-    Case(
-        "eval_data_not_synthetic",
+    Case(  # a plain RGB-D folder is a capture (evaluated without ground truth); bad intrinsics
+        "eval_captures_bad_intrinsics",
         "eval",
-        "--data is a plain RGB-D folder (no ground truth)",
+        "--data is an RGB-D capture, --intrinsics malformed",
         command(
             "eval",
             "--data",
             "{capture}",
+            "--captures",
+            "--intrinsics",
+            "600,600",
             "--backend",
             "geometric",
             "--out",
             "{d}/res",
-            named="{capture}",
+            named="600,600",
             out="{d}/res",
         ),
-        r"^No synthetic views \(folders with camera\.json and gt/view\.json\) under .* Generate "
-        r"some with `real2sim synth",
+        r"^--intrinsics must be four comma-separated numbers fx,fy,cx,cy",
     ),
     Case(
         "eval_backend_unknown",
