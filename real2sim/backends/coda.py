@@ -108,6 +108,17 @@ def pixel_owners(
     return owner
 
 
+def labels_from_masks(depth: np.ndarray, masks: list) -> np.ndarray:
+    """(H, W) int instance labelling for :meth:`CodaPipeline.run`'s ``pixel_labels``: k + 1 on
+    the pixels of ``masks[k]`` ((H, W) bool or None), 0 on every other pixel with depth (the
+    environment), -1 without depth; a later mask wins a pixel two masks claim."""
+    labels = np.where(depth > 0, 0, -1).astype(np.int32)
+    for k, m in enumerate(masks):
+        if m is not None:
+            labels[np.asarray(m, bool)] = k + 1
+    return labels
+
+
 def _environment_parts(sample) -> list[EnvironmentPart]:
     """The sample's environment solid; its collision geometry is the boxes that fill it (a
     shelf's CoACD hulls would bridge the gaps between boards and swallow the objects)."""
@@ -267,12 +278,7 @@ class CodaBackend:
         ``identity="stage3"``."""
         if self.identity == "stage3":
             return None
-        rec = self.segmentation(obs)
-        labels = np.where(obs.depth > 0, 0, -1).astype(np.int32)
-        for k, o in enumerate(rec.objects):
-            if o.pixel_mask is not None:
-                labels[o.pixel_mask] = k + 1
-        return labels
+        return labels_from_masks(obs.depth, [o.pixel_mask for o in self.segmentation(obs).objects])
 
     def segmentation(self, obs: Observation) -> Reconstruction:
         """The mask-free instance segmentation the lift uses and the environment the planes

@@ -28,7 +28,9 @@ measures the model alone. ``coda-stage3`` (everything sampled, fused), ``coda-so
 
 from __future__ import annotations
 
-from real2sim.backends.coda import CodaBackend
+import numpy as np
+
+from real2sim.backends.coda import CodaBackend, labels_from_masks
 from real2sim.backends.registry import register_backend
 from real2sim.errors import InputError
 from real2sim.eval.reference import reference_from_extras
@@ -62,8 +64,6 @@ class CodaRungBackend(CodaBackend):
         self.from_truth = from_truth
 
     def run_options(self, obs: Observation) -> dict:
-        import numpy as np
-
         from coda_model.data import truth_grids
         from coda_model.representation import object_order
 
@@ -74,10 +74,9 @@ class CodaRungBackend(CodaBackend):
                 f"BOP datasets do not): evaluate the ladder on `--data fixed-small`."
             )
         if self.rung in LIFTED_FROM_GT:  # identity from the true visible masks
-            labels = np.where(obs.depth > 0, 0, -1).astype(np.int32)
-            for k, o in enumerate(ref.objects):
-                labels[np.asarray(o.visible_mask, bool)] = k + 1
-            return {"pixel_labels": labels}
+            return {
+                "pixel_labels": labels_from_masks(obs.depth, [o.visible_mask for o in ref.objects])
+            }
         cents = np.array([o.mesh.centroid for o in ref.objects]).reshape(-1, 3)
         order = object_order(cents, obs.T_wc[:3, 3]) if len(cents) else []
         truth = truth_grids(
