@@ -181,6 +181,12 @@ def _add_scene(sub) -> None:
         help="do not hold objects that fall or slide off in a 2 s check by a weld "
         "(scene.json 'anchored'); write every object free",
     )
+    p.add_argument(
+        "--no-keep-observed",
+        action="store_true",
+        help="write the backend's surfaces as completed, without moving the surface the "
+        "camera saw onto the measured depth (real2sim.observed)",
+    )
     p.add_argument("--robot", help="also write <stem>_<robot>.xml with this robot (e.g. panda)")
     p.set_defaults(func=_cmd_scene)
 
@@ -212,6 +218,7 @@ def scene_config(args):
     """The ``scene`` flags as a :class:`real2sim.scene.SceneConfig`: each flag sets one field
     and the dataclasses validate (InputError naming the flag). No heavy imports, so a bad flag
     is reported at once, before the input is loaded."""
+    from real2sim.observed import ObservedSurfaceConfig
     from real2sim.scene import SceneConfig
     from real2sim.sim.config import AnchorConfig, CoacdConfig, ContactConfig, SimConfig
 
@@ -230,7 +237,12 @@ def scene_config(args):
     )
     opts = {"masks_path": args.masks} if args.masks is not None else {}
     return SceneConfig(
-        backend=args.backend, seed=args.seed, samples=args.samples, sim=sim, backend_options=opts
+        backend=args.backend,
+        seed=args.seed,
+        samples=args.samples,
+        sim=sim,
+        backend_options=opts,
+        observed=ObservedSurfaceConfig(enabled=not args.no_keep_observed),
     )
 
 

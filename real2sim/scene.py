@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from real2sim.errors import ConversionError, InputError, OutputError
+from real2sim.observed import ObservedSurfaceConfig, keep_observed_surface
 from real2sim.output import LABELS, check_output_dir, publish
 from real2sim.sim.config import SimConfig
 
@@ -59,6 +60,8 @@ class SceneConfig:
         sim: conversion options (``real2sim.sim.config``).
         backend_options: keyword arguments of the backend's constructor (``--masks`` ->
             ``masks_path``).
+        observed: the pass that puts every object's seen surface onto the measured depth
+            (``real2sim.observed``; ``--no-keep-observed`` turns it off).
     """
 
     backend: str = "geometric"
@@ -66,6 +69,7 @@ class SceneConfig:
     samples: int = 1
     sim: SimConfig = field(default_factory=SimConfig)
     backend_options: Mapping = field(default_factory=dict)
+    observed: ObservedSurfaceConfig = field(default_factory=ObservedSurfaceConfig)
 
     def __post_init__(self):
         if self.samples < 1:
@@ -153,6 +157,8 @@ def build_scene(
     else:
         name = getattr(backend, "name", cfg.backend)
     recons = backend.reconstruct(obs, seed=cfg.seed, samples=cfg.samples)
+    if getattr(backend, "keeps_observed_surface", True):
+        recons = keep_observed_surface(recons, obs, cfg.observed)
     timings["reconstruct"] = time.perf_counter() - t0
     sims: list[SimScene] = []
     try:

@@ -395,12 +395,14 @@ def test_scene_flags_map_onto_the_config():
             "--coacd-preprocess",
             "on",
             "--no-anchor",
+            "--no-keep-observed",
             "--masks",
             "m.png",
         ]
     )
     cfg = scene_config(args)
     assert (cfg.backend, cfg.seed, cfg.samples) == ("b", 3, 2)
+    assert not cfg.observed.enabled
     assert cfg.backend_options == {"masks_path": Path("m.png")}
     s = cfg.sim
     assert (s.density, s.densities, s.face_budget) == (800.0, {"object_01": 1200.0}, 900)

@@ -26,7 +26,7 @@ PACKAGES = ("real2sim", "coda_model", "planners")
 LAYERS: dict[int, tuple[str, ...]] = {
     0: ("real2sim.errors", "real2sim.camera", "real2sim.fsutil"),
     1: ("real2sim.observation", "real2sim.reconstruction", "real2sim.geometry"),
-    2: ("real2sim.io", "real2sim.render", "real2sim.backends.registry"),
+    2: ("real2sim.io", "real2sim.render", "real2sim.observed", "real2sim.backends.registry"),
     3: ("real2sim.backends", "real2sim.sim", "real2sim.synth", "coda_model"),
     4: (
         "real2sim.output",

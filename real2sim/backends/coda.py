@@ -137,10 +137,11 @@ def _environment_parts(sample) -> list[EnvironmentPart]:
 
 
 def _named_reconstructions(
-    obs: Observation, samples, backend: str, run_dir
+    obs: Observation, samples, backend: str, run_dir, environment: bool = True
 ) -> list[Reconstruction]:
     """CodaSamples -> Reconstructions, objects named across samples (matched to sample 0),
-    coloured and given pixel masks from the input view."""
+    coloured and given pixel masks from the input view; ``environment=False`` leaves the
+    environment empty (the caller puts the fitted planes there)."""
     ref_centroids: list[np.ndarray] = []
     recs = []
     points = obs.points_world()[obs.valid]
@@ -161,7 +162,7 @@ def _named_reconstructions(
             for i, (n, m) in enumerate(zip(names, meshes))
         ]
         objs.sort(key=lambda o: o.name)
-        env = _environment_parts(s)
+        env = _environment_parts(s) if environment else []
         recs.append(
             Reconstruction(env, objs, backend, s.seed, {"timings": s.timings, "run": str(run_dir)})
         )
@@ -254,8 +255,9 @@ class CodaBackend:
             return self.reconstruct_object_first(obs, masks, seed, samples)
         try:
             out = self.pipeline.run(obs, samples=samples, seed=seed, **self.run_options(obs))
-            recs = _named_reconstructions(obs, out, self.name, self.run_dir)
-            if self.environment == "planes":
+            planes = self.environment == "planes"
+            recs = _named_reconstructions(obs, out, self.name, self.run_dir, not planes)
+            if planes:
                 from real2sim.backends.geometric import clear_of_environment
 
                 env = self.segmentation(obs).environment

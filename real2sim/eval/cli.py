@@ -127,6 +127,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="captures: build the scenes as `real2sim scene --no-anchor` (every object free)",
     )
+    parser.add_argument(
+        "--no-keep-observed",
+        action="store_true",
+        help="score the backends' surfaces as completed, without the pass that moves the seen "
+        "surface onto the measured depth (as `real2sim scene --no-keep-observed`)",
+    )
     parser.add_argument("--bop-split", default=None, help="BOP split folder, e.g. test")
     parser.add_argument("--bop-models", default="models", help="BOP models folder name")
     parser.add_argument(
@@ -170,6 +176,7 @@ def run(args: argparse.Namespace) -> int:
     from real2sim.eval.metrics import EvalConfig
     from real2sim.eval.specs import load_spec, materialize, resolve_spec
     from real2sim.eval.tables import full_report
+    from real2sim.observed import ObservedSurfaceConfig
 
     register_eval_backends()
     names = _backends(args.backend)
@@ -202,7 +209,13 @@ def run(args: argparse.Namespace) -> int:
     ecfg = EvalConfig(retention=not args.no_retention, seed=args.seed)
     if args.density:
         ecfg = replace(ecfg, sampling=SamplingConfig(density=args.density))
-    hcfg = HarnessConfig(samples=args.samples, seed=args.seed, resume=not args.no_resume, eval=ecfg)
+    hcfg = HarnessConfig(
+        samples=args.samples,
+        seed=args.seed,
+        resume=not args.no_resume,
+        eval=ecfg,
+        observed=ObservedSurfaceConfig(enabled=not args.no_keep_observed),
+    )
     aggs = []
     for name in names:
         bar = tqdm(total=len(views), desc=name, unit="view")
@@ -260,6 +273,7 @@ def run_captures(args: argparse.Namespace, names: list[str], root: Path, label: 
     from real2sim.eval.dataset import is_bop_dataset
     from real2sim.eval.harness import write_json_atomic, write_text_atomic
     from real2sim.io.loaders import parse_intrinsics
+    from real2sim.observed import ObservedSurfaceConfig
     from real2sim.scene import SceneConfig
     from real2sim.sim.config import AnchorConfig, SimConfig
 
@@ -278,6 +292,7 @@ def run_captures(args: argparse.Namespace, names: list[str], root: Path, label: 
         seed=args.seed,
         samples=args.samples,
         sim=SimConfig(anchor=AnchorConfig(enabled=not args.no_anchor)),
+        observed=ObservedSurfaceConfig(enabled=not args.no_keep_observed),
     )
     run = CaptureRunConfig(scene=scene, resume=not args.no_resume)
     if args.no_retention:

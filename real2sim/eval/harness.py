@@ -29,7 +29,7 @@ import os
 import tempfile
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import real2sim.eval.baselines  # noqa: F401  (registers the evaluation-only baselines)
@@ -37,6 +37,7 @@ from real2sim.backends.registry import get_backend
 from real2sim.errors import OutputError, ReconstructionError
 from real2sim.eval.aggregate import Aggregate, aggregate
 from real2sim.eval.metrics import EvalConfig, ViewResult, evaluate_view
+from real2sim.observed import ObservedSurfaceConfig, keep_observed_surface
 from real2sim.reconstruction import Reconstruction
 
 log = logging.getLogger(__name__)
@@ -54,6 +55,8 @@ class HarnessConfig:
         resume: reuse per-view results with a matching fingerprint.
         eval: the metric protocol.
         backend_kwargs: backend name -> constructor keyword arguments.
+        observed: the seen-surface pass every backend's output goes through
+            (``real2sim.observed``, as in ``real2sim scene``).
     """
 
     samples: int = 1
@@ -61,6 +64,7 @@ class HarnessConfig:
     resume: bool = True
     eval: EvalConfig = field(default_factory=EvalConfig)
     backend_kwargs: dict = field(default_factory=dict)
+    observed: ObservedSurfaceConfig = field(default_factory=ObservedSurfaceConfig)
 
 
 def _clean(x):
@@ -127,7 +131,8 @@ def code_hash(obj) -> str:
     """Hash of the source that produces a backend's results: ``obj``'s module file (its package
     folder for an ``__init__``), every module under ``real2sim/backends`` (the baselines share
     the geometric rule), the baselines and the reference they read (``real2sim/eval/baselines``,
-    ``real2sim/eval/reference.py``) and the conversion package ``real2sim/sim``. Editing any of
+    ``real2sim/eval/reference.py``), the seen-surface pass ``real2sim/observed.py`` and the
+    conversion package ``real2sim/sim``. Editing any of
     them invalidates stored per-view results instead of silently mixing code versions. A coda
     backend (a class built on ``real2sim.backends.coda``) adds the model package ``coda_model``
     and the ``config.json`` of every stage of its checkpoint (they hold the weights' sha256),
@@ -137,6 +142,7 @@ def code_hash(obj) -> str:
     pkg = Path(__file__).resolve().parent.parent
     files = sorted((pkg / "backends").rglob("*.py")) + sorted((pkg / "sim").glob("*.py"))
     files += sorted((pkg / "eval" / "baselines").glob("*.py")) + [pkg / "eval" / "reference.py"]
+    files += [pkg / "observed.py"]
     if any(c.__module__ == "real2sim.backends.coda" for c in type(obj).__mro__):
         files += sorted((pkg.parent / "coda_model").rglob("*.py"))
         run = getattr(obj, "run_dir", None)
@@ -168,6 +174,7 @@ def fingerprint(backend: str, config: HarnessConfig, code: str = "") -> str:
                 "seed": config.seed,
                 "eval": config.eval.to_dict(),
                 "kw": config.backend_kwargs.get(backend, {}),
+                "observed": asdict(config.observed),
                 "code": code,
             }
         ),
@@ -186,7 +193,10 @@ def _reconstruct(backend, view, config: HarnessConfig):
         if getattr(backend, "needs_ground_truth", False)
         else view.observation
     )
-    return backend.reconstruct(obs, seed=config.seed, samples=config.samples)
+    recons = backend.reconstruct(obs, seed=config.seed, samples=config.samples)
+    if getattr(backend, "keeps_observed_surface", True):  # as real2sim scene does
+        recons = keep_observed_surface(recons, view.observation, config.observed)
+    return recons
 
 
 def evaluate_backend(

@@ -32,9 +32,28 @@ class Plane:
 def refit_plane(points: np.ndarray) -> tuple[np.ndarray, float]:
     """Least-squares plane through (N, 3) points: returns (unit normal, offset). N >= 3."""
     c = points.mean(axis=0)
-    _, _, vt = np.linalg.svd(points - c, full_matrices=False)
-    n = vt[-1]
+    d = points - c
+    _, vecs = np.linalg.eigh(d.T @ d)  # the scatter matrix's smallest eigenvector (3 x 3)
+    n = vecs[:, 0]
     return n, float(n @ c)
+
+
+def canonical_sample(points: np.ndarray, m: int) -> np.ndarray:
+    """At most ``m`` of (N, 3) ``points`` in an order that depends only on their values: the
+    sorted cloud where N <= m, else the ``m`` points of smallest coordinate hash, sorted.
+
+    A pseudo-random subset (the hash mixes the coordinates at 0.1 um) chosen in O(N), so
+    results built on it do not depend on the points' order. Returns (min(N, m), 3) float64.
+    """
+    if len(points) <= m:
+        return points[np.lexsort(points.T[::-1])]
+    q = np.round(points * 1e7).astype(np.int64).view(np.uint64)
+    mix = np.array([0x9E3779B97F4A7C15, 0xC2B2AE3D27D4EB4F, 0x165667B19E3779F9], np.uint64)
+    h = q[:, 0] * mix[0] ^ q[:, 1] * mix[1] ^ q[:, 2] * mix[2]
+    h ^= h >> np.uint64(31)
+    pick = np.argpartition(h, m - 1)[:m]
+    sub = points[pick]
+    return sub[np.lexsort((*sub.T[::-1], h[pick]))]
 
 
 def fit_plane_ransac(
@@ -66,16 +85,14 @@ def fit_plane_ransac(
     n_pts = len(pts)
     if n_pts < 3:
         return None
-    # canonical order -> order invariance
-    order = np.lexsort(pts.T[::-1])
-    sp = pts[order]
     rng = np.random.default_rng(seed)
     best_count, best = -1, None
-    # sub-sample for scoring speed on big clouds
-    score_idx = np.arange(n_pts) if n_pts <= 20000 else rng.choice(n_pts, 20000, replace=False)
-    score_pts = sp[score_idx]
+    # hypotheses are drawn from, and scored on, a canonical sample of at most 20000 points
+    # (order invariance without sorting the whole cloud: an HD frame has ~1e6 points)
+    sp = canonical_sample(pts, 20000)
+    score_pts = sp
     for _ in range(iterations):
-        i = rng.choice(n_pts, 3, replace=False)
+        i = rng.choice(len(sp), 3, replace=False)
         a, b, c = sp[i]
         n = np.cross(b - a, c - a)
         norm = np.linalg.norm(n)

@@ -52,6 +52,7 @@ __all__ = [
     "mesh_occupancy",
     "observed_depth",
     "reflected_footprint",
+    "thin_points",
 ]
 
 _DEFAULT = CompletionConfig()
@@ -192,22 +193,82 @@ def complete_objects(
     Returns:
         One watertight world-frame mesh per object, or None where nothing remained.
     """
-    own_trees = [cKDTree(e.points) for e in evidence]
+    # rule (4) compares distances at voxel scale: a point every ``voronoi_cell`` is as good as
+    # every pixel's point and keeps HD frames (1e5-1e6 points per object) fast
+    thinned = [thin_points(e.points, cfg.voronoi_cell) for e in evidence]
+    trees = [cKDTree(p) for p in thinned]
     meshes = []
     for i, ev in enumerate(evidence):
         occ, origin, vox = candidate_voxels(ev, depth, K, T_wc, cfg)
-        gi, gj, gk = np.nonzero(occ)
-        if len(gi) and len(evidence) > 1:
-            centres = origin + vox * np.stack([gi, gj, gk], axis=-1)
-            d_own, _ = own_trees[i].query(centres, k=1)
-            others = np.concatenate([e.points for j, e in enumerate(evidence) if j != i])
-            d_other, _ = cKDTree(others).query(centres, k=1, distance_upper_bound=d_own.max() + 1)
+        if occ.any() and len(evidence) > 1:
             # (4) Voronoi split of contested space, leaving a gap between neighbours so that
             # their convex decompositions (which bulge) do not start interpenetrating
-            lose = d_own + cfg.gap > d_other
-            occ[gi[lose], gj[lose], gk[lose]] = False
+            occ &= ~_voronoi_losers(occ, origin, vox, thinned[i], trees, i, cfg.gap)
         meshes.append(mesh_occupancy(occ, origin, vox, cfg.smooth_sigma, ev.support_z))
     return meshes
+
+
+def _voronoi_losers(
+    occ: np.ndarray,
+    origin: np.ndarray,
+    vox: float,
+    own: np.ndarray,
+    trees: list[cKDTree],
+    i: int,
+    gap: float,
+) -> np.ndarray:
+    """Rule (4): the voxels of ``occ`` nearer another object's points than ``gap`` + their
+    distance to their own object's points ``own`` ((M, 3) [m]).
+
+    Exact, but cheap: the own distance of every voxel is bracketed by a Euclidean distance
+    transform from the voxels that hold own points (+- the farthest point from its voxel's
+    centre), and the k-d tree query runs only where the bracket does not decide.
+
+    Returns:
+        (nx, ny, nz) bool, True where the voxel goes to a neighbour.
+    """
+    idx = np.round((own - origin) / vox).astype(np.int64)
+    idx = np.clip(idx, 0, np.array(occ.shape) - 1)
+    slack = float(np.linalg.norm(own - (origin + vox * idx), axis=1).max())
+    seeds = np.ones(occ.shape, bool)
+    seeds[tuple(idx.T)] = False
+    g = np.argwhere(occ)
+    centres = origin + vox * g
+    edt = ndimage.distance_transform_edt(seeds)[tuple(g.T)] * vox
+    lo, hi = edt - slack, edt + slack
+    d_other = np.full(len(g), np.inf)
+    bound = hi.max() + gap + 1e-9
+    for j, tree in enumerate(trees):
+        if j != i:
+            d_other = np.minimum(
+                d_other, tree.query(centres, distance_upper_bound=bound, workers=-1)[0]
+            )
+    lose = d_other < lo + gap
+    open_ = ~lose & (d_other < hi + gap)
+    if open_.any():
+        d_own, _ = trees[i].query(centres[open_], workers=-1)
+        lose[open_] = d_own + gap > d_other[open_]
+    out = np.zeros(occ.shape, bool)
+    out[tuple(g[lose].T)] = True
+    return out
+
+
+def thin_points(points: np.ndarray, cell: float) -> np.ndarray:
+    """One point per occupied cell of a ``cell``-sized grid (the first in input order).
+
+    Args:
+        points: (M, 3) float64 [m]; cell: grid edge [m] (<= 0: no thinning).
+
+    Returns:
+        (M', 3) float64, a subset of ``points`` in their order, M' <= M.
+    """
+    if cell <= 0 or len(points) < 2:
+        return points
+    key = np.floor((points - points.min(axis=0)) / cell).astype(np.int64)
+    dims = key.max(axis=0) + 1
+    flat = np.ravel_multi_index(key.T, dims)
+    _, idx = np.unique(flat, return_index=True)
+    return points[np.sort(idx)]
 
 
 def mesh_occupancy(

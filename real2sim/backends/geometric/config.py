@@ -173,6 +173,8 @@ class CompletionConfig:
     gap: contested hidden space within this margin of the Voronoi boundary stays empty [m].
     reflect: add the footprint's reflection through its estimated centre (rule 1).
     grazing_fraction: the share of points at each bearing extreme that locates the centre.
+    voronoi_cell: rule (4) measures distances to the visible points thinned to one per cell of
+        this edge [m] (0: every point); half a voxel changes no decision measurably.
     """
 
     voxel: float = 0.005
@@ -182,6 +184,7 @@ class CompletionConfig:
     gap: float = 0.006
     reflect: bool = True
     grazing_fraction: float = 0.02
+    voronoi_cell: float = 0.0025
 
     def __post_init__(self):
         _validate(

@@ -55,6 +55,7 @@ class CodaRungBackend(CodaBackend):
     """One rung of the ladder: the coda pipeline with ``from_truth`` stages at ground truth."""
 
     needs_ground_truth = True
+    keeps_observed_surface = False  # a rung scores the model's stages, not the shared pass
     rung = ""
 
     def __init__(self, run_dir=None, steps: int | None = None, masks_path=None):

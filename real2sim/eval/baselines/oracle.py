@@ -40,6 +40,7 @@ class OracleBackend:
 
     name = "oracle"
     needs_ground_truth = True
+    keeps_observed_surface = False  # the reference itself: not snapped to the noisy depth
 
     def reconstruct(
         self, obs: Observation, seed: int = 0, samples: int = 1
