@@ -1,17 +1,31 @@
 """Benchmark: retrieval planning under hidden-geometry uncertainty, judged in the ground truth.
 
-For each generated shelf scene (``real2sim synth --layout shelf``) and each graspable, mostly
-visible target, plan a retrieval against four versions of the scene and judge the plan in the
-ground-truth scene:
+Tasks come in families (``--family hidden open``, both by default; ``planners.shelf_tasks``):
+
+* ``hidden``: targets where what the camera did not see decides: deep boxes in a second row,
+  between two deep neighbours, or reaching back to the wall, seen by a low camera that sees no
+  top face (so no depth along the view); the pull-out must be as long as the unseen depth and the
+  held target's unseen back swings past the neighbours' unseen backs (``make_hidden_task``);
+* ``open``: front-row targets seen from above (``make_task``; the family before 2026-12-21,
+  same seeds).
+
+For each scene and each target (up to ``--targets-per-scene`` that the planner can serve with
+the true geometry), plan a retrieval against these versions of the scene and judge the plan in
+the ground-truth scene:
 
 * ``gt``:      the ground-truth objects (convex hull of each GT mesh);
 * ``visible``: the visible surface only (each object's observed points, 4 mm thick);
-* ``one``:     one completion sample;
-* ``k8``:      K = 8 completion samples (robust: valid in all 8);
-* with ``--backend NAME`` (built-in tasks): ``NAME1`` and ``NAME8``, sample 0 and all 8 samples
-  of ``real2sim scene --backend NAME --samples 8`` on the task's rendered capture: its own
-  environment, segmentation and hidden-geometry posterior, so this is the whole pipeline (the
-  target is the reconstructed object whose box centre is within 4 cm of the GT target's).
+* with ``--backend NAME [NAME:N ...]``: the whole pipeline, the main rows: ``NAME1`` and
+  ``NAME8``, sample 0 and all 8 samples (robust) of ``real2sim scene --backend NAME --samples 8``
+  on the task's rendered capture, with its own environment, segmentation and hidden-geometry
+  posterior (the target is the reconstructed object whose box holds most of the GT target's
+  observed points, as a user pointing at it would pick; ``NAME:N`` reconstructs only the first
+  N scenes with a task, per family, for a slow backend);
+* ``one`` / ``k8``: one / K = 8 samples of a stand-in posterior (a reference, below).
+
+The tables print success per family and condition, GT collisions, plan times (build + solve +
+dense re-check, as a caller waits; and every try, a failure counting until it gave up), the
+planning stages' mean seconds (``plan.stats["stage_s"]``) and the reconstruction times.
 
 Completion samples: a stand-in posterior over the hidden depth of each object (the shipped CODA
 checkpoint is too coarse to plan against: complete F@5 0.09 on the fixed set). Each object is its
@@ -35,6 +49,9 @@ attached at the planned grasp, is collision-free, and (2) executed in MuJoCo (GT
 position control) it leaves the target in the hand, pulled out, and moves no other object more
 than 1 cm. A planning failure counts as a failure.
 
+    python benchmarks/bench_planning.py --n-scenes 36 --posterior calibrated --backend geometric \\
+        coda:4 --out /tmp/bench/results.json          # both families, whole pipeline rows
+    python benchmarks/bench_planning.py --merge a.json b.json   # shards (--first-scene) merged
     python benchmarks/bench_planning.py --synth /tmp/bench/shelf --out /tmp/bench/results.json
 """
 
@@ -254,59 +271,70 @@ def make_generated(
     K: int = 8,
     posterior: str = "uniform",
     rel_err: float = 0.3,
-    backend: str | None = None,
+    family: str = "open",
 ) -> dict:
-    """Versions of a built-in task (``shelf_tasks.make_task``: synth shelf layout, graspable objects).
+    """Versions of a built-in task of ``family`` (``shelf_tasks.FAMILIES``: ``open`` front-row
+    targets seen from above, ``hidden`` targets where the unseen side decides); ``task`` is the
+    task itself (``reconstructed_versions`` adds the whole-pipeline conditions)."""
+    from planners.shelf_tasks import make_family_task
 
-    backend: also reconstruct the task's rendered capture with this backend (``make_scene``, K
-        samples) for the conditions ``<backend>1`` (sample 0) and ``<backend>K`` (all K)."""
-    from planners.shelf_tasks import make_task
-
-    task = make_task(rng)
+    task = make_family_task(family, rng)
     gt_objs = [(o["name"], o["vertices"], o["density"], o["rgba"]) for o in task["objects"]]
     ver = write_versions(
         out, task["env"], gt_objs, task["observed"], rng, t_range, K, posterior, rel_err
     )
-    if backend:
-        ver.update(reconstructed_versions(task, out / backend, backend, K))
     return {
         **ver,
         "targets": [n for n in task["front"] if n in task["observed"]],
-        "view": f"generated_{index:03d}",
+        "kinds": task.get("kinds", {}),
+        "view": f"{family}_{index:03d}",
+        "task": task,
     }
 
 
-def reconstructed_versions(
-    task: dict, out: Path, backend: str, K: int, match_m: float = 0.04
-) -> dict:
+def match_reconstructed(task: dict, manifest: dict, min_share: float = 0.3) -> dict:
+    """GT name -> reconstructed name: the reconstructed object whose box (grown by 1 cm) holds
+    the largest share of the GT object's observed points (what a user pointing at the object in
+    the image would pick), when that share is at least ``min_share``; GT objects with none are
+    missing from the reconstruction. One reconstructed object serves one GT object (the one
+    with the larger share)."""
+    boxes = {
+        o["name"]: (np.asarray(o["bbox"]["min"]) - 0.01, np.asarray(o["bbox"]["max"]) + 0.01)
+        for o in manifest["objects"]
+    }
+    best: dict[str, tuple[str, float]] = {}
+    for name, (pts, _) in task["observed"].items():
+        shares = {
+            n: float(np.mean(np.all((pts >= lo) & (pts <= hi), axis=1)))
+            for n, (lo, hi) in boxes.items()
+        }
+        if shares and max(shares.values()) >= min_share:
+            best[name] = max(shares.items(), key=lambda kv: kv[1])
+    out = {}
+    for name, (rec, share) in sorted(best.items(), key=lambda kv: -kv[1][1]):
+        if rec not in out.values():
+            out[name] = rec
+    return out
+
+
+def reconstructed_versions(task: dict, out: Path, backend: str, K: int) -> dict:
     """Reconstruct the task's capture with ``backend`` (K samples, its own environment and
-    segmentation): file lists for ``<backend>1`` / ``<backend>K`` and ``name_map`` (GT name ->
-    reconstructed name: the object whose box centre is nearest the GT object's, within
-    ``match_m`` [m]; GT objects with none are missing from the reconstruction)."""
+    segmentation): ``files`` (the K sample MJCFs), ``name_map`` (``match_reconstructed``) and
+    ``seconds`` (wall time of the reconstruction)."""
     from planners.shelf_tasks import write_capture
     from real2sim.io import load_observation
     from real2sim.scene import make_scene
 
     write_capture(task, out / "capture")
+    t0 = time.perf_counter()
     res = make_scene(
         load_observation(out / "capture"), out / "scene.xml", backend=backend, samples=K
     )
-    files = [str(p) for p in res.samples]
-    rec = {
-        o["name"]: (np.asarray(o["bbox"]["min"]) + o["bbox"]["max"]) / 2
-        for o in res.manifest["objects"]
+    return {
+        "files": [str(p) for p in res.samples],
+        "name_map": match_reconstructed(task, res.manifest),
+        "seconds": time.perf_counter() - t0,
     }
-    name_map = {}
-    for o in task["objects"]:
-        c = (o["vertices"].min(axis=0) + o["vertices"].max(axis=0)) / 2
-        best = min(rec, key=lambda n: np.linalg.norm(rec[n] - c), default=None)
-        if (
-            best is not None
-            and np.linalg.norm(rec[best] - c) < match_m
-            and best not in name_map.values()
-        ):
-            name_map[o["name"]] = best
-    return {f"{backend}1": files[:1], f"{backend}{K}": files, "name_map": name_map}
 
 
 def judge(plan, gt_xml: str, robot, composed_xml: str, gt_target: str | None = None) -> dict:
@@ -346,153 +374,335 @@ def judge(plan, gt_xml: str, robot, composed_xml: str, gt_target: str | None = N
     }
 
 
-def run(args) -> dict:
-    from planners.compose import compose_robot_scene
-    from planners.errors import PlanningError
-    from planners.ompl_plan import MotionConfig
-    from planners.retrieval import RetrievalConfig, build_retrieval, solve_retrieval
-    from planners.robot import load_robot
-    from planners.world import load_scene
+def parse_backends(specs: list[str] | None) -> dict[str, int | None]:
+    """``--backend`` values ``NAME`` or ``NAME:N`` -> {name: scenes per family (None: all)}."""
+    out = {}
+    for sp in specs or ():
+        name, _, n = sp.partition(":")
+        if not name or (n and not n.isdigit()):
+            raise SystemExit(f"--backend {sp!r}: expected NAME or NAME:N (N scenes per family)")
+        out[name] = int(n) if n else None
+    return out
+
+
+def _jobs(args, work: Path) -> list[tuple[str, str, callable]]:
+    """(family, scene name, make()) per scene: ``--synth`` views, or built-in tasks of each
+    ``--family`` (scene i of a family drawn from the seed sequence [seed, i, family index])."""
+    from planners.shelf_tasks import FAMILIES
     from real2sim.synth.ground_truth import view_dirs
 
-    robot = load_robot("panda")
-    cfg = RetrievalConfig(
-        motion=MotionConfig(time_limit=args.time_limit, seed=args.seed + 1), seed=args.seed
-    )
-    rows, infeasible = [], []
-    work = Path(args.work)
-    if args.backend and args.synth:
-        raise SystemExit("--backend needs the built-in tasks (no --synth)")
-    conditions = CONDITIONS + ((f"{args.backend}1", f"{args.backend}8") if args.backend else ())
+    common = {
+        "t_range": (args.t_min, args.t_max),
+        "posterior": args.posterior,
+        "rel_err": args.rel_err,
+    }
     if args.synth:
-        jobs = [
+        return [
             (
+                "synth",
                 v.name,
                 lambda i=i, v=v: make_versions(
-                    v,
-                    work / v.name,
-                    np.random.default_rng([args.seed, i]),
-                    (args.t_min, args.t_max),
-                    posterior=args.posterior,
-                    rel_err=args.rel_err,
+                    v, work / v.name, np.random.default_rng([args.seed, i]), **common
                 ),
             )
             for i, v in enumerate(view_dirs(args.synth))
             if args.first_scene <= i < args.first_scene + args.n_scenes
         ]
-    else:
-        jobs = [
-            (
-                f"generated_{i:03d}",
-                lambda i=i: make_generated(
-                    i,
-                    work / f"generated_{i:03d}",
-                    np.random.default_rng([args.seed, i]),
-                    (args.t_min, args.t_max),
-                    posterior=args.posterior,
-                    rel_err=args.rel_err,
-                    backend=args.backend,
-                ),
+    fam_index = {f: k for k, f in enumerate(FAMILIES)}
+    jobs = []
+    for fam in args.family:
+        if fam not in FAMILIES:
+            raise SystemExit(f"--family {fam!r}: families are {sorted(FAMILIES)}")
+        # the open family keeps its seed sequence [seed, i] (the figures before families)
+        seq = (
+            (lambda i: [args.seed, i])
+            if fam == "open"
+            else (lambda i, k=fam_index[fam]: [args.seed, i, k])
+        )
+        for i in range(args.first_scene, args.first_scene + args.n_scenes):
+            name = f"{fam}_{i:03d}"
+            jobs.append(
+                (
+                    fam,
+                    name,
+                    lambda i=i, fam=fam, name=name, seq=seq: make_generated(
+                        i, work / name, np.random.default_rng(seq(i)), family=fam, **common
+                    ),
+                )
             )
-            for i in range(args.first_scene, args.first_scene + args.n_scenes)
-        ]
-    for name, make in jobs:
+    return jobs
+
+
+def plan_row(robot, cfg, ver, cond, name, target, composed) -> dict:
+    """Plan ``name`` against the scene files of ``cond`` and judge it in ground truth."""
+    from planners.errors import PlanningError
+    from planners.retrieval import build_retrieval, solve_retrieval
+    from planners.world import load_scene
+
+    row = {}
+    t0, c0 = time.perf_counter(), time.process_time()
+    try:
+        if not ver[cond]:
+            raise PlanningError(f"no scene for {cond}: the reconstruction failed")
+        samples = [load_scene(f) for f in ver[cond]]
+        if name is None:
+            raise PlanningError(f"target {target} was not reconstructed as an object")
+        plan = solve_retrieval(build_retrieval(robot, samples, name, cfg))
+        row.update(
+            planned=True,
+            planning_time_s=plan.stats["planning_time_s"],
+            planning_cpu_s=plan.stats["planning_cpu_s"],
+            checks_per_s=plan.stats["checks_per_s"],
+            checks_per_cpu_s=plan.stats["checks_per_cpu_s"],
+            total_time_s=time.perf_counter() - t0,
+            total_cpu_s=time.process_time() - c0,
+            min_clearance=float(plan.clearance.min()),
+            stage_s=plan.stats.get("stage_s", {}),
+            stage_checks=plan.stats.get("stage_checks", {}),
+        )
+        t1 = time.perf_counter()
+        row.update(judge(plan, ver["gt"][0], robot, str(composed), gt_target=target))
+        row["judge_s"] = time.perf_counter() - t1
+    except PlanningError as e:
+        row.update(
+            planned=False,
+            success=False,
+            planning_time_s=time.perf_counter() - t0,
+            reason=str(e)[:200],
+        )
+    return row
+
+
+def run(args) -> dict:
+    from planners.compose import compose_robot_scene
+    from planners.ompl_plan import MotionConfig
+    from planners.retrieval import RetrievalConfig
+    from planners.robot import load_robot
+
+    robot = load_robot("panda")
+    cfg = RetrievalConfig(
+        motion=MotionConfig(time_limit=args.time_limit, seed=args.seed + 1), seed=args.seed
+    )
+    rows, infeasible, recon = [], [], []
+    work = Path(args.work)
+    backends = parse_backends(args.backend)
+    if backends and args.synth:
+        raise SystemExit("--backend needs the built-in tasks (no --synth)")
+    done = {}  # (family, backend) -> scenes reconstructed
+    for fam, view, make in _jobs(args, work):
         ver = make()
-        view = Path(name)
-        composed = compose_robot_scene(ver["gt"][0], work / view.name / "gt_panda.xml")
+        composed = compose_robot_scene(ver["gt"][0], work / view / "gt_panda.xml")
         n_feasible = 0
         for target in ver["targets"]:
             if n_feasible >= args.targets_per_scene:
                 break
-            for cond in conditions:
-                samples = [load_scene(f) for f in ver[cond]]
-                row = {"scene": view.name, "target": target, "condition": cond}
-                t0 = time.perf_counter()
-                name = target if cond in CONDITIONS else ver["name_map"].get(target)
-                try:
-                    if name is None:
-                        raise PlanningError(f"target {target} was not reconstructed as an object")
-                    plan = solve_retrieval(build_retrieval(robot, samples, name, cfg))
-                    row.update(
-                        planned=True,
-                        planning_time_s=plan.stats["planning_time_s"],
-                        planning_cpu_s=plan.stats["planning_cpu_s"],
-                        checks_per_s=plan.stats["checks_per_s"],
-                        checks_per_cpu_s=plan.stats["checks_per_cpu_s"],
-                        total_time_s=time.perf_counter() - t0,
-                        min_clearance=float(plan.clearance.min()),
-                    )
-                    row.update(judge(plan, ver["gt"][0], robot, str(composed), gt_target=target))
-                except PlanningError as e:
-                    row.update(
-                        planned=False,
-                        success=False,
-                        planning_time_s=time.perf_counter() - t0,
-                        reason=str(e)[:200],
-                    )
-                if cond == "gt" and not row["planned"]:
-                    infeasible.append(row)  # no plan even with the true geometry: not a task
-                    log.info("%s %s infeasible in GT: %s", view.name, target, row["reason"][:80])
-                    break
-                rows.append(row)
+            base = {"family": fam, "scene": view, "target": target}
+            base["kind"] = ver["kinds"].get(target)
+            row = {**base, "condition": "gt"}
+            row.update(plan_row(robot, cfg, ver, "gt", target, target, composed))
+            if not row["planned"]:
+                infeasible.append(row)  # no plan even with the true geometry: not a task
+                log.info("%s %s infeasible in GT: %s", view, target, row["reason"][:80])
+                continue
+            rows.append(row)
+            n_feasible += 1
+            conds = [(c, target) for c in CONDITIONS[1:]]
+            for b, limit in backends.items():
+                if f"{b}1" not in ver:
+                    if limit is not None and done.get((fam, b), 0) >= limit:
+                        continue
+                    try:
+                        rec = reconstructed_versions(ver["task"], work / view / b, b, 8)
+                    except Exception as e:  # noqa: BLE001 - a failed reconstruction is a result
+                        log.warning("%s: %s reconstruction failed: %s", view, b, e)
+                        rec = {"files": [], "name_map": {}, "seconds": float("nan")}
+                    ver[f"{b}1"], ver[f"{b}8"] = rec["files"][:1], rec["files"]
+                    ver[f"{b}_map"] = rec["name_map"]
+                    done[(fam, b)] = done.get((fam, b), 0) + 1
+                    recon.append({"family": fam, "scene": view, "backend": b, "s": rec["seconds"]})
+                name = ver[f"{b}_map"].get(target)
+                conds += [(f"{b}1", name), (f"{b}8", name)]
+            for cond, name in [(("gt", target))] + conds:
+                if cond != "gt":
+                    row = {**base, "condition": cond}
+                    row.update(plan_row(robot, cfg, ver, cond, name, target, composed))
+                    rows.append(row)
                 log.info(
-                    "%s %s %-7s planned=%s success=%s %.2fs %s",
-                    view.name,
+                    "%s %s %-11s planned=%s success=%s %.2fs %s",
+                    view,
                     target,
                     cond,
                     row["planned"],
                     row["success"],
-                    row["planning_time_s"],
+                    row.get("total_time_s", row["planning_time_s"]),
                     row.get("gt_collision_phase") or row.get("reason", "")[:60],
                 )
-            else:
-                n_feasible += 1
+        if args.out:  # what is done so far, so a stopped run keeps its rows
+            part = {"rows": rows, "infeasible": infeasible, "reconstructions": recon}
+            Path(args.out).write_text(json.dumps({**part, "config": vars(args), "partial": True}))
     return {
         "rows": rows,
         "infeasible": infeasible,
+        "reconstructions": recon,
         "summary": summarize(rows),
         "config": vars(args),
     }
 
 
 def summarize(rows: list[dict]) -> dict:
+    """Per condition: n, share planned, success, GT collisions, plan times [s] (``total``:
+    build + solve + dense re-check, of the found plans; ``attempt``: of every try, a failed one
+    counting the time until it gave up), planning-only CPU time and checks per CPU second."""
     out = {}
-    for c in dict.fromkeys(r["condition"] for r in rows):
-        r = [x for x in rows if x["condition"] == c]
-        if not r:
-            continue
-        t = np.array([x["planning_time_s"] for x in r if x["planned"]])
-        tc = np.array([x["planning_cpu_s"] for x in r if x["planned"]])
-        cps = np.array([x["checks_per_cpu_s"] for x in r if x["planned"]])
-        out[c] = {
-            "n": len(r),
-            "planned": float(np.mean([x["planned"] for x in r])),
-            "success": float(np.mean([x["success"] for x in r])),
-            "gt_collisions": int(sum(1 for x in r if x.get("gt_collision_phase"))),
-            "median_time_s": float(np.median(t)) if len(t) else None,
-            "p90_time_s": float(np.percentile(t, 90)) if len(t) else None,
-            "median_cpu_s": float(np.median(tc)) if len(tc) else None,
-            "p90_cpu_s": float(np.percentile(tc, 90)) if len(tc) else None,
-            "checks_per_s": float(np.median(cps)) if len(cps) else None,
-        }
+    for fam in dict.fromkeys(r.get("family", "open") for r in rows):
+        out[fam] = {}
+        for c in _ordered({r["condition"] for r in rows if r.get("family", "open") == fam}):
+            r = [x for x in rows if x["condition"] == c and x.get("family", "open") == fam]
+            out[fam][c] = _summary(r)
     return out
 
 
+def _rank(c: str) -> tuple[int, str]:
+    """Table order: ground truth, visible, the whole pipeline, the stand-in posterior."""
+    return (0 if c == "gt" else 1 if c == "visible" else 3 if c in ("one", "k8") else 2), c
+
+
+def _ordered(conds) -> list[str]:
+    """Conditions in table order (``_rank``)."""
+    return sorted(conds, key=_rank)
+
+
+def label(c: str) -> str:
+    """The table's name of a condition."""
+    fixed = {
+        "gt": "ground truth",
+        "visible": "visible surface only",
+        "one": "stand-in posterior, K = 1 (reference)",
+        "k8": "stand-in posterior, K = 8 robust (reference)",
+    }
+    if c in fixed:
+        return fixed[c]
+    name, k = c[:-1], c[-1]  # "<backend>1" / "<backend>8"
+    return f"**whole pipeline: {name}, K = {k}{' robust' if k != '1' else ''}**"
+
+
+def _summary(r: list[dict]) -> dict:
+    """The summary figures of one condition's rows."""
+    tot = np.array([x.get("total_time_s", x["planning_time_s"]) for x in r if x["planned"]])
+    att = np.array([x.get("total_time_s", x["planning_time_s"]) for x in r])
+    tc = np.array([x["planning_cpu_s"] for x in r if x["planned"]])
+    cps = np.array([x["checks_per_cpu_s"] for x in r if x["planned"]])
+    q = lambda a, p: float(np.percentile(a, p)) if len(a) else None
+    missing = [x for x in r if "was not reconstructed" in x.get("reason", "")]
+    found = [x for x in r if x not in missing]
+    return {
+        "n": len(r),
+        "planned": float(np.mean([x["planned"] for x in r])),
+        "success": float(np.mean([x["success"] for x in r])),
+        "gt_collisions": int(sum(1 for x in r if x.get("gt_collision_phase"))),
+        "not_reconstructed": len(missing),
+        "success_if_reconstructed": (
+            float(np.mean([x["success"] for x in found])) if found else None
+        ),
+        "median_time_s": q(tot, 50),
+        "p90_time_s": q(tot, 90),
+        "median_attempt_s": q(att, 50),
+        "p90_attempt_s": q(att, 90),
+        "median_cpu_s": q(tc, 50),
+        "p90_cpu_s": q(tc, 90),
+        "checks_per_s": q(cps, 50),
+    }
+
+
 def table(summary: dict) -> str:
+    """The summary as a markdown table."""
     lines = [
         (
-            "| planning against | n | plan found | success in GT | GT collisions | median wall [s] "
-            "| p90 wall [s] | median CPU [s] | p90 CPU [s] | checks / CPU s |"
+            "| family | planning against | n | plan found | success in GT | GT collisions "
+            "| target not reconstructed | success, reconstructed targets | median plan [s] "
+            "| p90 plan [s] | median / p90 every try [s] | median / p90 planning CPU [s] "
+            "| checks / CPU s |"
         ),
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for c, s in summary.items():
-        f = lambda v, fmt: "-" if v is None else format(v, fmt)
-        lines.append(
-            f"| {c} | {s['n']} | {s['planned']:.0%} | {s['success']:.0%} | {s['gt_collisions']} | "
-            f"{f(s['median_time_s'], '.2f')} | {f(s['p90_time_s'], '.2f')} | {f(s['median_cpu_s'], '.2f')} | "
-            f"{f(s['p90_cpu_s'], '.2f')} | {f(s['checks_per_s'], '.0f')} |"
-        )
+    for fam, conds in summary.items():
+        for c, s in conds.items():
+            lines.append(_table_line(fam, c, s))
+    return "\n".join(lines)
+
+
+def _table_line(fam: str, c: str, s: dict) -> str:
+    """One table row: family ``fam``, condition ``c``, its summary ``s``."""
+    f = lambda v, fmt: "-" if v is None else format(v, fmt)
+    return (
+        f"| {fam} | {label(c)} | {s['n']} | {s['planned']:.0%} | {s['success']:.0%} | "
+        f"{s['gt_collisions']} | {s.get('not_reconstructed', 0)} | "
+        f"{f(s.get('success_if_reconstructed'), '.0%')} | "
+        f"{f(s['median_time_s'], '.2f')} | {f(s['p90_time_s'], '.2f')} | "
+        f"{f(s['median_attempt_s'], '.2f')} / {f(s['p90_attempt_s'], '.2f')} | "
+        f"{f(s['median_cpu_s'], '.2f')} / {f(s.get('p90_cpu_s'), '.2f')} | "
+        f"{f(s['checks_per_s'], '.0f')} |"
+    )
+
+
+STAGES = (
+    "checker",
+    "grasps",
+    "hand_check",
+    "ik",
+    "approach",
+    "lift_retreat",
+    "place",
+    "transfer_ompl",
+    "transit_ompl",
+    "smoothing",
+    "timing",
+    "dense_check",
+    "collision_checks",
+)
+
+
+def stage_table(rows: list[dict]) -> str:
+    """Mean wall seconds per planning stage over the found plans of each family and condition
+    (a stage's time includes the collision checks made inside it; ``collision_checks`` is their
+    total across stages), the plan time measured outside (``total``: build + solve + dense
+    re-check) and the judge's (GT re-check and MuJoCo execution, not part of the plan), as a
+    markdown table."""
+    cols = list(
+        dict.fromkeys((r.get("family", "open"), r["condition"]) for r in rows if r.get("stage_s"))
+    )
+    cols.sort(key=lambda fc: (fc[0], _rank(fc[1])))
+    lines = [
+        "| stage [s, mean per plan] | " + " | ".join(f"{f}: {c}" for f, c in cols) + " |",
+        "|---|" + "---|" * len(cols),
+    ]
+    for st in (*STAGES, "total", "judge (GT check + MuJoCo)"):
+        cells = []
+        for fam, c in cols:
+            r = [
+                x
+                for x in rows
+                if x["condition"] == c and x.get("family", "open") == fam and x.get("stage_s")
+            ]
+            if st == "total":
+                v = [x["total_time_s"] for x in r]
+            elif st.startswith("judge"):
+                v = [x.get("judge_s", np.nan) for x in r]
+            else:
+                v = [x["stage_s"].get(st, 0.0) for x in r]
+            cells.append(f"{np.nanmean(v):.3f}" if len(v) else "-")
+        lines.append(f"| {st} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def reconstruction_table(recon: list[dict]) -> str:
+    """Seconds per scene of each backend's reconstruction (``--samples 8``)."""
+    if not recon:
+        return ""
+    lines = ["| backend | family | scenes | median s / scene |", "|---|---|---|---|"]
+    for b, fam in dict.fromkeys((x["backend"], x["family"]) for x in recon):
+        t = [x["s"] for x in recon if x["backend"] == b and x["family"] == fam]
+        lines.append(f"| {b} | {fam} | {len(t)} | {np.median(t):.1f} |")
     return "\n".join(lines)
 
 
@@ -532,9 +742,20 @@ def main(argv=None) -> int:
     )
     p.add_argument(
         "--backend",
+        nargs="+",
         default=None,
-        help="built-in tasks: also plan against this backend's reconstruction of the rendered capture "
-        "(its own environment and segmentation): sample 0 and K = 8 samples",
+        help="built-in tasks: also plan against these backends' reconstructions of the rendered "
+        "capture (`real2sim scene --backend NAME --samples 8`: its own environment and "
+        "segmentation): sample 0 and K = 8 samples; NAME:N reconstructs only the first N scenes "
+        "with a feasible target per family (for a slow backend, e.g. coda:8)",
+    )
+    p.add_argument(
+        "--family",
+        nargs="+",
+        default=["hidden", "open"],
+        help="built-in task families (planners.shelf_tasks.FAMILIES): hidden (targets where the "
+        "unseen side decides: second row, behind a gap, deep to the back wall; low camera) and "
+        "open (front-row targets seen from above, the family before 2026-12-21); default both",
     )
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)
@@ -546,12 +767,18 @@ def main(argv=None) -> int:
         res = {
             "rows": rows,
             "infeasible": [r for p_ in parts for r in p_["infeasible"]],
+            "reconstructions": [r for p_ in parts for r in p_.get("reconstructions", [])],
             "summary": summarize(rows),
             "config": vars(args),
         }
     else:
         res = run(args)
     print(table(res["summary"]))
+    print()
+    print(stage_table(res["rows"]))
+    if res.get("reconstructions"):
+        print()
+        print(reconstruction_table(res["reconstructions"]))
     if args.out:
         Path(args.out).write_text(json.dumps(res, indent=1))
     return 0

@@ -4,6 +4,7 @@
     MUJOCO_GL=egl python examples/retrieve_from_shelf.py                      # the shipped shelf view
     MUJOCO_GL=egl python examples/retrieve_from_shelf.py --synth --seed 3     # a new real2sim synth view
     MUJOCO_GL=egl python examples/retrieve_from_shelf.py --demo               # inline demo shelf, no reconstruction
+    MUJOCO_GL=egl python examples/retrieve_from_shelf.py --generate --family hidden --seed 1 --frames out/frames
 
 1. capture: an RGB-D view of a shelf: ``planners.shelf_tasks`` (a real2sim.synth shelf layout with
    graspable boxes and cylinders, rendered; ``--generate``), ``real2sim synth`` (``--synth``) or
@@ -15,7 +16,8 @@
 4. execute: a joint-space position controller plays the plan in MuJoCo; the report says whether the
    target came out and how far every other object moved, in the reconstructed scene and, where
    the capture has ground truth (``--generate``), in the true scene (the same plan, the target
-   matched by position).
+   matched by position). With ``--frames DIR`` the replay in the reconstructed scene is also
+   rendered: ``DIR/frame_NNN.png`` every 0.5 s and ``DIR/contact_sheet.png`` (``planners.frames``).
 """
 
 from __future__ import annotations
@@ -39,9 +41,9 @@ def capture(args) -> Path:
     if args.generate:
         import numpy as np
 
-        from planners.shelf_tasks import make_task, write_capture
+        from planners.shelf_tasks import make_family_task, write_capture
 
-        write_capture(make_task(np.random.default_rng(args.seed)), out)
+        write_capture(make_family_task(args.family, np.random.default_rng(args.seed)), out)
         return out
     if not args.synth:
         return Path(args.view)
@@ -116,6 +118,11 @@ def main(argv=None) -> int:
         help="generate a shelf task (planners.shelf_tasks), with GT",
     )
     p.add_argument(
+        "--family",
+        default="open",
+        help="--generate: the task family (planners.shelf_tasks.FAMILIES: open, hidden)",
+    )
+    p.add_argument(
         "--synth", action="store_true", help="generate a new shelf view with real2sim synth"
     )
     p.add_argument(
@@ -127,6 +134,12 @@ def main(argv=None) -> int:
     p.add_argument("--time-limit", type=float, default=10.0)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="/tmp/real2sim_retrieve")
+    p.add_argument(
+        "--frames",
+        default=None,
+        metavar="DIR",
+        help="render the MuJoCo replay: DIR/frame_NNN.png every 0.5 s and DIR/contact_sheet.png",
+    )
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     from planners.cli import plan_from_files, write_json_atomic
@@ -166,7 +179,12 @@ def main(argv=None) -> int:
         plan.stats["duration_s"],
         1000 * plan.clearance.min(),
     )
-    res = execute_plan(str(with_robot), d)
+    rec = frame_recorder(plan) if args.frames else None
+    res = execute_plan(str(with_robot), d, frame_cb=rec)
+    if rec is not None:
+        paths = rec.write(args.frames)
+        rec.close()
+        log.info("frames: %d PNGs and %s", len(paths) - 1, paths[-1])
     log.info(
         "execution: target %s came out: %s (in hand: %s, moved %s m)",
         plan.target,
@@ -187,6 +205,20 @@ def main(argv=None) -> int:
         report["ground_truth_scene"] = execute_in_ground_truth(d, xml, gt_xml, Path(args.out))
     (Path(args.out) / "execution.json").write_text(json.dumps(report, indent=1))
     return 0 if res.extracted else 1
+
+
+def frame_recorder(plan):
+    """A ``planners.frames.FrameRecorder`` looking at the arm and the target (between the
+    robot's base and the grasp, at the grasp's height)."""
+    import numpy as np
+
+    from planners.frames import FrameRecorder
+
+    g = np.asarray(plan.grasp.pose)[:3, 3]
+    base = np.array([-0.55, 0.0, 0.0])  # planners.robot.DEFAULT_PANDA_BASE
+    look = 0.35 * base + 0.65 * g
+    look[2] = g[2]
+    return FrameRecorder(look, plan.phase_times)
 
 
 def execute_in_ground_truth(plan: dict, scene_xml: Path, gt_xml: Path, out: Path) -> dict:

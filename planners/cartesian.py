@@ -45,12 +45,13 @@ def cartesian_path(
     ang = float(np.linalg.norm(Rotation.from_matrix(T_goal[:3, :3] @ T0[:3, :3].T).as_rotvec()))
     n = max(1, int(np.ceil(max(dist / step, ang / 0.05))))
     slerp = Slerp([0, 1], Rotation.from_matrix(np.stack([T0[:3, :3], T_goal[:3, :3]])))
+    R = slerp(np.arange(1, n + 1) / n).as_matrix() if ang > 1e-9 else None  # (n, 3, 3)
     out = [np.asarray(q_start, np.float64)]
     q = out[0]
     for k in range(1, n + 1):
         s = k / n
         T = np.eye(4)
-        T[:3, :3] = slerp([s]).as_matrix()[0]
+        T[:3, :3] = R[k - 1] if R is not None else T0[:3, :3]
         T[:3, 3] = (1 - s) * T0[:3, 3] + s * T_goal[:3, 3]
         res = solve_ik(robot, IKProblem(T, q[None], ik))
         if (

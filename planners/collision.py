@@ -5,6 +5,14 @@ K samples, free of collision with that sample's geometry (all K by default). Geo
 every sample (same name, shape and pose) is checked once in a common broad-phase manager; only
 what differs is checked per sample, so K identical samples cost about as much as one.
 
+Robust queries (``delta`` = 0: ``state_valid``, and ``sample_collisions`` whenever nothing
+collides) go pair by pair instead: bounding spheres of the robot's geometries and of the held
+target's parts (all K samples' at once) are tested against the obstacles' AABBs in a few array
+operations, and only the pairs they cannot separate go to FCL's narrow phase (only those
+geometries' poses are set). The answer is the managers' (``state_valid_managers``,
+``sample_collisions_managers``; tests check they agree); most states near a shelf leave 0-5
+pairs to test. ``hand_collides_at`` checks the open hand alone at a tool pose (no IK).
+
 Modes: "free" (the target is an obstacle; the hand is open), "attached" (the target moves with
 the tool frame and is checked against everything else), "lift" (attached, but contacts between the
 target and what it rested on at the grasp are allowed: used for the first centimetres of lift).
@@ -19,12 +27,14 @@ from __future__ import annotations
 
 import logging
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
 
 from planners.errors import PlanningError
 from planners.geometry import convex_from_vertices
+from planners.prefilter import Obstacles, bounding_sphere
 from planners.robot import Robot
 from planners.world import SceneGeom, SceneSample
 
@@ -105,6 +115,18 @@ class CollisionChecker:
         self.robot_objs = [fcl.CollisionObject(g.geometry, fcl.Transform()) for g in robot.geoms]
         self.robot_mgr = _manager(self.robot_objs)
         self._radius = np.array([g.radius for g in robot.geoms])
+        sph = [bounding_sphere(g.kind, g.size, g.radius) for g in robot.geoms]
+        self._sph_c = np.array([c for c, _ in sph])  # (G, 3) sphere centres, geometry frames
+        self._sph_r = np.array([r for _, r in sph])  # (G,) radii [m]
+        pairs = robot.self_pairs.reshape(-1, 2)
+        self._pair_r2 = (self._sph_r[pairs[:, 0]] + self._sph_r[pairs[:, 1]]) ** 2
+        self._obstacle_sets: dict[tuple, Obstacles] = {}
+        self._attached_sph: list[list] = []  # per sample: (centre (3,) geom frame, r padded, r)
+        self._touch_geoms: list = []  # per sample: the scene geoms the target touched
+        self._held_cache: dict = {}
+        self._hand_rel = None  # hand geometry relative to the tool frame (hand_collides_at)
+        self._touch_key = None  # what the target touched at the grasp, as a layer key
+        self._attachments = 0  # attach() calls: keys the cache of the held target's arrays
         hand = set(robot.spec.hand_links)
         self._nonhand = np.array(
             [i for i, g in enumerate(robot.geoms) if g.link not in hand], dtype=int
@@ -122,6 +144,7 @@ class CollisionChecker:
         self._touch_mgrs: list = []  # per sample: manager of the geoms touched at the grasp
         self._touch: list[set] = [set() for _ in samples]
         self.n_checks = 0
+        self.check_seconds = 0.0  # wall time inside state_valid / sample_collisions [s]
         self._geom_poses = None
         self._aabbs: dict[tuple, tuple] = {}
 
@@ -144,7 +167,11 @@ class CollisionChecker:
         return gs
 
     def _layer_key(self, mode: str) -> tuple:
-        return (mode, tuple(sorted(map(frozenset, self._touch))) if mode == "lift" else ())
+        if mode != "lift":
+            return (mode, ())
+        if self._touch_key is None:  # reset by attach
+            self._touch_key = tuple(sorted(map(frozenset, self._touch)))
+        return (mode, self._touch_key)
 
     def layers(self, mode: str) -> list[list]:
         """Per sample, the broad-phase managers to check in ``mode`` ([common, own] or fewer)."""
@@ -189,8 +216,10 @@ class CollisionChecker:
         inv = np.linalg.inv(T_w_tcp)
         self._attached, self._attached_mgrs, self._touch = [], [], []
         self._exact, self._exact_mgrs, self._touch_mgrs = [], [], []
+        self._attached_sph, self._touch_geoms = [], []
+        self._touch_key, self._attachments = None, self._attachments + 1
         for k, s in enumerate(self.samples):
-            items, exact = [], []
+            items, exact, spheres = [], [], []
             for g in s.object_geoms(self.target):
                 geom = g.geometry
                 if self.config.attached_padding > 0 and len(g.vertices) >= 4:
@@ -199,19 +228,26 @@ class CollisionChecker:
                 rad = float(np.linalg.norm(g.vertices, axis=1).max()) + self.config.attached_padding
                 items.append((o, inv @ g.pose, rad))
                 exact.append((fcl.CollisionObject(g.geometry, _tf(g.pose)), inv @ g.pose))
+                v = np.asarray(g.vertices, np.float64).reshape(-1, 3)
+                c = (v.min(0) + v.max(0)) / 2 if len(v) else np.zeros(3)
+                r = float(np.linalg.norm(v - c, axis=1).max()) + 1e-6 if len(v) else np.inf
+                spheres.append((c, r + self.config.attached_padding, r))
             self._attached.append(items)
+            self._attached_sph.append(spheres)
             self._attached_mgrs.append(_manager(o for o, _, _ in items))
             self._exact.append(exact)
             self._exact_mgrs.append(_manager(o for o, _ in exact))
-            touch, touched = set(), []
+            touch, touched, touched_geoms = set(), [], []
             for g in s.other_geoms(self.target):
                 for o, _, _ in items:  # inflated: what is within the padding counts as touching
                     d = fcl.distance(o, self._obj(g), fcl.DistanceRequest(), fcl.DistanceResult())
                     if d < self.config.touch_margin:
                         touch.add(g.name)
                         touched.append(self._obj(g))
+                        touched_geoms.append(g)
                         break
             self._touch.append(touch)
+            self._touch_geoms.append(touched_geoms)
             self._touch_mgrs.append(_manager(touched) if touched else None)
         log.debug("attached %s; touching at grasp: %s", self.target, self._touch)
         self.mode = "attached"
@@ -219,6 +255,7 @@ class CollisionChecker:
     def detach(self) -> None:
         self._attached, self._attached_mgrs, self.mode = [], [], "free"
         self._exact, self._exact_mgrs, self._touch_mgrs = [], [], []
+        self._attached_sph, self._touch_geoms = [], []
 
     def set_mode(self, mode: str) -> None:
         if mode not in MODES:
@@ -292,7 +329,22 @@ class CollisionChecker:
         Self-collision marks every sample. With ``stop_after``, stops once that many samples
         collide (the rest are left False).
         """
-        self.n_checks += 1
+        t = time.perf_counter()
+        try:
+            return self._sample_collisions(q, stop_after)
+        finally:
+            self.check_seconds += time.perf_counter() - t
+
+    def _sample_collisions(self, q: np.ndarray, stop_after: int | None) -> np.ndarray:
+        if self._free_everywhere(q):  # free of every sample's obstacles: no sample collides
+            return np.zeros(self.K, dtype=bool)
+        return self.sample_collisions_managers(q, stop_after)
+
+    def sample_collisions_managers(
+        self, q: np.ndarray, stop_after: int | None = None
+    ) -> np.ndarray:
+        """``sample_collisions`` through the broad-phase managers, sample by sample (the
+        reference the pairwise prefiltered check must agree with)."""
         self._update(q)
         hit = np.zeros(self.K, dtype=bool)
         if self.self_collision():
@@ -336,10 +388,175 @@ class CollisionChecker:
         Robust mode (``delta`` = 0) checks the robot once against the union of the samples'
         obstacles (``union_layers``) instead of K times; the held target, whose shape differs
         between samples, is still checked per sample against that sample's obstacles."""
+        t = time.perf_counter()
+        try:
+            return self._state_valid(q)
+        finally:
+            self.check_seconds += time.perf_counter() - t
+
+    def _state_valid(self, q: np.ndarray) -> bool:
+        if not self.robot.within_limits(q):
+            return False
+        if self.allowed == 0:
+            return self._free_everywhere(q)
+        return self.state_valid_managers(q)
+
+    def _obstacle_set(self, mode: str, k: int | None) -> Obstacles:
+        """The obstacles of sample ``k`` in ``mode`` (``k`` None: of all samples, each geom
+        shared by several samples once) as an ``Obstacles`` prefilter set (cached; "lift"
+        depends on what the target touched at the grasp)."""
+        key = (self._layer_key(mode), k)
+        if key not in self._obstacle_sets:
+            ks = range(self.K) if k is None else (k,)
+            geoms = {_geom_key(g): g for i in ks for g in self._obstacles(i, mode)}
+            self._obstacle_sets[key] = Obstacles(
+                [(geoms[c], self._obj(geoms[c])) for c in sorted(geoms)]
+            )
+        return self._obstacle_sets[key]
+
+    def _free_everywhere(self, q: np.ndarray) -> bool:
+        """True when the robot (and the held target) at ``q`` collides in no sample: the same
+        answer as ``state_valid_managers`` with ``delta`` = 0 (joint limits aside), found
+        pair by pair. Bounding spheres of the robot's geometries (and of the held target's
+        parts) are tested against the obstacles' AABBs first; only the pairs they cannot
+        separate go to FCL's narrow phase, and only those geometries' poses are set."""
+        import fcl
+
+        self.n_checks += 1
+        P = self.robot.geom_poses(q)
+        self._geom_poses = P
+        centres = np.einsum("gij,gj->gi", P[:, :3, :3], self._sph_c) + P[:, :3, 3]
+        objs, synced = self.robot_objs, set()
+
+        def robot_obj(i):
+            if i not in synced:
+                objs[i].setRotation(P[i, :3, :3])
+                objs[i].setTranslation(P[i, :3, 3])
+                synced.add(i)
+            return objs[i]
+
+        req = fcl.CollisionRequest()
+        hit = lambda a, b: fcl.collide(a, b, req, fcl.CollisionResult()) > 0
+        pairs = self.robot.self_pairs.reshape(-1, 2)
+        d = centres[pairs[:, 0]] - centres[pairs[:, 1]]
+        for a, b in pairs[np.einsum("pk,pk->p", d, d) <= self._pair_r2].tolist():
+            if hit(robot_obj(a), robot_obj(b)):
+                return False
+        for i, o in self._obstacle_set(self.mode, None).near(centres, self._sph_r):
+            if hit(robot_obj(i), o):
+                return False
+        if self.mode == "free":
+            return True
+        return not self._held_collides(P, centres, robot_obj, hit)
+
+    def hand_collides_at(self, T_tcp: np.ndarray) -> bool:
+        """True when the open hand (the links rigid with the tool frame: ``hand_links``) placed
+        with its tool frame at ``T_tcp`` (4, 4, world) collides with the obstacles of any sample
+        ("free" mode: the target included). Needs no IK: a grasp whose hand collides fails at
+        every arm configuration that reaches it. Not counted in ``n_checks``."""
+        import fcl
+
+        if self._hand_rel is None:
+            P = self.robot.geom_poses(self.robot.home)
+            inv = np.linalg.inv(self.robot.tcp_pose_of_geom_poses())
+            hand = set(self.robot.spec.hand_links)
+            idx = np.array([i for i, g in enumerate(self.robot.geoms) if g.link in hand], int)
+            objs = [fcl.CollisionObject(self.robot.geoms[i].geometry, fcl.Transform()) for i in idx]
+            self._hand_rel = (idx, inv @ P[idx], objs)
+        idx, rel, objs = self._hand_rel
+        P = np.asarray(T_tcp, np.float64) @ rel  # (H, 4, 4) hand geometry poses, world
+        centres = np.einsum("gij,gj->gi", P[:, :3, :3], self._sph_c[idx]) + P[:, :3, 3]
+        req = fcl.CollisionRequest()
+        placed = set()
+        for i, o in self._obstacle_set("free", None).near(centres, self._sph_r[idx]):
+            if i not in placed:
+                objs[i].setRotation(P[i, :3, :3])
+                objs[i].setTranslation(P[i, :3, 3])
+                placed.add(i)
+            if fcl.collide(objs[i], o, req, fcl.CollisionResult()) > 0:
+                return True
+        return False
+
+    def _held_arrays(self, mode: str) -> dict:
+        """The held target's parts of all samples stacked for ``_held_collides`` (cached per
+        attachment and mode): T_rel (S, 4, 4) part-to-tool transforms, centre (S, 3) sphere
+        centres in the part frames, r_pad / r (S,) padded / exact radii [m], the FCL objects,
+        and per part the obstacles it is checked against as masks over the union sets
+        (``world``: what it did not touch at the grasp; ``touched``: what it touched)."""
+        key = (mode, self._attachments)
+        if self._held_cache.get("key") == key:
+            return self._held_cache
+        parts = [
+            (k, it, sp, ex)
+            for k in range(self.K)
+            for it, sp, ex in zip(self._attached[k], self._attached_sph[k], self._exact[k])
+        ]
+        target_mode = "lift" if mode == "attached" else mode
+        world = self._obstacle_set(target_mode, None)
+        own = [set(map(id, self._obstacle_set(target_mode, k).objs)) for k in range(self.K)]
+        touched = Obstacles(
+            [(g, self._obj(g)) for k in range(self.K) for g in self._touch_geoms[k]]
+        )
+        t_own = [{id(self._obj(g)) for g in self._touch_geoms[k]} for k in range(self.K)]
+        self._held_cache = {
+            "key": key,
+            "T_rel": np.array([it[1] for _, it, _, _ in parts]).reshape(-1, 4, 4),
+            "centre": np.array([sp[0] for _, _, sp, _ in parts]).reshape(-1, 3),
+            "r_pad": np.array([sp[1] for _, _, sp, _ in parts]),
+            "r": np.array([sp[2] for _, _, sp, _ in parts]),
+            "objs": [it[0] for _, it, _, _ in parts],
+            "exact": [ex[0] for _, _, _, ex in parts],
+            "world": world,
+            "world_mask": np.array(
+                [[id(o) in own[k] for o in world.objs] for k, _, _, _ in parts], bool
+            ).reshape(len(parts), -1),
+            "touched": touched,
+            "touched_mask": np.array(
+                [[id(o) in t_own[k] for o in touched.objs] for k, _, _, _ in parts], bool
+            ).reshape(len(parts), -1),
+        }
+        return self._held_cache
+
+    def _held_collides(self, P, centres, robot_obj, hit) -> bool:
+        """The held target of any sample (at the poses ``P`` of ``_free_everywhere``) against
+        the arm's non-hand links and that sample's obstacles: padded against what it did not
+        touch at the grasp, exact (in "attached" mode) against what it touched. All samples'
+        parts are prefiltered at once (bounding spheres against AABBs, masked per sample)."""
+        h = self._held_arrays(self.mode)
+        T = self.robot.tcp_pose_of_geom_poses() @ h["T_rel"]  # (S, 4, 4) part poses, world
+        ctr = np.einsum("sij,sj->si", T[:, :3, :3], h["centre"]) + T[:, :3, 3]
+        placed = set()
+
+        def part(s, objs):
+            if (s, id(objs)) not in placed:
+                objs[s].setRotation(T[s, :3, :3])
+                objs[s].setTranslation(T[s, :3, 3])
+                placed.add((s, id(objs)))
+            return objs[s]
+
+        nh = self._nonhand
+        d = ctr[:, None, :] - centres[nh][None]
+        close = np.einsum("sgk,sgk->sg", d, d) <= (h["r_pad"][:, None] + self._sph_r[nh]) ** 2
+        for s, g in zip(*np.nonzero(close)):
+            if hit(part(s, h["objs"]), robot_obj(nh[g])):
+                return True
+        for s, o in h["world"].near(ctr, h["r_pad"], h["world_mask"]):
+            if hit(part(s, h["objs"]), o):
+                return True
+        if self.mode == "attached":
+            for s, o in h["touched"].near(ctr, h["r"], h["touched_mask"]):
+                if hit(part(s, h["exact"]), o):
+                    return True
+        return False
+
+    def state_valid_managers(self, q: np.ndarray) -> bool:
+        """``state_valid`` through the broad-phase managers (the reference the pairwise
+        ``_free_everywhere`` must agree with; used when ``delta`` > 0)."""
         if not self.robot.within_limits(q):
             return False
         if self.allowed > 0:
-            return int(self.sample_collisions(q, stop_after=self.allowed + 1).sum()) <= self.allowed
+            hit = self._sample_collisions(q, stop_after=self.allowed + 1)
+            return int(hit.sum()) <= self.allowed
         self.n_checks += 1
         self._update(q)
         if self.self_collision():

@@ -111,7 +111,11 @@ def _limit_margin(robot: Robot, q: np.ndarray) -> float:
 
 
 def solve_ik(
-    robot: Robot, problem: IKProblem, first: bool = True, min_margin: float = 0.03
+    robot: Robot,
+    problem: IKProblem,
+    first: bool = True,
+    min_margin: float = 0.03,
+    preferred: int = 0,
 ) -> IKResult:
     """Solve from each seed in turn.
 
@@ -119,7 +123,9 @@ def solve_ik(
     successes at least ``min_margin`` (fraction of each joint's range) from the joint limits, the
     one closest to the first seed wins (a short, well-conditioned motion from there); failing
     that, the success farthest from the limits. Without any success, the result closest to the
-    target is returned (``success=False``).
+    target is returned (``success=False``). With ``preferred`` = P > 0 (and not ``first``), the
+    choice is made among the first P seeds' results alone when one of them succeeds at least
+    ``min_margin`` from the limits (the remaining seeds are not solved).
     """
     cfg = problem.config
     best: IKResult | None = None
@@ -128,6 +134,8 @@ def solve_ik(
     ref = problem.seeds[0]
     lam2 = cfg.damping**2
     for si, q0 in enumerate(problem.seeds):
+        if not first and preferred and si == preferred and near is not None:
+            break  # a well-conditioned solution from the preferred seeds
         q = np.clip(q0.copy(), robot.lower, robot.upper)
         it = 0
         for it in range(cfg.max_iters):

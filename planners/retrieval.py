@@ -37,6 +37,7 @@ from planners.ompl_plan import MotionConfig, build_motion_problem, motion_valid,
 from planners.reasons import StageFailure, Unreachable, describe_collisions
 from planners.robot import Robot
 from planners.smoothing import shortcut
+from planners.stage_clock import StageClock
 from planners.timing import TimingConfig, time_parameterize
 from planners.world import SceneSample, check_target
 
@@ -100,6 +101,7 @@ class RetrievalProblem:
     start: np.ndarray
     place: np.ndarray
     config: RetrievalConfig
+    build_clock: StageClock = field(default_factory=StageClock)
 
 
 @dataclass(frozen=True)
@@ -160,9 +162,12 @@ def build_retrieval(
     config: RetrievalConfig = RetrievalConfig(),
     start: np.ndarray | None = None,
 ) -> RetrievalProblem:
-    """Check the target in every sample, build the robust checker and the grasp candidates."""
+    """Check the target in every sample, build the robust checker and the grasp candidates
+    (their wall times in ``build_clock``: ``checker``, ``grasps``)."""
+    clock = StageClock()
     check_target(samples, target)
-    checker = CollisionChecker(robot, samples, target, config.checker)
+    with clock("checker"):
+        checker = CollisionChecker(robot, samples, target, config.checker)
     rng = np.random.default_rng(config.seed)
     # grasps on the hull of the target's parts in every sample: the jaws open around its
     # largest plausible extent, so a grasp is not tied to one sample's guess of the hidden side
@@ -175,7 +180,8 @@ def build_retrieval(
             raise PlanningError(f"Target {target!r} has no collision geometry in {s.path}.")
     pts = np.vstack(per_sample)
     rejected: dict = {}
-    grasps = sample_grasps(pts, robot.base[:3, 3], config.grasp, rng, rejected)
+    with clock("grasps"):
+        grasps = sample_grasps(pts, robot.base[:3, 3], config.grasp, rng, rejected)
     if not grasps:
         f = _no_grasp(pts, config.grasp, rejected)
         reason = Unreachable(target, f, (f,), time_limit_s=config.motion.time_limit)
@@ -183,7 +189,7 @@ def build_retrieval(
     q0 = np.asarray(start if start is not None else robot.home, np.float64)
     place = np.asarray(config.place if config.place is not None else robot.home, np.float64)
     return RetrievalProblem(
-        robot, tuple(samples), target, checker, tuple(grasps), q0, place, config
+        robot, tuple(samples), target, checker, tuple(grasps), q0, place, config, clock
     )
 
 
@@ -406,12 +412,40 @@ def _place_goal(problem: RetrievalProblem) -> np.ndarray | None:
     return next((q for q in cands if ck.state_valid(q)), None)
 
 
+def _hand_collisions(problem: RetrievalProblem, g: Grasp) -> list[dict] | None:
+    """What the hand collides with at grasp ``g`` (``CollisionChecker.collisions`` at an IK
+    solution of it), or None when no IK solution is found (only the hand was checked)."""
+    robot = problem.robot
+    sol = solve_ik(robot, build_ik(robot, g.pose, [problem.start], problem.config.ik), first=True)
+    return problem.checker.collisions(sol.q) if sol.success else None
+
+
 def _try_grasp(
-    problem: RetrievalProblem, g: Grasp, rng, deadline: float, diag: _Diagnostics | None = None
+    problem: RetrievalProblem,
+    g: Grasp,
+    rng,
+    deadline: float,
+    diag: _Diagnostics | None = None,
+    clock: StageClock | None = None,
 ) -> list[Phase] | StageFailure:
-    """The phases of a retrieval with grasp ``g``, or why it failed."""
+    """The phases of a retrieval with grasp ``g``, or why it failed (the time of each stage
+    goes to ``clock``, via ``enter``: the caller calls ``clock.stop()`` afterwards)."""
     robot, ck, cfg = problem.robot, problem.checker, problem.config
     diag = diag if diag is not None else _Diagnostics()
+    clock = clock if clock is not None else StageClock()
+    clock.enter("hand_check")
+    ck.detach()
+    if ck.hand_collides_at(g.pose):  # the hand alone, at the grasp: no IK can help
+        log.debug("grasp %.3f: the hand collides at the grasp pose", g.score)
+        found = diag.run("grasp_pose", "grasp_in_collision", _hand_collisions, problem, g)
+        text, d = _with(found)
+        return StageFailure(
+            "grasp_pose",
+            "grasp_in_collision",
+            f"the grasp configuration collides{text}",
+            {"hand_only": True, **d},
+        )
+    clock.enter("ik")
     res = cfg.motion.resolution
     ck.detach()
     # seeds: the start, and the start turned toward the grasp (joint 1 = azimuth from the base)
@@ -419,7 +453,7 @@ def _try_grasp(
     turned = problem.start.copy()
     turned[0] = np.clip(np.arctan2(rel[1], rel[0]), robot.lower[0], robot.upper[0])
     ik = build_ik(robot, g.pose, [problem.start, turned], cfg.ik, rng)
-    sol = solve_ik(robot, ik, first=False)
+    sol = solve_ik(robot, ik, first=False, preferred=2)  # random seeds only if needed
     if not sol.success:
         log.debug("grasp %.3f: no IK", g.score)
         return _no_ik(problem, g, sol, len(ik.seeds))
@@ -433,6 +467,7 @@ def _try_grasp(
             {"q": np.round(sol.q, 4).tolist(), **d},
         )
     q_g = sol.q
+    clock.enter("approach")
     step, a = cfg.cartesian_step, _pull_axis(g.pose[:3, 2])
     exit_d = _retreat_distance(problem, a)
     # approach: straight along the tool axis from outside the shelf if the arm can, else shorter
@@ -478,6 +513,7 @@ def _try_grasp(
             d,
         )
     # attached: lift (as high as allowed, up to lift_height), then pull out as far as possible
+    clock.enter("lift_retreat")
     ck.attach(q_g)
     ck.set_mode("lift")
     T_lift = g.pose.copy()
@@ -527,6 +563,7 @@ def _try_grasp(
     # OMPL transfer (attached) and transit (free)
     budget = lambda: max(0.05, min(cfg.motion_time, deadline - time.perf_counter()))
     mc = lambda: MotionConfig(**{**cfg.motion.__dict__, "time_limit": budget()})
+    clock.enter("place")
     place = _place_goal(problem)
     if place is None:
         log.debug("grasp %.3f: no place configuration is free with the target in hand", g.score)
@@ -538,14 +575,17 @@ def _try_grasp(
             "target in hand" + (f" (at the place configuration: {text[2:]})" if text else ""),
             {"place": np.round(problem.place, 4).tolist(), **d},
         )
+    clock.enter("transfer_ompl")
     try:
         transfer = solve_motion(
             build_motion_problem(retreat[-1], place, robot.lower, robot.upper, ck.state_valid, mc())
         )
     except NoPlanError as e:
         return _motion_failure("transfer", "transfer (pulled out -> place, target in hand)", e)
+    clock.enter("smoothing")
     transfer = shortcut(transfer, ck.state_valid, res, cfg.smoothing_iterations, rng)
     ck.detach()
+    clock.enter("transit_ompl")
     try:
         transit = solve_motion(
             build_motion_problem(
@@ -554,7 +594,9 @@ def _try_grasp(
         )
     except NoPlanError as e:
         return _motion_failure("transit", "transit (start -> pre-grasp)", e)
+    clock.enter("smoothing")
     transit = shortcut(transit, ck.state_valid, res, cfg.smoothing_iterations, rng)
+    clock.stop()
     closed = max(robot.spec.gripper_closed, g.width / 2 - 0.005)
     op = robot.spec.gripper_open
     return [
@@ -632,6 +674,8 @@ def solve_retrieval(problem: RetrievalProblem) -> RetrievalPlan:
     deadline = t0 + cfg.motion.time_limit
     rng = np.random.default_rng(cfg.seed + 1)
     ck.n_checks = 0
+    ck.check_seconds = 0.0
+    clock = StageClock(counter=lambda: ck.n_checks)
     tried, failures = 0, []
     ck.detach()
     if not ck.state_valid(problem.start):
@@ -657,16 +701,21 @@ def solve_retrieval(problem: RetrievalProblem) -> RetrievalPlan:
         if time.perf_counter() > deadline:
             break
         tried += 1
-        phases = _try_grasp(problem, g, rng, deadline, diag)
+        try:
+            phases = _try_grasp(problem, g, rng, deadline, diag, clock)
+        finally:
+            clock.stop()
         if isinstance(phases, StageFailure):
             failures.append(phases)
             continue
         t_plan, cpu_plan = time.perf_counter() - t0, time.process_time() - c0
         n_plan_checks = ck.n_checks
-        times, Q, grip, modes, spans = _timed(problem, phases)
-        ck.attach(phases[2].path[0])
-        hit, clear = _dense_check(problem, Q, modes)
-        ck.detach()
+        with clock("timing"):
+            times, Q, grip, modes, spans = _timed(problem, phases)
+        with clock("dense_check"):
+            ck.attach(phases[2].path[0])
+            hit, clear = _dense_check(problem, Q, modes)
+            ck.detach()
         if hit.sum() > ck.allowed:
             bad = np.flatnonzero(hit).tolist()
             failures.append(
@@ -698,6 +747,11 @@ def solve_retrieval(problem: RetrievalProblem) -> RetrievalPlan:
             "resolution_rad": cfg.motion.resolution,
             "dense_resolution_rad": cfg.dense_resolution,
             "duration_s": float(times[-1]),
+            "stage_s": {
+                **problem.build_clock.merged(clock).as_dict(),
+                "collision_checks": round(ck.check_seconds, 4),
+            },
+            "stage_checks": clock.counts,
         }
         return RetrievalPlan(
             problem.robot.spec.arm_joints,

@@ -382,7 +382,7 @@ class Robot:
         return rng.uniform(self.lower, self.upper)
 
     def within_limits(self, q: np.ndarray, tol: float = 1e-9) -> bool:
-        return bool(np.all(q >= self.lower - tol) and np.all(q <= self.upper + tol))
+        return bool(((q >= self.lower - tol) & (q <= self.upper + tol)).all())
 
     def reach(self) -> tuple[np.ndarray, float]:
         """(shoulder (3,), radius [m]): the world position of the second arm joint at home and

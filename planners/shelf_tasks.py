@@ -1,5 +1,11 @@
 """Retrieval tasks on synthetic shelves: real2sim.synth shelf layouts, graspable objects, a camera.
 
+Two task families (``FAMILIES``, ``make_family_task(family, rng)``):
+
+* ``open`` (``make_task``): front-row targets, the camera above the objects' tops.
+* ``hidden`` (``make_hidden_task``): targets where what the camera did not see decides the
+  plan; see its docstring.
+
 ``make_task(rng)`` draws a shelf with ``real2sim.synth.layouts.make_shelf`` (the generator's own
 boards, walls and placement regions, Panda at ``PANDA_BASE_POSE``), puts a front row and a back
 row of boxes and cylinders on the boards the arm reaches (widths 3.5-6.5 cm across the jaws,
@@ -137,6 +143,159 @@ def make_task(rng: np.random.Generator, width: int = 320, height: int = 240, fx:
         "depth": depth,
         "workspace": {"center": center, "size": [1.0, 1.0, 1.0]},
     }
+
+
+def _reachable_shelf(rng: np.random.Generator, min_height: float):
+    """A ``make_shelf`` environment with at least one board in the arm's reach (0.12-0.75 m up,
+    ``min_height`` [m] free above): (env, its boards as regions, env boxes as dicts)."""
+    from real2sim.synth.layouts import make_shelf
+
+    for _ in range(100):
+        env = make_shelf(rng)
+        regions = [r for r in env.regions if 0.12 <= r.z <= 0.75 and r.max_height >= min_height]
+        if regions:
+            break
+    else:
+        raise ValueError("no shelf with a reachable board in 100 draws")
+    boxes = [
+        {
+            "name": p.name,
+            "center": list(p.center),
+            "half_extents": list(p.half),
+            "rgba": list(p.rgba),
+        }
+        for p in env.parts
+    ]
+    return env, regions, boxes
+
+
+#: kinds of hidden-geometry clusters (``make_hidden_task``)
+HIDDEN_KINDS = ("second_row", "gap", "deep_to_wall")
+
+
+def _object(objects: list, shape: str, size, centre, yaw: float, rng, ylim=None) -> str | None:
+    """Append one prism object ((depth x, width y, height z) [m], centre world [m], yaw [rad]);
+    its name, or None (nothing appended) when it would come within 5 mm of an object already
+    placed or leave the lateral range ``ylim`` (lo, hi) [m]."""
+    v = _prism(shape, size, centre, yaw)
+    lo, hi = v.min(0) - 0.005, v.max(0) + 0.005
+    if ylim is not None and (lo[1] < ylim[0] or hi[1] > ylim[1]):
+        return None
+    for o in objects:
+        if np.all(lo <= o["vertices"].max(0)) and np.all(hi >= o["vertices"].min(0)):
+            return None
+    name = object_name(len(objects))
+    objects.append(
+        {
+            "name": name,
+            "vertices": v,
+            "density": 400.0,
+            "rgba": list(rng.uniform(0.2, 0.9, 3)) + [1.0],
+        }
+    )
+    return name
+
+
+def _hidden_cluster(kind: str, r, yc: float, objects: list, rng) -> str | None:
+    """Place one cluster of ``kind`` on region ``r`` around lateral position ``yc`` [m]; returns
+    the target's name (None when it does not fit the board).
+
+    Every target is a deep box (its depth along the view 1.5-2.6 times its 4-6 cm width, at
+    most 13 cm), so most of it is what the camera does not see: the straight pull-out must be
+    as long as the unseen depth, and the held target's unseen back swings through the shelf,
+    past its neighbours' unseen backs, on the way out. The neighbours are deep boxes too (5-20
+    cm), their inner faces 11-13 cm from the target's centre: the open hand (20.4 cm across its
+    closing axis) passes between them with 1-5 cm to spare.
+
+    second_row:    the target stands 3-8 cm behind the front row, between two front-row
+                   neighbours (the hand reaches in between them).
+    gap:           the target stands in the front row between two neighbours.
+    deep_to_wall:  the target's unseen back touches the back wall; one front-row neighbour.
+    """
+    (x0, y0), (x1, y1) = r.lo, r.hi
+    ylim = (y0 - 0.03, y1 + 0.03)  # the side walls stand 4 cm outside the region
+    z = r.z + 1e-4
+    x_front, x_wall = x0 + 0.005, x1 + 0.03  # the back wall stands 3 cm behind the region
+    tall = lambda: rng.uniform(0.09, min(0.16, r.max_height - 0.05))
+    w, h = rng.uniform(0.04, 0.06), tall()
+    d = min(w * rng.uniform(1.5, 2.6), 0.13)
+    if kind == "second_row":
+        xt = x_front + rng.uniform(0.03, 0.08)
+    elif kind == "gap":
+        xt = x_front
+    else:  # deep_to_wall
+        xt = x_wall - 0.004 - d
+    if xt < x_front - 1e-9 or xt + d > x_wall - 0.003:
+        return None
+    c = (xt + d / 2, yc, z + h / 2)
+    tgt = _object(objects, "box", (d, w, h), c, rng.uniform(-0.05, 0.05), rng, ylim)
+    if tgt is None:
+        return None
+    sides = [-1, 1] if kind != "deep_to_wall" else [rng.choice([-1, 1])]
+    for sgn in sides:
+        wf = rng.uniform(0.045, 0.065)
+        df = rng.uniform(0.05, min(0.2, x_wall - 0.01 - x_front))
+        off = rng.uniform(0.11, 0.13) + wf / 2  # inner face 11-13 cm from the target's centre
+        hf = tall()
+        c = (x_front + df / 2, yc + sgn * off, z + hf / 2)
+        _object(objects, "box", (df, wf, hf), c, rng.uniform(-0.05, 0.05), rng, ylim)
+    return tgt
+
+
+def make_hidden_task(
+    rng: np.random.Generator, width: int = 320, height: int = 240, fx: float = 280.0
+) -> dict:
+    """One shelf scene of the hidden-geometry family: the same dict as ``make_task``, with
+    ``front`` the targets (one per cluster) and ``kinds`` {target: cluster kind}.
+
+    The lowest board in reach with at least 20 cm free above it (room for the wrist over a
+    pitched hand) holds clusters across its width (``HIDDEN_KINDS``, drawn uniformly; see
+    ``_hidden_cluster``), 26 cm apart (an object that would touch one already placed is left
+    out). Objects are 9-16 cm tall. The camera stands behind the robot, low: 5.5-7.5 cm above
+    the board, below every object's top, so no depth along the view is seen from above; only
+    front faces (and the slivers of side faces the perspective shows) are observed. Targets the
+    camera sees fewer than 150 pixels of are dropped.
+    """
+    _, regions, env_boxes = _reachable_shelf(rng, min_height=0.20)
+    objects, targets, kinds = [], [], {}
+    r0 = min(regions, key=lambda r: r.z)
+    (_, y0), (_, y1) = r0.lo, r0.hi
+    n = max(1, int((y1 - y0 + 0.04) // 0.26))
+    for yc in y0 + (y1 - y0) / 2 + 0.26 * (np.arange(n) - (n - 1) / 2):
+        kind = str(rng.choice(HIDDEN_KINDS))
+        name = _hidden_cluster(kind, r0, float(yc + rng.uniform(-0.01, 0.01)), objects, rng)
+        if name is not None:
+            targets.append(name)
+            kinds[name] = kind
+    zc = r0.z + rng.uniform(0.055, 0.075)
+    eye = np.array([-0.95 + rng.uniform(-0.05, 0.05), rng.uniform(-0.12, 0.12), zc])
+    T_wc = look_at(eye, np.array([r0.lo[0] + 0.12, 0.0, r0.z + 0.04]))
+    K = intrinsics_matrix(fx, fx, width / 2, height / 2)
+    observed, rgb, depth = _observe(env_boxes, objects, T_wc, K, width, height)
+    targets = [t for t in targets if t in observed and len(observed[t][0]) >= 150]
+    return {
+        "env": env_boxes,
+        "objects": objects,
+        "front": targets,
+        "kinds": {t: kinds[t] for t in targets},
+        "observed": observed,
+        "K": K,
+        "T_wc": T_wc,
+        "rgb": rgb,
+        "depth": depth,
+        "workspace": {"center": [r0.lo[0] + 0.15, 0.0, r0.z + 0.1], "size": [1.0, 1.0, 1.0]},
+    }
+
+
+#: task families of the planning benchmark: name -> generator(rng) -> task dict
+FAMILIES = {"open": make_task, "hidden": make_hidden_task}
+
+
+def make_family_task(family: str, rng: np.random.Generator) -> dict:
+    """A task of ``family`` (one of ``FAMILIES``)."""
+    if family not in FAMILIES:
+        raise ValueError(f"Unknown task family {family!r}. Families: {sorted(FAMILIES)}")
+    return FAMILIES[family](rng)
 
 
 def write_capture(task: dict, out_dir) -> None:

@@ -1,0 +1,215 @@
+"""Planner speed-ups keep the answers: the pairwise prefiltered validity check against the
+broad-phase managers, the hand-only grasp check against the full configuration, the stage
+clock, the replay frames and the hidden-geometry task family.
+
+Scenes are built inline (planners.shelf_demo plus boxes), no generated data needed.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+from planners.collision import CollisionChecker
+from planners.grasps import sample_grasps
+from planners.ik import build_ik, solve_ik
+from planners.robot import load_robot
+from planners.shelf_demo import write_shelf_scene
+from planners.shelf_tasks import FAMILIES, HIDDEN_KINDS, make_family_task, make_hidden_task
+from planners.stage_clock import StageClock
+from planners.world import load_scene, scene_from_model
+
+TARGET = "object_01"
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_robot("panda")
+
+
+@pytest.fixture(scope="module")
+def shelf(tmp_path_factory):
+    return write_shelf_scene(tmp_path_factory.mktemp("speed") / "scene.xml")
+
+
+def _with_boxes(scene_xml, centres, half=0.03, name="B"):
+    """The scene plus boxes ``env_9N`` at ``centres`` [(x, y, z), ...] (half size ``half``)."""
+    extra = "".join(
+        f'<body name="env_9{i}"><geom name="env_9{i}_c00" type="box" size="{half} {half} {half}" '
+        f'pos="{x:.3f} {y:.3f} {z:.3f}"/></body>'
+        for i, (x, y, z) in enumerate(centres)
+    )
+    xml = Path(scene_xml).read_text().replace("</worldbody>", extra + "</worldbody>")
+    return scene_from_model(
+        mujoco.MjModel.from_xml_string(xml.replace('meshdir="assets"', "")), name
+    )
+
+
+def _target_centre(sample) -> np.ndarray:
+    return np.vstack([g.world_vertices() for g in sample.object_geoms(TARGET)]).mean(0)
+
+
+def test_pairwise_check_agrees_with_the_broadphase_managers(robot, shelf):
+    """The prefiltered pair-by-pair check (bounding spheres against AABBs, then FCL's narrow
+    phase) gives exactly the managers' answer, free, lifting and carrying the target, in
+    robust mode over two samples that differ."""
+    a = load_scene(shelf)
+    rng = np.random.default_rng(3)
+    b = _with_boxes(shelf, rng.uniform([0.2, -0.4, 0.1], [0.6, 0.4, 0.8], (4, 3)))
+    ck = CollisionChecker(robot, [a, b], TARGET)
+    g = sample_grasps(
+        np.vstack([x.world_vertices() for x in a.object_geoms(TARGET)]),
+        robot.base[:3, 3],
+        rng=np.random.default_rng(0),
+    )[0]
+    q_grasp = solve_ik(robot, build_ik(robot, g.pose, [robot.home]), first=False).q
+    seen = {True: 0, False: 0}
+    for mode in ("free", "lift", "attached"):
+        if mode == "free":
+            ck.detach()
+        else:
+            ck.attach(q_grasp)
+            ck.set_mode(mode)
+        for i in range(200):
+            q = q_grasp + rng.normal(0, 0.25, 7) if i % 2 else robot.random_q(rng)
+            q = np.clip(q, robot.lower, robot.upper)
+            fast = ck.state_valid(q)
+            assert fast == ck.state_valid_managers(q), (mode, q)
+            assert fast == (not ck.sample_collisions_managers(q).any()), (mode, q)
+            seen[fast] += 1
+    assert min(seen.values()) > 50, f"the test should see both answers: {seen}"
+
+
+def test_hand_check_at_a_grasp_means_its_configuration_collides(robot, shelf):
+    """A grasp whose open hand collides at the grasp pose (checked without IK) collides at the
+    arm configuration that reaches it, with a hand link; boxes beside the target make some."""
+    a = load_scene(shelf)
+    c = _target_centre(a)
+    b = _with_boxes(shelf, [c + [0.0, 0.075, 0.0], c + [0.0, -0.075, 0.0]], half=0.02)
+    ck = CollisionChecker(robot, [b], TARGET)
+    pts = np.vstack([x.world_vertices() for x in b.object_geoms(TARGET)])
+    grasps = sample_grasps(pts, robot.base[:3, 3], rng=np.random.default_rng(1))
+    hand = set(robot.spec.hand_links)
+    n_checked = 0
+    for g in grasps:
+        if not ck.hand_collides_at(g.pose):
+            continue
+        sol = solve_ik(robot, build_ik(robot, g.pose, [robot.home]), first=False)
+        if not sol.success:
+            continue
+        ck.detach()
+        assert not ck.state_valid(sol.q)
+        assert any(f["robot"] in hand for f in ck.collisions(sol.q))
+        n_checked += 1
+    assert n_checked >= 3, "the boxes beside the target should block some grasps"
+    free = CollisionChecker(robot, [a], TARGET)
+    assert not all(free.hand_collides_at(g.pose) for g in grasps)
+
+
+def test_stage_clock_counts_time_and_checks():
+    n = [0]
+    clock = StageClock(counter=lambda: n[0])
+    clock.enter("a")
+    n[0] += 3
+    clock.enter("b")
+    n[0] += 2
+    clock.stop()
+    clock.stop()  # a second stop adds nothing
+    with clock("a"):
+        n[0] += 1
+    assert clock.counts == {"a": 4, "b": 2}
+    assert clock.calls == {"a": 2, "b": 1}
+    assert all(v >= 0 for v in clock.seconds.values())
+    m = clock.merged(clock)
+    assert m.counts == {"a": 8, "b": 4}
+    assert m.seconds["a"] == pytest.approx(2 * clock.seconds["a"])
+
+
+def test_hidden_family_is_seeded_and_hides_every_top(tmp_path):
+    """The hidden family: same seed, same task; targets of the listed kinds; the camera below
+    every object's top (no depth is seen from above); unknown families listed."""
+    t1 = make_hidden_task(np.random.default_rng([4, 1]))
+    t2 = make_family_task("hidden", np.random.default_rng([4, 1]))
+    assert [o["name"] for o in t1["objects"]] == [o["name"] for o in t2["objects"]]
+    for o1, o2 in zip(t1["objects"], t2["objects"]):
+        np.testing.assert_allclose(o1["vertices"], o2["vertices"])
+    n_targets = 0
+    for i in range(4):
+        t = make_hidden_task(np.random.default_rng([i, 1]))
+        cam_z = t["T_wc"][2, 3]
+        for o in t["objects"]:
+            assert o["vertices"][:, 2].max() > cam_z + 0.005
+        assert set(t["kinds"]) == set(t["front"])
+        assert set(t["kinds"].values()) <= set(HIDDEN_KINDS)
+        for name in t["front"]:
+            assert len(t["observed"][name][0]) >= 150
+        n_targets += len(t["front"])
+    assert n_targets >= 4
+    assert set(FAMILIES) == {"open", "hidden"}
+    with pytest.raises(ValueError, match="Families"):
+        make_family_task("closed", np.random.default_rng(0))
+
+
+def test_replay_frames_and_contact_sheet(tmp_path):
+    """FrameRecorder renders during an execution, labels phases, writes PNGs and a grid."""
+    import cv2
+
+    from planners.frames import FrameConfig, FrameRecorder
+
+    xml = (
+        '<mujoco><visual><global offwidth="64" offheight="48"/></visual><worldbody>'
+        '<light pos="0 0 2"/><geom type="plane" size="1 1 0.1"/>'
+        '<body pos="0 0 0.2"><freejoint/><geom type="box" size="0.05 0.05 0.05"/></body>'
+        "</worldbody></mujoco>"
+    )
+    model = mujoco.MjModel.from_xml_string(xml)
+    data = mujoco.MjData(model)
+    cfg = FrameConfig(every_s=0.1, size=(64, 48), columns=3, max_sheet_frames=5)
+    rec = FrameRecorder(np.zeros(3), [("transit", 0.0, 0.25), ("grasp", 0.25, 0.5)], cfg)
+    t = 0.0
+    while t < 0.6:
+        mujoco.mj_step(model, data)
+        t += model.opt.timestep
+        rec(model, data, t)
+    rec.close()
+    assert 5 <= len(rec.frames) <= 7
+    assert rec.phase_at(0.1) == "transit" and rec.phase_at(0.3) == "grasp"
+    assert rec.phase_at(0.9) == "hold"
+    paths = rec.write(tmp_path / "frames")
+    assert paths[-1].name == "contact_sheet.png" and len(paths) == len(rec.frames) + 1
+    sheet = cv2.imread(str(paths[-1]))
+    assert sheet.shape == (2 * 48, 3 * 64, 3)  # 5 frames on a 3-column grid: 2 rows
+    assert sheet.std() > 1.0  # something was rendered
+
+
+def test_ik_prefers_the_given_seeds_and_cartesian_paths_keep_the_line(robot):
+    """``preferred``: a success from the given seeds is kept without solving the random ones;
+    ``cartesian_path`` (batched slerp) follows the straight line and ends at the goal pose,
+    rotating or not."""
+    from planners.cartesian import cartesian_path
+    from planners.ik import pose_error
+
+    T = robot.tcp_pose(robot.home)
+    T[:3, 3] += [0.1, 0.05, -0.05]
+    ik = build_ik(robot, T, [robot.home, robot.home], rng=np.random.default_rng(0))
+    sol = solve_ik(robot, ik, first=False, preferred=2)
+    assert sol.success and sol.seed_index < 2
+    full = solve_ik(robot, ik, first=False)
+    assert full.success
+    q0 = robot.home
+    for turn in (0.0, 0.3):
+        G = robot.tcp_pose(q0)
+        G[:3, 3] += [0.08, 0.0, 0.04]
+        c, s = np.cos(turn), np.sin(turn)
+        G[:3, :3] = G[:3, :3] @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+        path = cartesian_path(robot, q0, G, step=0.005)
+        assert path is not None and len(path) > 10
+        np.testing.assert_allclose(pose_error(robot.tcp_pose(path[-1]), G), 0, atol=2e-3)
+        p0, p1 = robot.tcp_pose(q0)[:3, 3], G[:3, 3]
+        u = (p1 - p0) / np.linalg.norm(p1 - p0)
+        for q in path[:: max(1, len(path) // 8)]:
+            p = robot.tcp_pose(q)[:3, 3] - p0
+            assert np.linalg.norm(p - (p @ u) * u) < 1e-3  # on the line
