@@ -51,6 +51,10 @@ from real2sim.reconstruction import (
 DEFAULT_RUN = files("coda_model") / "weights" / "cpu"
 REBUILD = "bash coda_model/weights/train_cpu.sh data/synth_train runs/cpu"
 CODA_EXTRA = 'The coda backend needs the coda extra: pip install -e ".[coda]"'
+DEFAULT_STEPS = 8
+"""ODE steps per flow when sampling (the checkpoint configs say 16, what training validates
+with). On the ladder's 12 fixed-set views 8 steps scored as 16 (complete F@5 0.464 vs 0.463,
+input-view F@5 0.866 vs 0.863, 62 targets matched both) at 0.75x the CPU time per view."""
 
 
 def match_names(
@@ -200,7 +204,7 @@ class CodaBackend:
     Args:
         run_dir: a training run or export with all six stages (``<run>/<stage>/``); default the
             shipped checkpoint ``coda_model/weights/cpu`` (or ``$REAL2SIM_CODA_RUN``).
-        steps: ODE steps per stage (default: the config's).
+        steps: ODE steps per stage (default :data:`DEFAULT_STEPS`).
         masks_path: optional instance-label PNG (0 = none, k = instance k): the object-first
             variant, one grounded run per mask (``real2sim scene --masks``).
         ablation: optional Table II variant applied at inference (see module docstring).
@@ -237,6 +241,7 @@ class CodaBackend:
             raise InputError(f"identity={identity!r}: choose 'lifted' or 'stage3'.")
         if environment not in ("planes", "solid"):
             raise InputError(f"environment={environment!r}: choose 'planes' or 'solid'.")
+        steps = DEFAULT_STEPS if steps is None else steps
         self.pipeline, self.run_dir = _load_pipeline(run_dir, steps, ablation, fuse)
         self.identity, self.environment = identity, environment
         self._segmented: tuple | None = None  # (observation, its segmentation): one per call

@@ -29,8 +29,12 @@ class CoacdConfig:
     Defaults are chosen for speed on watertight input. Measured on the geometric backend's
     completions of a real capture (ucn_demo frame 0): threshold 0.08 / 16 hulls / resolution 1000
     / 50 MCTS iterations took 1.2-3.1 s per object with hull volume 1.06-1.15x the mesh; these
-    defaults (0.15 / 8 / 500 / 30) take ~0.4-1.2 s at 1.13-1.3x. Lower ``threshold`` and raise
-    ``max_convex_hull`` for tighter cavities (bowls, mugs).
+    defaults (0.15 / 8 / 500 / 30) take ~0.4-1.2 s at 1.13-1.3x. Decimating to 1000 input faces
+    (not 2000) and a metric resolution of 300 (not 500) took 0.67x the CPU time on the 49
+    completions of 7 inputs that need CoACD (the examples, a 1280x720 synthetic view, 4 UCN
+    frames), with hulls 1.167x the mesh volume (1.175x before) and 0.25 % of the mesh volume
+    outside them (0.09 % before; 2000 -> 400 faces: 0.48x the time, 0.9 % outside).
+    Lower ``threshold`` and raise ``max_convex_hull`` for tighter cavities (bowls, mugs).
 
     Attributes:
         threshold: concavity threshold, in [0.01, 1] (lower = more hulls, tighter fit)
@@ -55,13 +59,13 @@ class CoacdConfig:
     max_convex_hull: int = 8
     preprocess_mode: str = "off"
     preprocess_resolution: int = 50
-    resolution: int = 500
+    resolution: int = 300
     mcts_iterations: int = 30
     mcts_max_depth: int = 2
     mcts_nodes: int = 20
     seed: int = 0
     convex_ratio: float = 0.92
-    input_faces: int = 2000
+    input_faces: int = 1000
 
     def __post_init__(self):
         if not (0.01 <= self.threshold <= 1.0):
