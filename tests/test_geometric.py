@@ -451,8 +451,10 @@ def test_the_slab_continues_under_an_object_at_the_workspace_edge():
 
 
 def test_classify_segment_applies_the_rules_in_order():
-    """Size first (fixed "mesh"), then structure ("wall", even when thinner than min_thickness),
-    then container, then the thickness test (dropped); anything else is a free object."""
+    """Structure first ("wall", even when thinner than min_thickness), then container, then
+    size (fixed "mesh" only when not resting on its support like an object, or larger than
+    max_free_size), then the thickness test (dropped; flat objects lying down may be
+    thinner); anything else is a free object."""
     from real2sim.backends.geometric.config import GeometricConfig
     from real2sim.backends.geometric.structure import classify_segment
 
@@ -467,20 +469,39 @@ def test_classify_segment_applies_the_rules_in_order():
     # a 6 cm cube seen whole: points on all its faces
     cube = box((0.06, 0.06, 0.06), (0, 0, 0.03))
     assert classify_segment(cube.sample(500, seed=1), cube, None, cam, cfg) == "object"
-    # a 5 mm lid: too low for structure, too small for a bin, thinner than 1 cm
+    # a 5 mm lid lying flat, 10 cm across: a thin flat object; a 2 mm film is not
     lid = box((0.1, 0.1, 0.005), (0, 0, 0.0025))
-    assert classify_segment(lid.sample(500, seed=2), lid, None, cam, cfg) is None
+    assert classify_segment(lid.sample(500, seed=2), lid, None, cam, cfg) == "object"
+    film = box((0.1, 0.1, 0.002), (0, 0, 0.001))
+    assert classify_segment(film.sample(500, seed=2), film, None, cam, cfg) is None
+    # a 5 mm sliver standing on edge, 3 cm tall: too low for structure, thinner than 1 cm
+    sliver = box((0.005, 0.03, 0.03), (0, 0, 0.015))
+    assert classify_segment(sliver.sample(500, seed=3), sliver, None, cam, cfg) is None
     # a long, low sheet (a bin's wall, 25 x 15 cm, 5 mm thick): structure before thickness
     u, v = rng.uniform(size=(2, 600))
     sheet = np.stack([np.zeros(600), -0.1 + 0.25 * u, 0.15 * v], -1)
     wall = box((0.005, 0.25, 0.15), (0, 0.025, 0.075))
     assert classify_segment(sheet, wall, None, cam, cfg) == "wall"
-    # a bin seen from above (30 x 24 x 12 cm): a container; the same points completed into a
-    # mesh over max_object_size (0.45 m) are fixed "mesh" first
+    # a bin seen from above (30 x 24 x 12 cm) is a container, also when completed into a mesh
+    # over max_object_size (0.45 m): what it is, not its size
     bin_pts = _bin_points(rng)
     assert classify_segment(bin_pts, _open_bin(), None, cam, cfg) == "container"
     big = box((0.5, 0.3, 0.12), (0, 0, 0.06))
-    assert classify_segment(bin_pts, big, None, cam, cfg) == "mesh"
+    assert classify_segment(bin_pts, big, None, cam, cfg) == "container"
+    # a 50 cm box standing on the board is a free object; with no support seen under it, or
+    # reaching past the board's patch, it is fixed structure; 0.9 m is never free
+    board = _board(half_x=0.4, half_y=0.4)
+    pts = big.sample(800, seed=4)
+    assert classify_segment(pts, big, board, cam, cfg) == "object"
+    assert classify_segment(pts, big, None, cam, cfg) == "mesh"
+    assert (
+        classify_segment(
+            pts + [0.3, 0, 0], big.copy().apply_translation([0.3, 0, 0]), board, cam, cfg
+        )
+        == "mesh"
+    )
+    huge = box((0.9, 0.3, 0.12), (0, 0, 0.06))
+    assert classify_segment(huge.sample(800, seed=5), huge, _board(0.6, 0.6), cam, cfg) == "mesh"
 
 
 def test_geometric_config_rejects_bad_values_and_keeps_replace_working():

@@ -137,13 +137,37 @@ class SegmentationConfig:
     min_pixels: smaller components are dropped.
     min_size: components whose 3D extent is below this [m] are dropped.
     merge_distance: fragments closer than this in 3D [m] ...
-    merge_color: ... with mean Lab colours closer than this are merged.
+    merge_color: ... with median Lab colours closer than this are merged (lightness weighted
+        by ``merge_lightness``) ...
+    merge_chroma: ... or with mean chromaticities (rgb / (r + g + b)) closer than this (0: off)
+        ...
+    merge_shading: ... at intensities within this factor: diffuse shading scales a surface's
+        intensity, not its chromaticity.
     crease: concavity (normal change per unit length along the surface, dimensionless
         sin-like measure) above which a pixel lies in a concave crease; creases are where
         touching objects meet, so they separate instances and are re-attached afterwards
         to the nearest instance (0 turns the cue off).
     crease_step: pixel baseline for normals and concavity.
     reattach_distance: crease pixels within this 3D distance of an instance join it [m].
+    color_edge: Lab distance between the pixels ``color_step`` before and after a pixel (in x or
+        y, after a Gaussian blur of ``color_blur`` pixels, lightness weighted by
+        ``color_lightness``) above which the pixel lies on a colour edge; colour edges separate
+        instances at any depth like creases and are re-attached the same way (0: off) ...
+    color_edge_low: ... and pixels above this joined to such a pixel (hysteresis).
+    color_step: [pixels].
+    diagonal: join diagonal neighbours too (8-connected pixel graph); off, one-pixel colour
+        edges and creases separate what they bound (4-connected).
+    convex_fold: a colour change along an image axis on which the surface bends away from the
+        camera by more than this (the crease measure's sign reversed) is an object's own shaded
+        edge and separates nothing (0: off).
+    enclosed: a segment whose boundary is at least this share smooth, depth-continuous contact
+        with one larger neighbour is a piece of it and merges (``merge_enclosed``; 1: off).
+    enclosed_rounds: merge rounds at most.
+    cavity: a segment whose boundary is at least this share contact of any kind (creases and
+        depth jumps included) with one larger neighbour, below its rim and over its footprint,
+        is the inside of that open container and merges (``merge_enclosed``; 1: off).
+    color_blur: Gaussian sigma [pixels] (0: none).
+    color_lightness: weight of L against a, b (shading changes lightness, not hue).
     """
 
     depth_jump_rel: float = 0.015
@@ -155,12 +179,62 @@ class SegmentationConfig:
     min_size: float = 0.015
     merge_distance: float = 0.006
     merge_color: float = 18.0
+    merge_lightness: float = 1.0
+    merge_chroma: float = 0.03
+    merge_shading: float = 3.0
     crease: float = 0.35
     crease_step: int = 3
     reattach_distance: float = 0.01
+    color_edge: float = 15.0
+    color_edge_low: float = 8.0
+    color_step: int = 1
+    diagonal: bool = False
+    convex_fold: float = 0.2
+    enclosed: float = 0.3
+    enclosed_rounds: int = 4
+    cavity: float = 0.6
+    color_blur: float = 1.0
+    color_lightness: float = 0.3
 
     def __post_init__(self):
-        _validate(self, positive=("crease_step",), integers=("min_pixels", "crease_step"))
+        _validate(
+            self,
+            skip=("diagonal",),
+            positive=("crease_step", "color_step"),
+            shares=("enclosed", "cavity"),
+            integers=("min_pixels", "crease_step", "color_step", "enclosed_rounds"),
+        )
+
+
+@dataclass(frozen=True)
+class ThinObjectConfig:
+    """Thin objects lying flat on a support (a pen, a marker, a phone): their pixels lie within
+    the support's surface clearance and would count as the surface; a blob of pixels in a
+    colour unlike the surface around it that rises above that surface is an object instead
+    (see ``environment.thin_object_pixels``).
+
+    Attributes:
+        contrast: pixels whose Lab colour (lightness weighted by ``lightness``) differs by more
+            than this from the local surface colour (a median over ``5 * ring`` pixels) form
+            blobs (0: off) ...
+        min_pixels: ... of at least this many pixels at 640x480 (scaled by the image's pixel
+            count) ...
+        low: ... whose median height lies at least this above the surface in a ring of
+            ``ring`` pixels around them [m] ...
+        top: ... and their 90th percentile at least this [m].
+        lightness: weight of L against a, b.
+        ring: [pixels].
+    """
+
+    contrast: float = 20.0
+    min_pixels: int = 40
+    low: float = 0.002
+    top: float = 0.004
+    lightness: float = 0.5
+    ring: int = 6
+
+    def __post_init__(self):
+        _validate(self, positive=("ring",), integers=("min_pixels", "ring"))
 
 
 @dataclass(frozen=True)
@@ -203,23 +277,39 @@ class FilterConfig:
     Attributes:
         min_pixels: a mask with fewer usable, non-environment pixels is skipped [pixels].
         min_height: a segment whose points (95th percentile) rise less than this above its
-            support is a remnant of the surface (sensor noise, a bevelled edge), not an object [m].
+            support is a remnant of the surface (sensor noise, a bevelled edge), not an object
+            [m] ...
+        thin_height: ... unless they rise at least this and half of them lie within the
+            surface clearance (the pixels of a thin object lying flat, which
+            ``environment.thin_object_pixels`` kept off the surface) [m] (0: off).
         wall_sheet: a segment whose points (90 %) lie within this distance of a wall's plane is
             a part of that wall seen outside its rectangle (a side panel between boards) [m].
         max_object_size: completed segments larger than this (any side of their bounding box)
-            are fixed environment [m].
+            are fixed environment unless they rest on their support like an object
+            (``structure.rests_on_support``) [m] ...
+        max_free_size: ... and larger than this they are fixed in any case (nothing a robot
+            grasps) [m].
+        resting_gap: a segment rests on its support when its mesh's base lies within this of
+            the support's top [m].
         min_thickness: completed meshes thinner than this (smallest side of their bounding box)
-            are dropped [m].
+            are dropped [m] ...
+        min_flat_thickness: ... except flat ones lying on their support (their height the
+            smallest side, 2 cm or more across) at least this tall (``structure.is_too_thin``)
+            [m].
     """
 
     min_pixels: int = 10
     min_height: float = 0.012
+    thin_height: float = 0.003
     wall_sheet: float = 0.03
     max_object_size: float = 0.45
+    max_free_size: float = 0.8
+    resting_gap: float = 0.02
     min_thickness: float = 0.01
+    min_flat_thickness: float = 0.003
 
     def __post_init__(self):
-        _validate(self, positive=("max_object_size",), integers=("min_pixels",))
+        _validate(self, positive=("max_object_size", "max_free_size"), integers=("min_pixels",))
 
 
 @dataclass(frozen=True)
@@ -367,6 +457,7 @@ class GeometricConfig:
     Attributes:
         environment: plane detection, slabs, the pixels the environment explains (step 1).
         segmentation: mask-free instances (step 2).
+        thin: thin objects lying flat, kept off the support's surface (steps 1 and 4).
         completion: free-space carving (step 3).
         filters: which segments are objects, too small, or too large (step 4).
         structure: structure pieces seen between objects (step 4).
@@ -378,6 +469,7 @@ class GeometricConfig:
 
     environment: EnvironmentConfig = field(default_factory=EnvironmentConfig)
     segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
+    thin: ThinObjectConfig = field(default_factory=ThinObjectConfig)
     completion: CompletionConfig = field(default_factory=CompletionConfig)
     filters: FilterConfig = field(default_factory=FilterConfig)
     structure: StructureConfig = field(default_factory=StructureConfig)

@@ -16,7 +16,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from real2sim.backends.geometric.config import EnvironmentConfig, GeometricConfig, SupportConfig
+from real2sim.backends.geometric.config import (
+    EnvironmentConfig,
+    GeometricConfig,
+    SupportConfig,
+    ThinObjectConfig,
+)
 from real2sim.backends.geometric.planes import EnvPlane, detect_planes, surface_residual
 from real2sim.backends.geometric.slabs import clip_to_workspace, grow_under, slab_mesh
 from real2sim.backends.geometric.support import support_below
@@ -36,6 +41,7 @@ __all__ = [
     "grow_under",
     "slab_mesh",
     "surface_residual",
+    "thin_object_pixels",
 ]
 
 _DEFAULT = GeometricConfig()
@@ -107,7 +113,60 @@ def environment_model(obs: Observation, cfg: GeometricConfig = _DEFAULT) -> Envi
         thick = ecfg.wall_thickness if p.kind == "wall" else ecfg.support_thickness
         near = (sd < c) & ((sd > -thick - c) | (p is lowest))
         env[ys[near & inside], xs[near & inside]] = True
+        if p.kind == "support" and not p.edge_only and cfg.thin.contrast > 0:
+            height = np.full(obs.depth.shape, np.nan)
+            band = near & inside
+            height[ys[band], xs[band]] = sd[band]
+            env &= ~thin_object_pixels(height, obs.rgb, cfg.thin)
     return EnvironmentModel(planes, [], pw, usable, env)
+
+
+def thin_object_pixels(height: np.ndarray, rgb: np.ndarray, cfg: ThinObjectConfig) -> np.ndarray:
+    """(H, W) bool: the pixels of thin objects lying flat on a support (see ThinObjectConfig).
+
+    A thin object's pixels are within the surface clearance of its support, as the surface's
+    own are, and the support's fitted surface is a few millimetres off in places; what tells
+    them apart is colour and local relief. Pixels whose colour differs by more than
+    ``cfg.contrast`` from the local surface colour (a median over ``cfg.ring`` * 5 pixels) form
+    blobs; a blob of at least ``cfg.min_pixels`` is an object when it rises above the surface
+    in a ring of ``cfg.ring`` pixels around it: by ``cfg.low`` at its median and ``cfg.top`` at
+    its 90th percentile. Shadows and printed patterns differ in colour but do not rise.
+
+    Args:
+        height: (H, W) float64 height above the support's fitted surface [m] of the pixels
+            that count as its surface, NaN elsewhere.
+        rgb: (H, W, 3) uint8.
+    """
+    import cv2
+    from scipy import ndimage
+
+    band = np.isfinite(height)
+    out = np.zeros(height.shape, bool)
+    if not band.any():
+        return out
+    lab8 = cv2.cvtColor(rgb, cv2.COLOR_RGB2LAB)
+    w = np.array([cfg.lightness, 1.0, 1.0], np.float32)
+    bg = cv2.medianBlur(lab8, 5 * cfg.ring + 1 - (5 * cfg.ring) % 2).astype(np.float32)
+    diff = np.linalg.norm((lab8.astype(np.float32) - bg) * w, axis=-1)
+    distinct = band & (diff > cfg.contrast)
+    comp, n = ndimage.label(distinct, structure=np.ones((3, 3), bool))
+    if n == 0:
+        return out
+    min_px = max(5, round(cfg.min_pixels * height.size / (640 * 480)))
+    sizes = np.bincount(comp.ravel())
+    kernel = np.ones((2 * cfg.ring + 1, 2 * cfg.ring + 1), np.uint8)
+    for k in np.nonzero(sizes >= min_px)[0]:
+        if k == 0:
+            continue
+        m = comp == k
+        ring = (cv2.dilate(m.astype(np.uint8), kernel) > 0) & band & ~distinct
+        if ring.sum() < min_px:
+            continue
+        base = np.median(height[ring])
+        if np.median(height[m]) - base < cfg.low or np.percentile(height[m], 90) - base < cfg.top:
+            continue
+        out |= m
+    return out
 
 
 def _in_rectangle(p: EnvPlane, pts: np.ndarray, margin: float) -> np.ndarray:

@@ -2,10 +2,13 @@
 
 Before completion a segment is dropped when it is a remnant of its support's surface
 (``is_surface_remnant``) or a piece of a wall seen outside its rectangle (``is_wall_sheet``).
-After completion ``classify_segment`` applies, in this order: larger than ``max_object_size``
--> fixed "mesh"; a piece of structure (``is_structure_piece``) -> fixed "wall"; a bin seen
-whole (``is_container``) -> fixed "container"; thinner than ``min_thickness`` -> dropped; else a
-free "object". Points are (M, 3) float64, metres, world frame (+z up).
+After completion ``classify_segment`` applies, in this order: a piece of structure
+(``is_structure_piece``) -> fixed "wall"; a bin seen whole (``is_container``) -> fixed
+"container"; larger than ``max_object_size`` and not resting on its support
+(``rests_on_support``), or larger than ``max_free_size`` -> fixed "mesh"; thinner than
+``min_thickness`` (``is_too_thin``: flat objects lying down may be thinner) -> dropped; else a
+free "object". What a segment is, not its size, makes it
+fixed: a large box standing on the table beside background structure stays a free object. Points are (M, 3) float64, metres, world frame (+z up).
 """
 
 from __future__ import annotations
@@ -13,17 +16,20 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
-from real2sim.backends.geometric.config import GeometricConfig
+from real2sim.backends.geometric.config import ContainerConfig, GeometricConfig
 from real2sim.backends.geometric.planes import EnvPlane
 
 __all__ = [
     "classify_segment",
+    "container_shell",
     "is_container",
     "is_structure_piece",
     "is_surface_remnant",
+    "is_too_thin",
     "is_wall_sheet",
     "panel_position",
     "plan_width",
+    "rests_on_support",
 ]
 
 
@@ -32,13 +38,39 @@ def is_surface_remnant(
 ) -> bool:
     """Whether a segment's visible points (95th percentile) rise less than
     ``cfg.filters.min_height`` above the support seen under it (sensor noise on the surface, a
-    bevelled edge): never true where no support was seen (``supported`` False).
+    bevelled edge): never true where no support was seen (``supported`` False), nor for a thin
+    object lying flat (they rise at least ``cfg.filters.thin_height`` and half of them lie
+    within the surface clearance: pixels the environment kept off the surface because they
+    are raised and of another colour, ``environment.thin_object_pixels``; sensor noise above
+    the surface lies above the clearance).
 
     Args:
         points: (M, 3) float64 visible points, metres, world frame.
         support_z: the support's top height [m].
     """
-    return supported and np.percentile(points[:, 2], 95) - support_z < cfg.filters.min_height
+    if not supported:
+        return False
+    h = points[:, 2] - support_z
+    top = np.percentile(h, 95)
+    if top >= cfg.filters.min_height:
+        return False
+    f = cfg.filters
+    thin = f.thin_height > 0 and top >= f.thin_height
+    return not (thin and (h < cfg.environment.surface_clearance).mean() >= 0.5)
+
+
+def is_too_thin(extents: np.ndarray, cfg: GeometricConfig) -> bool:
+    """Whether a completed mesh with (3,) bounding-box ``extents`` [m] (x, y, z) is too thin to
+    be an object: its smallest side under ``cfg.filters.min_thickness`` (a sliver), except a
+    flat object lying on its support (its height the smallest side, at least
+    ``cfg.filters.min_flat_thickness``, and at least 2 cm across in plan: a pen, a phone;
+    completed from a support plane fitted a few millimetres above the local surface it can
+    come out thinner than it is)."""
+    f = cfg.filters
+    if extents.min() >= f.min_thickness:
+        return False
+    flat = extents[2] <= extents[:2].min() and extents[:2].min() >= 0.02
+    return not (flat and extents[2] >= f.min_flat_thickness)
 
 
 def is_wall_sheet(points: np.ndarray, walls: list[EnvPlane], cfg: GeometricConfig) -> bool:
@@ -51,6 +83,29 @@ def is_wall_sheet(points: np.ndarray, walls: list[EnvPlane], cfg: GeometricConfi
     )
 
 
+def rests_on_support(
+    points: np.ndarray, mesh: trimesh.Trimesh, support: EnvPlane | None, cfg: GeometricConfig
+) -> bool:
+    """Whether a completed segment stands on the support seen under it like an object: its
+    mesh's base within ``cfg.filters.resting_gap`` of the support's top and 90 % of its
+    visible points over the support's patch (within ``cfg.support.patch_margin``). Background
+    structure (a cabinet behind the table, a room wall, furniture beyond the workspace) has no
+    support under it, or reaches below its top or beyond its patch.
+
+    Args:
+        points: (M, 3) float64 visible points, metres, world frame.
+        mesh: its completed mesh (world frame).
+        support: the support plane under it, or None.
+    """
+    if support is None:
+        return False
+    base = float(mesh.bounds[0, 2])
+    if abs(base - support.height) > cfg.filters.resting_gap:
+        return False
+    over = support.contains_xy(points[:, :2], margin=cfg.support.patch_margin)
+    return bool(over.mean() >= 0.9)
+
+
 def classify_segment(
     points: np.ndarray,
     mesh: trimesh.Trimesh | None,
@@ -59,9 +114,10 @@ def classify_segment(
     cfg: GeometricConfig,
 ) -> str | None:
     """What a completed segment is: "object" (a free body), the kind of a fixed environment part
-    ("mesh": larger than ``cfg.filters.max_object_size``; "wall": a piece of structure; or
-    "container": a bin seen whole), or None (dropped: nothing was completed, or thinner than
-    ``cfg.filters.min_thickness``). The tests run in this order; the structure test comes
+    ("wall": a piece of structure; "container": a bin seen whole; or "mesh": larger than
+    ``cfg.filters.max_object_size`` without resting on its support like an object, or larger
+    than ``cfg.filters.max_free_size``), or None (dropped: nothing was completed, or thinner
+    than ``cfg.filters.min_thickness``). The tests run in this order; the structure test comes
     before the thickness test, as a thin panel is still an obstacle.
 
     Args:
@@ -73,13 +129,16 @@ def classify_segment(
     if mesh is None or len(mesh.faces) == 0:
         return None
     ext = mesh.extents
-    if ext.max() > cfg.filters.max_object_size:
-        return "mesh"
     if is_structure_piece(points, support, camera_xy, cfg):
         return "wall"
     if is_container(points, float(mesh.bounds[0, 2]), cfg):
         return "container"
-    if ext.min() < cfg.filters.min_thickness:
+    f = cfg.filters
+    if ext.max() > f.max_free_size or (
+        ext.max() > f.max_object_size and not rests_on_support(points, mesh, support, cfg)
+    ):
+        return "mesh"
+    if is_too_thin(ext, cfg):
         return None
     return "object"
 
@@ -194,6 +253,28 @@ def is_structure_piece(
     return bool(flat and span >= s.sheet_min_span and span >= s.sheet_span_ratio * height)
 
 
+def container_shell(points: np.ndarray, base_z: float, k: ContainerConfig) -> np.ndarray | None:
+    """(M,) bool: which of a segment's (M, 3) points [m, world frame] lie on the walls or the
+    floor of a bin or tray, where the segment is one (``is_container``); else None.
+
+    Args:
+        base_z: height of the segment's bottom [m].
+        k: the container thresholds.
+    """
+    import cv2
+
+    if len(points) < k.min_points:
+        return None
+    (cx, cy), (w, h), angle = cv2.minAreaRect(points[:, :2].astype(np.float32))
+    if min(w, h) < k.min_side:
+        return None
+    a = np.deg2rad(angle)
+    local = (points[:, :2] - [cx, cy]) @ np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    to_edge = np.minimum(w / 2 - np.abs(local[:, 0]), h / 2 - np.abs(local[:, 1]))
+    on_shell = (to_edge < k.wall) | (points[:, 2] < base_z + k.floor)
+    return on_shell if on_shell.mean() >= k.fraction else None
+
+
 def is_container(points: np.ndarray, base_z: float, cfg: GeometricConfig) -> bool:
     """Whether a segment is a bin or tray (fixed environment) rather than one free object.
 
@@ -210,16 +291,4 @@ def is_container(points: np.ndarray, base_z: float, cfg: GeometricConfig) -> boo
         points: (M, 3) float64 visible points, metres, world frame.
         base_z: height of the completed segment's bottom [m].
     """
-    import cv2
-
-    k = cfg.container
-    if len(points) < k.min_points:
-        return False
-    (cx, cy), (w, h), angle = cv2.minAreaRect(points[:, :2].astype(np.float32))
-    if min(w, h) < k.min_side:
-        return False
-    a = np.deg2rad(angle)
-    local = (points[:, :2] - [cx, cy]) @ np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
-    to_edge = np.minimum(w / 2 - np.abs(local[:, 0]), h / 2 - np.abs(local[:, 1]))
-    on_shell = (to_edge < k.wall) | (points[:, 2] < base_z + k.floor)
-    return bool(on_shell.mean() >= k.fraction)
+    return container_shell(points, base_z, cfg.container) is not None
