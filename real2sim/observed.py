@@ -36,7 +36,9 @@ class ObservedSurfaceConfig:
     """Attributes:
     enabled: run the pass (``real2sim scene --no-keep-observed`` turns it off).
     tolerance: a vertex within this of the measured depth along its camera ray is on the seen
-        surface and is moved onto it; farther ones are hidden geometry [m].
+        surface and is moved onto it; farther ones are hidden geometry [m]. Per object at most
+        half its thinnest (axis-aligned) extent, so a thin object's seen side cannot fold
+        through its far side.
     erode_px: the object's pixel mask is eroded by this many pixels first: edge pixels mix the
         object's depth with what lies behind it [px].
     median_px: window of the median filter that denoises the depth inside the mask (3 or 5, or 0
@@ -195,9 +197,10 @@ def keep_observed_surface(
             if key not in masks:
                 m = (o.pixel_mask & (obs.depth > 0)).astype(np.uint8)
                 masks[key] = (cv2.erode(m, kernel) if kernel is not None else m).astype(bool)
-            mesh, n = snap_to_depth(
-                o.mesh, depth, masks[key], obs.K, obs.T_wc, cfg.tolerance, cfg.smooth
-            )
+            # a move longer than half the object's thinnest extent could fold its seen side
+            # through its far side (a pen lying flat is 3-8 mm tall)
+            tol = min(cfg.tolerance, 0.5 * float(np.min(o.mesh.extents)))
+            mesh, n = snap_to_depth(o.mesh, depth, masks[key], obs.K, obs.T_wc, tol, cfg.smooth)
             if n and np.sign(mesh.volume) != np.sign(o.mesh.volume):
                 mesh, n = o.mesh, 0
             moved[o.name] = n

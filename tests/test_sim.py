@@ -62,6 +62,36 @@ def test_mass_properties_of_a_box():
     )
 
 
+def test_a_folded_thin_mesh_gets_an_inertia_mujoco_accepts():
+    """A 4 mm thin plate with a third of its top vertices folded through its bottom (what a
+    noisy seen surface can do to a pen): its moment tensor breaks the triangle inequality, and
+    MuJoCo refuses "inertia must satisfy A + B >= C" unless the mass properties repair it."""
+    import mujoco
+
+    box = trimesh.creation.box((0.056, 0.028, 0.004))
+    v, f = trimesh.remesh.subdivide_to_size(box.vertices, box.faces, 0.004)
+    rng = np.random.default_rng(0)
+    for _ in range(10):  # the 10th fold of this seed breaks the inequality
+        vv = v.copy()
+        top = np.nonzero(vv[:, 2] > 0.0019)[0]
+        sel = rng.choice(top, len(top) // 3, replace=False)
+        vv[sel, 2] -= rng.uniform(0.004, 0.008, len(sel))
+    mesh = trimesh.Trimesh(vv, f, process=False)
+    raw = np.linalg.eigvalsh(mesh.moment_inertia)
+    assert raw[0] + raw[1] < raw[2]  # the case this test is about
+    mp = mass_properties(mesh, 700.0)
+    a, b, c = np.linalg.eigvalsh(mp.inertia)
+    assert a + b >= c * (1 + 1e-6)
+    I = mp.inertia
+    full = " ".join(f"{x:.9g}" for x in (I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2]))
+    xml = (
+        f'<mujoco><worldbody><body><freejoint/><inertial pos="0 0 0" mass="{mp.mass:.9g}" '
+        f'fullinertia="{full}"/><geom type="box" size=".03 .01 .002" density="0"/></body>'
+        "</worldbody></mujoco>"
+    )
+    mujoco.MjModel.from_xml_string(xml)
+
+
 def test_convex_mesh_gets_one_hull_concave_gets_several():
     box = trimesh.creation.box((0.1, 0.1, 0.1))
     outer = trimesh.creation.box((0.1, 0.1, 0.1))

@@ -43,11 +43,15 @@ def mass_properties(
     scale = mass / vol  # effective density after the floor
     I = np.asarray(mesh.moment_inertia, np.float64) * scale
     I = (I + I.T) / 2
-    # guard against round-off making the tensor violate the triangle inequality
-    ev = np.linalg.eigvalsh(I)
+    # guard against round-off making the tensor violate the triangle inequality that MuJoCo
+    # checks (principal moments a <= b <= c need a + b >= c): a flat object (a pen lying down,
+    # 3 mm thick) has c = a + b up to round-off, and the MJCF's 9 digits round again. Adding the
+    # same delta to every moment keeps the axes and leaves a 1e-5 relative margin.
+    a, b, c = np.linalg.eigvalsh(I)
     floor = 1e-9 * max(mass, 1e-6)
-    if ev.min() < floor:
-        I = I + np.eye(3) * (floor - ev.min())
+    delta = max(floor - a, (1 + 1e-5) * c - a - b, 0.0)
+    if delta > 0:
+        I = I + np.eye(3) * delta
     return MassProperties(
         mass=mass, volume=vol, com=np.asarray(mesh.center_mass, np.float64), inertia=I
     )
