@@ -73,6 +73,20 @@ def _prism(shape: str, size, center, yaw: float) -> np.ndarray:
     return v + np.asarray(center)
 
 
+def _env_boxes(env) -> list[dict]:
+    """A ``make_shelf`` environment's parts as box dicts (name, center, half_extents, rgba;
+    metres, world frame), the form ``scene_xml`` and the benchmark take."""
+    return [
+        {
+            "name": p.name,
+            "center": list(p.center),
+            "half_extents": list(p.half),
+            "rgba": list(p.rgba),
+        }
+        for p in env.parts
+    ]
+
+
 def make_task(rng: np.random.Generator, width: int = 320, height: int = 240, fx: float = 280.0):
     """One shelf scene: dict(env, objects, front (names in the front row), observed, K, T_wc, rgb,
     depth [m], workspace)."""
@@ -83,15 +97,7 @@ def make_task(rng: np.random.Generator, width: int = 320, height: int = 240, fx:
         regions = [r for r in env.regions if 0.12 <= r.z <= 0.75 and r.max_height >= 0.14]
         if regions:
             break
-    env_boxes = [
-        {
-            "name": p.name,
-            "center": list(p.center),
-            "half_extents": list(p.half),
-            "rgba": list(p.rgba),
-        }
-        for p in env.parts
-    ]
+    env_boxes = _env_boxes(env)
     objects, front = [], []
     for r in regions:
         (x0, y0), (x1, y1) = r.lo, r.hi
@@ -157,16 +163,7 @@ def _reachable_shelf(rng: np.random.Generator, min_height: float):
             break
     else:
         raise ValueError("no shelf with a reachable board in 100 draws")
-    boxes = [
-        {
-            "name": p.name,
-            "center": list(p.center),
-            "half_extents": list(p.half),
-            "rgba": list(p.rgba),
-        }
-        for p in env.parts
-    ]
-    return env, regions, boxes
+    return env, regions, _env_boxes(env)
 
 
 #: kinds of hidden-geometry clusters (``make_hidden_task``)

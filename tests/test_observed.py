@@ -7,7 +7,7 @@ import pytest
 import trimesh
 from scipy.spatial import cKDTree
 
-from real2sim.camera import intrinsics_matrix, look_at, transform_points
+from real2sim.camera import intrinsics_matrix, look_at
 from real2sim.errors import InputError
 from real2sim.observed import (
     ObservedSurfaceConfig,
@@ -131,7 +131,6 @@ def test_voronoi_rule_matches_brute_force():
         assert not (got & ~occ).any()
     thin = thin_points(pts[0], 0.01)
     assert len(thin) < len(pts[0])
-    assert transform_points(np.eye(4), thin).shape[1] == 3
     cell = np.floor((thin - pts[0].min(0)) / 0.01)
     assert len(np.unique(cell, axis=0)) == len(thin)  # one point per cell
 

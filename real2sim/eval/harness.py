@@ -195,7 +195,7 @@ def _reconstruct(backend, view, config: HarnessConfig):
     )
     recons = backend.reconstruct(obs, seed=config.seed, samples=config.samples)
     if getattr(backend, "keeps_observed_surface", True):  # as real2sim scene does
-        recons = keep_observed_surface(recons, view.observation, config.observed)
+        recons = keep_observed_surface(recons, obs, config.observed)
     return recons
 
 

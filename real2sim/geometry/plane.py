@@ -90,7 +90,6 @@ def fit_plane_ransac(
     # hypotheses are drawn from, and scored on, a canonical sample of at most 20000 points
     # (order invariance without sorting the whole cloud: an HD frame has ~1e6 points)
     sp = canonical_sample(pts, 20000)
-    score_pts = sp
     for _ in range(iterations):
         i = rng.choice(len(sp), 3, replace=False)
         a, b, c = sp[i]
@@ -102,7 +101,7 @@ def fit_plane_ransac(
         if normal_filter is not None and not (normal_filter(n) or normal_filter(-n)):
             continue
         d = n @ a
-        count = int(np.count_nonzero(np.abs(score_pts @ n - d) < threshold))
+        count = int(np.count_nonzero(np.abs(sp @ n - d) < threshold))
         if count > best_count:
             best_count, best = count, (n, d)
     if best is None:
