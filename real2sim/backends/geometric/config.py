@@ -168,6 +168,21 @@ class SegmentationConfig:
         is the inside of that open container and merges (``merge_enclosed``; 1: off).
     color_blur: Gaussian sigma [pixels] (0: none).
     color_lightness: weight of L against a, b (shading changes lightness, not hue).
+    seam_share: two segments whose depth-continuous seam is at least this share of the smaller
+        one's boundary ... (``seg_seams.merge_smooth_seams``; 1: off)
+    seam_min_pixels: ... and at least this many pixel pairs long ...
+    seam_convex: ... where the surface bends away from the camera (the crease measure's sign
+        reversed, over ``seam_step`` pixels, median along the seam) by at least this (one
+        curved surface: a bottle's label edge, a bowl's side) and by ``seam_convex_fine`` over
+        ``crease_step`` pixels (two flat faces seen small meet in a convex edge that spreads
+        along the whole seam over ``seam_step`` pixels) ...
+    seam_concave: ... and folds towards it (median) by less than this (touching objects meet
+        in a concave valley) ...
+    seam_hull_depth: ... and whose union lies inside its convex hull (90th percentile) at
+        most this deeper than the less convex of the two alone: one convex piece, not two
+        bodies with the valley between them, are one object and merge [m].
+    seam_step: pixel baseline of the seam's fold measure.
+    seam_rounds: merge rounds at most.
     """
 
     depth_jump_rel: float = 0.015
@@ -195,14 +210,30 @@ class SegmentationConfig:
     cavity: float = 0.6
     color_blur: float = 1.0
     color_lightness: float = 0.3
+    seam_share: float = 0.1
+    seam_min_pixels: int = 10
+    seam_convex: float = 0.05
+    seam_convex_fine: float = 0.001
+    seam_concave: float = 0.4
+    seam_hull_depth: float = 0.002
+    seam_step: int = 5
+    seam_rounds: int = 3
 
     def __post_init__(self):
         _validate(
             self,
             skip=("diagonal",),
-            positive=("crease_step", "color_step"),
-            shares=("enclosed", "cavity"),
-            integers=("min_pixels", "crease_step", "color_step", "enclosed_rounds"),
+            positive=("crease_step", "color_step", "seam_step"),
+            shares=("enclosed", "cavity", "seam_share"),
+            integers=(
+                "min_pixels",
+                "crease_step",
+                "color_step",
+                "enclosed_rounds",
+                "seam_min_pixels",
+                "seam_step",
+                "seam_rounds",
+            ),
         )
 
 
