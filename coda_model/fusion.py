@@ -58,17 +58,41 @@ def fuse_observation(field: np.ndarray, coords: np.ndarray, obs, cfg) -> np.ndar
     return out
 
 
+def owner_grid(meshes: list, workspace, r: int) -> np.ndarray:
+    """(R, R, R) int16: k + 1 on the fine cells that ``meshes[k]`` (closed, world frame) fills,
+    0 elsewhere; a later mesh wins a cell two claim.
+
+    The hidden-space prior :func:`lifted_identity` takes: which instance each hidden cell
+    belongs to, from per-object completions of the same image segmentation (the geometric
+    backend's prisms down to the support, reflected through the footprint's centre,
+    Voronoi-split between neighbours). Each mesh is voxelized at the grid's pitch and filled
+    (trimesh; surface voxels count as filled), and every filled voxel's centre marks its cell:
+    0.1 CPU-s for a table's nine objects where a point-in-mesh test of each cell takes 20."""
+    out = np.zeros((r, r, r), np.int16)
+    pitch = float(workspace.size.max()) / r
+    for k, m in enumerate(meshes):
+        if m is None or not len(m.faces):
+            continue
+        centres = m.voxelized(pitch).fill().points  # (M, 3) world
+        ijk = np.floor((workspace.normalize(centres) + 0.5) * r).astype(np.int64)
+        ijk = ijk[((ijk >= 0) & (ijk < r)).all(axis=1)]
+        out[ijk[:, 0], ijk[:, 1], ijk[:, 2]] = k + 1
+    return out
+
+
 def lifted_identity(
     field: np.ndarray,
     obs,
     pixel_labels: np.ndarray,
     min_cells: int = 150,
+    owners: np.ndarray | None = None,
 ) -> np.ndarray:
     """Identity of every fine cell inside ``field`` from an instance labelling of the image.
 
-    The observed points carry their pixel's label into the fine grid; every cell inside the
-    solid takes the label of the nearest labelled cell (hidden parts go to the nearest seen
-    object), and object pieces under ``min_cells`` fine cells become environment, as in
+    The observed points carry their pixel's label into the fine grid; every other cell inside
+    the solid takes its label from ``owners`` where that names an instance, else the label of
+    the nearest labelled cell (hidden parts go to the nearest seen object), and object pieces
+    under ``min_cells`` fine cells become environment, as in
     :func:`coda_model.decode.label_solids`.
 
     Args:
@@ -76,6 +100,8 @@ def lifted_identity(
         obs: the real2sim Observation (depth, points, workspace).
         pixel_labels: (H, W) int, 0 environment, k >= 1 instance k, -1 no label (the pixel
             gives no evidence).
+        owners: optional (R, R, R) int, k >= 1 where instance k's completion claims the cell
+            (:func:`owner_grid`), 0 where none does.
 
     Returns:
         (R, R, R) int16: 0 environment, j >= 1 objects, -1 outside; the labels of
@@ -99,5 +125,9 @@ def lifted_identity(
     if not inside.any() or not known.any():
         return np.where(inside, 0, -1).astype(np.int16)
     idx = ndimage.distance_transform_edt(~known, return_distances=False, return_indices=True)
-    out = np.where(inside, grid[idx[0], idx[1], idx[2]], -1).astype(np.int16)
+    lab = grid[idx[0], idx[1], idx[2]]
+    if owners is not None:
+        claimed = ~known & (owners > 0)
+        lab = np.where(claimed, owners, lab)
+    out = np.where(inside, lab, -1).astype(np.int16)
     return drop_small_pieces(out, min_cells)

@@ -42,6 +42,7 @@ from coda_model.observe import (
     resize_labels,
 )
 from coda_model.representation import blocks_of, coarse_any, make_codebook, observed_occupancy
+from coda_model.support import rest_on_support
 from coda_model.tasks import pad_sites
 
 STAGE_SEED = {"occ": 0, "shape": 1, "id": 2}
@@ -96,6 +97,10 @@ class CodaPipeline:
         observed_cells: every coarse cell holding observed points is kept in each sample's
             Omega (the camera saw surface there, so it is occupied whatever stage 1 decodes);
             False takes stage 1's Omega as decoded.
+        rest: with a lifted identity, fill the hidden gap under every object down to what it
+            rests on (``coda_model/support.py``: the gravity prior the geometric backend's
+            completion has), so undersides do not rock in simulation; False keeps the solids
+            as decomposed.
     """
 
     def __init__(
@@ -107,6 +112,7 @@ class CodaPipeline:
         solver: str | None = None,
         fuse: bool = True,
         observed_cells: bool = True,
+        rest: bool = True,
     ):
         missing = [s for s in STAGES if s not in models]
         if missing:
@@ -114,6 +120,7 @@ class CodaPipeline:
         self.cfg, self.models, self.device = cfg, models, device
         self.steps, self.solver, self.fuse = steps, solver, fuse
         self.observed_cells = observed_cells
+        self.rest = rest
         self.path = FlowPath()
         self.codebook = make_codebook(cfg.codebook.size, cfg.codebook.dim)
 
@@ -165,6 +172,7 @@ class CodaPipeline:
             self.solver,
             self.fuse,
             self.observed_cells,
+            self.rest,
         )
 
     # -- the method ---------------------------------------------------------------------------
@@ -176,6 +184,7 @@ class CodaPipeline:
         seed: int = 0,
         instance_mask: np.ndarray | None = None,
         pixel_labels: np.ndarray | None = None,
+        owners: np.ndarray | None = None,
         truth: TruthGrids | None = None,
         from_truth: tuple[str, ...] = (),
     ) -> list[CodaSample]:
@@ -188,6 +197,9 @@ class CodaPipeline:
                 k >= 1 instance k, -1 none): the identity comes from it, lifted into each
                 sample's solid (``fusion.lifted_identity``), instead of stage 3, which is not
                 sampled (the samples' identity latents are then empty).
+            owners: optional (R_f, R_f, R_f) int, with ``pixel_labels``: instance k's hidden
+                cells where k >= 1 (``fusion.owner_grid`` of per-instance completions); a
+                hidden cell it leaves at 0 goes to the nearest seen instance.
             truth, from_truth: the oracle ladder (``real2sim.eval.baselines.coda_ladder``): the
                 stages named in ``from_truth`` take the ground truth ``truth`` instead of being
                 sampled. ``"occ"``: Omega = truth.omega. ``"shape"``: the field is the true
@@ -248,7 +260,9 @@ class CodaPipeline:
             mesh = extract_mesh(field, obs.workspace)
             a_k = a[k, :n].cpu().numpy() if stage3 else np.zeros((n, 0), np.float32)
             if pixel_labels is not None:  # identity lifted from the image's instance labels
-                lab = lifted_identity(field, obs, pixel_labels)
+                lab = lifted_identity(field, obs, pixel_labels, owners=owners)
+                if self.rest:
+                    field, lab, _ = rest_on_support(field, lab, obs, self.cfg.grid.truncation)
                 split = split_solids(field, lab, obs.workspace)
             elif stage3:
                 split = self.decompose(mesh, coords, a[k, :n], obs.workspace, field)

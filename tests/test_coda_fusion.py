@@ -104,3 +104,37 @@ def test_lifted_identity_separates_touching_objects_by_their_pixels():
     left = box & (xs < -0.02)
     right = box & (xs > 0.02)
     assert (out[left] == 1).all() and (out[right] == 2).all()
+
+
+def test_hidden_cells_go_to_the_instance_whose_completion_holds_them():
+    """A solid seen only on its top, labelled 1 on the left and 2 on the right: the hidden cells
+    below follow the nearest seen label without a prior, and the owner grid of two completions
+    (a box under the right label reaching under the left one) where it claims them."""
+    import trimesh
+
+    from coda_model.fusion import lifted_identity, owner_grid
+    from real2sim.observation import Observation
+
+    r = 64
+    ws = Workspace(center=[0.0, 0.0, 0.0], size=[0.64, 0.64, 0.64])
+    K, T_wc, depth = _looking_down(1.0, 1.0, size=(128, 128))
+    obs = Observation(np.zeros((128, 128, 3), np.uint8), depth, K, T_wc, "given", ws)
+    labels = np.zeros((128, 128), np.int32)
+    labels[40:88, 24:64] = 1
+    labels[40:88, 64:104] = 2
+    field = np.ones((r, r, r), np.float32)
+    x = (np.arange(r) + 0.5) / r * 0.64 - 0.32
+    xs, ys, zs = np.meshgrid(x, x, x, indexing="ij")
+    box = (np.abs(xs) < 0.12) & (np.abs(ys) < 0.07) & (zs < 0) & (zs > -0.1)
+    field[box] = -1.0
+    deep_left = box & (xs < -0.05) & (zs < -0.06)  # hidden, under the left label
+    near = lifted_identity(field, obs, labels, min_cells=10)
+    assert (near[deep_left] == 1).all()
+    # instance 2's completion reaches under the left half below z = -0.05
+    meshes = [None, trimesh.creation.box(bounds=[[-0.12, -0.07, -0.1], [0.12, 0.07, -0.05]])]
+    owners = owner_grid(meshes, ws, r)
+    assert (owners[deep_left] == 2).all() and (owners[zs > -0.04] == 0).all()
+    out = lifted_identity(field, obs, labels, min_cells=10, owners=owners)
+    assert (out[deep_left] == 2).all()
+    top_left = box & (xs < -0.05) & (zs > -0.01)  # unclaimed: the nearest seen label
+    assert (out[top_left] == 1).all()

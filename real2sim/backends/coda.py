@@ -6,7 +6,9 @@
 ``coda`` is scene-first (complete once, decompose afterward): stages 1 and 2 complete the
 scene, the observed surface is fused into every sample, and the completed solid is decomposed
 by lifting the image's mask-free instance segmentation into it (``identity="lifted"``, the
-default) or by stage 3's identity codes (``identity="stage3"``). ``--masks FILE`` switches it to
+default; a hidden cell goes to the instance whose geometric completion holds it) or by stage
+3's identity codes (``identity="stage3"``); each object's hidden underside then reaches what it
+rests on (``coda_model/support.py``). ``--masks FILE`` switches it to
 the object-first variant (:meth:`CodaBackend.reconstruct_object_first`) with the user's
 instance masks: one unmasked run gives the environment; then every mask gets its own run with
 stage 1 grounded in that mask's pixels only, and the sampled object that best explains the
@@ -213,7 +215,7 @@ class CodaBackend:
         identity: how the completed solid is decomposed. ``"lifted"`` (default): the
             mask-free instance segmentation of the image (the geometric backend's rules: depth,
             planes, structure) is lifted into each sample's solid, every hidden cell going to
-            the nearest seen instance (``fusion.lifted_identity``); stage 3 is not sampled.
+            the instance ``hidden`` says (``fusion.lifted_identity``); stage 3 is not sampled.
             ``"stage3"``: the identity flow's codes (the ``coda-stage3`` evaluation variant).
             On the fixed set's ladder views the lift scores complete F@5 0.46 against stage
             3's 0.20 with the shipped weights (coda_model/weights/README.md).
@@ -223,6 +225,14 @@ class CodaBackend:
             (the ``coda-solid-env`` evaluation variant). Same F-scores; on the ladder views
             the planes keep 0.75 of the objects in place against the solid's 0.48, on the 9
             real UCN frames 0.84 against 0.28.
+        hidden: with ``identity="lifted"``, who owns a hidden cell of the solid.
+            ``"completion"`` (default): the instance whose geometric completion (the
+            segmentation's per-object prism down to the support, reflected through its
+            footprint's centre, Voronoi-split between neighbours) contains the cell, else the
+            nearest seen instance (``fusion.owner_grid``); ``"nearest"``: always the nearest
+            seen instance (the ``coda-nearest`` evaluation variant).
+        rest: fill the hidden gap under each object down to what it rests on
+            (``coda_model/support.py``); False: the ``coda-no-rest`` evaluation variant.
     """
 
     name = "coda"
@@ -236,14 +246,19 @@ class CodaBackend:
         fuse: bool = True,
         identity: str = "lifted",
         environment: str = "planes",
+        hidden: str = "completion",
+        rest: bool = True,
     ):
         if identity not in ("lifted", "stage3"):
             raise InputError(f"identity={identity!r}: choose 'lifted' or 'stage3'.")
         if environment not in ("planes", "solid"):
             raise InputError(f"environment={environment!r}: choose 'planes' or 'solid'.")
+        if hidden not in ("completion", "nearest"):
+            raise InputError(f"hidden={hidden!r}: choose 'completion' or 'nearest'.")
         steps = DEFAULT_STEPS if steps is None else steps
         self.pipeline, self.run_dir = _load_pipeline(run_dir, steps, ablation, fuse)
-        self.identity, self.environment = identity, environment
+        self.pipeline.rest = rest
+        self.identity, self.environment, self.hidden = identity, environment, hidden
         self._segmented: tuple | None = None  # (observation, its segmentation): one per call
         self.masks_path = masks_path
         if ablation:
@@ -276,7 +291,14 @@ class CodaBackend:
     def run_options(self, obs: Observation) -> dict:
         """Keyword arguments of :meth:`CodaPipeline.run` for ``obs`` beyond samples and seed
         (evaluation variants add theirs: an image labelling, the ladder's ground truth)."""
-        return {"pixel_labels": self.pixel_labels(obs)}
+        labels = self.pixel_labels(obs)
+        if labels is None or self.hidden == "nearest":
+            return {"pixel_labels": labels}
+        from coda_model.fusion import owner_grid
+
+        meshes = [o.mesh for o in self.segmentation(obs).objects]
+        owners = owner_grid(meshes, obs.workspace, self.pipeline.cfg.grid.fine)
+        return {"pixel_labels": labels, "owners": owners}
 
     def pixel_labels(self, obs: Observation) -> np.ndarray | None:
         """The instance labelling of the image the identity is lifted from ((H, W) int: k + 1

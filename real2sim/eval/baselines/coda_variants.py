@@ -17,6 +17,10 @@
 - ``coda-solid-env``: ``coda`` with the decomposition's own environment solid (its collision
   geometry boxes from the voxel labels) instead of the geometric backend's planes, walls and
   boxes: what the learned environment costs in retention.
+- ``coda-nearest``: every hidden cell of the lifted identity goes to the nearest seen instance,
+  not to the instance whose geometric completion holds it (``hidden="nearest"``).
+- ``coda-no-rest``: the objects' hidden undersides as decomposed, not filled down to what they
+  rest on (``rest=False``, ``coda_model/support.py``).
 """
 
 from __future__ import annotations
@@ -80,6 +84,28 @@ class CodaSolidEnvBackend(CodaBackend):
     def __init__(self, run_dir=None, steps: int | None = None, masks_path=None):
         super().__init__(run_dir, steps, masks_path, environment="solid")
         self.name = "coda-solid-env"
+
+
+@register_backend("coda-nearest")
+class CodaNearestBackend(CodaBackend):
+    """``coda-nearest``: hidden cells to the nearest seen instance (no completion prior)."""
+
+    name = "coda-nearest"
+
+    def __init__(self, run_dir=None, steps: int | None = None, masks_path=None):
+        super().__init__(run_dir, steps, masks_path, hidden="nearest")
+        self.name = "coda-nearest"
+
+
+@register_backend("coda-no-rest")
+class CodaNoRestBackend(CodaBackend):
+    """``coda-no-rest``: undersides as decomposed, not filled down to their support."""
+
+    name = "coda-no-rest"
+
+    def __init__(self, run_dir=None, steps: int | None = None, masks_path=None):
+        super().__init__(run_dir, steps, masks_path, rest=False)
+        self.name = "coda-no-rest"
 
 
 def _register_ablation(variant: str) -> None:
