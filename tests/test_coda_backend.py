@@ -14,7 +14,7 @@ from coda_model.data import build_example
 from coda_model.synthetic import primitive_scene
 from coda_model.train import Trainer
 from real2sim.backends import get_backend
-from real2sim.backends.coda import match_names
+from real2sim.backends.coda import keep_lost_instances, match_names
 from real2sim.errors import InputError
 from real2sim.sim.convert import SimConfig, build_sim_scene
 from real2sim.sim.settle import settle
@@ -54,6 +54,37 @@ def test_match_names_hungarian():
     ref = [[0, 0, 0], [0.2, 0, 0], [0.4, 0, 0]]
     other = [[0.41, 0, 0], [0.005, 0, 0], [1.0, 1.0, 0]]
     assert match_names(ref, other) == [2, 0, None]
+
+
+def test_an_instance_the_decomposition_lost_comes_back_under_one_name_in_every_sample():
+    import trimesh
+
+    from real2sim.reconstruction import ReconstructedObject, Reconstruction
+
+    def mask(c0, c1):
+        m = np.zeros((20, 20), bool)
+        m[5:10, c0:c1] = True
+        return m
+
+    box = trimesh.creation.box((0.1, 0.1, 0.1))
+    # the segmentation found two instances; sample 0 explains both, sample 1 only the first
+    pen, mug = (
+        ReconstructedObject(f"object_{k:02d}", box, pixel_mask=mask(*c))
+        for k, c in enumerate([(0, 5), (10, 20)])
+    )
+    recs = [
+        Reconstruction(
+            [], [ReconstructedObject("object_00", box, pixel_mask=mask(0, 20))], "coda", 0
+        ),
+        Reconstruction(
+            [], [ReconstructedObject("object_03", box, pixel_mask=mask(9, 20))], "coda", 1
+        ),
+    ]
+    keep_lost_instances(recs, [pen, mug])
+    assert [o.name for o in recs[0].objects] == ["object_00"]
+    # the pen's pixels are unexplained in sample 1: it comes back, named past every sample's
+    assert [o.name for o in recs[1].objects] == ["object_03", "object_04"]
+    assert recs[1].objects[1].pixel_mask is pen.pixel_mask
 
 
 @pytest.fixture(scope="module")

@@ -8,7 +8,8 @@ scene, the observed surface is fused into every sample, and the completed solid 
 by lifting the image's mask-free instance segmentation into it (``identity="lifted"``, the
 default; a hidden cell goes to the instance whose geometric completion holds it) or by stage
 3's identity codes (``identity="stage3"``); each object's hidden underside then reaches what it
-rests on (``coda_model/support.py``). ``--masks FILE`` switches it to
+rests on (``coda_model/support.py``), and a segmented instance the lift lost (thinner than the
+grid's cells) comes back as its geometric completion (:func:`keep_lost_instances`). ``--masks FILE`` switches it to
 the object-first variant (:meth:`CodaBackend.reconstruct_object_first`) with the user's
 instance masks: one unmasked run gives the environment; then every mask gets its own run with
 stage 1 grounded in that mask's pixels only, and the sampled object that best explains the
@@ -123,6 +124,36 @@ def labels_from_masks(depth: np.ndarray, masks: list) -> np.ndarray:
         if m is not None:
             labels[np.asarray(m, bool)] = k + 1
     return labels
+
+
+def keep_lost_instances(
+    recs: list[Reconstruction], instances: list[ReconstructedObject], min_share: float = 0.5
+) -> None:
+    """Give back the segmented instances a sample's decomposition lost (in place).
+
+    The lift drops object pieces under ``min_cells`` fine cells (pens lying flat, thin lids:
+    thinner than the grid's cells), and a small instance can end up inside a neighbour's
+    solid. An instance of the segmentation whose pixels the sample's objects explain less
+    than ``min_share`` of is added to that sample as its own completion (``instances[k].mesh``,
+    the geometric backend's), named ``object_<n + k>`` in every sample, n past the largest
+    name any sample uses, so that names still match across samples."""
+    used = [int(o.name.split("_")[-1]) for r in recs for o in r.objects]
+    base = max(used, default=-1) + 1
+    for r in recs:
+        claimed = np.zeros_like(instances[0].pixel_mask) if instances else None
+        for o in r.objects:
+            if o.pixel_mask is not None and claimed is not None:
+                claimed |= o.pixel_mask
+        for k, inst in enumerate(instances):
+            if inst.pixel_mask is None or not inst.pixels or inst.mesh is None:
+                continue
+            if (inst.pixel_mask & claimed).sum() >= min_share * inst.pixels:
+                continue
+            r.objects.append(
+                ReconstructedObject(
+                    object_name(base + k), inst.mesh.copy(), inst.rgba, inst.pixel_mask
+                )
+            )
 
 
 def _environment_parts(sample) -> list[EnvironmentPart]:
@@ -277,6 +308,8 @@ class CodaBackend:
             out = self.pipeline.run(obs, samples=samples, seed=seed, **self.run_options(obs))
             planes = self.environment == "planes"
             recs = _named_reconstructions(obs, out, self.name, self.run_dir, not planes)
+            if self.identity == "lifted":
+                keep_lost_instances(recs, self.segmentation(obs).objects)
             if planes:
                 from real2sim.backends.geometric import clear_of_environment
 
