@@ -317,24 +317,33 @@ def match_reconstructed(task: dict, manifest: dict, min_share: float = 0.3) -> d
     return out
 
 
-def reconstructed_versions(task: dict, out: Path, backend: str, K: int) -> dict:
+def reconstructed_versions(
+    task: dict, out: Path, backend: str, K: int, reuse: bool = False
+) -> dict:
     """Reconstruct the task's capture with ``backend`` (K samples, its own environment and
     segmentation): ``files`` (the K sample MJCFs), ``name_map`` (``match_reconstructed``) and
-    ``seconds`` (wall time of the reconstruction)."""
+    ``seconds`` (wall time of the reconstruction), also written to ``reconstruction.json``;
+    with ``reuse``, an existing ``reconstruction.json`` is returned instead (the same task's
+    reconstruction, to compare planners on identical scenes)."""
     from planners.shelf_tasks import write_capture
     from real2sim.io import load_observation
     from real2sim.scene import make_scene
 
+    record = out / "reconstruction.json"
+    if reuse and record.exists():  # an earlier run's reconstruction of the same task
+        return json.loads(record.read_text())
     write_capture(task, out / "capture")
     t0 = time.perf_counter()
     res = make_scene(
         load_observation(out / "capture"), out / "scene.xml", backend=backend, samples=K
     )
-    return {
+    rec = {
         "files": [str(p) for p in res.samples],
         "name_map": match_reconstructed(task, res.manifest),
         "seconds": time.perf_counter() - t0,
     }
+    record.write_text(json.dumps(rec))
+    return rec
 
 
 def judge(plan, gt_xml: str, robot, composed_xml: str, gt_target: str | None = None) -> dict:
@@ -470,7 +479,93 @@ def plan_row(robot, cfg, ver, cond, name, target, composed) -> dict:
             planning_time_s=time.perf_counter() - t0,
             reason=str(e)[:200],
         )
+        why = getattr(e, "reason", None)  # planners.reasons.Unreachable, when the planner says
+        if why is not None:
+            row.update(
+                reason_stage=why.primary.stage,
+                reason_code=why.primary.code,
+                stage_grasps={f"{f.stage}/{f.code}": f.grasps for f in why.stages},
+            )
+    row["failure"] = failure_class(row)
     return row
+
+
+#: failure classes of ``failure_class``, in table order
+FAILURES = (
+    "reconstruction_failed",
+    "not_reconstructed",
+    "no_grasp",
+    "ik",
+    "grasp_or_approach_collides",
+    "lift",
+    "place",
+    "ompl",
+    "recheck",
+    "time",
+    "other_planning",
+    "gt_collision",
+    "mujoco_dropped",
+    "mujoco_not_pulled_back",
+    "mujoco_moved_others",
+)
+_STAGE_CLASS = {
+    "grasp": "no_grasp",
+    "ik": "ik",
+    "grasp_pose": "grasp_or_approach_collides",
+    "approach": "grasp_or_approach_collides",
+    "lift": "lift",
+    "place": "place",
+    "motion": "ompl",
+    "transfer": "ompl",
+    "transit": "ompl",
+    "recheck": "recheck",
+    "time": "time",
+}
+
+
+def failure_class(row: dict) -> str | None:
+    """Why a row failed, as one of :data:`FAILURES` (None: it succeeded): the planner's reason
+    (``planners.reasons``: its main stage) when no plan was found, else the judge's: a GT
+    collision of the timed path, or the MuJoCo execution dropping the target, leaving it held
+    but not moved back by 70 % of the pull-out (``execute_plan``'s ``extracted``), or moving
+    another object."""
+    if row.get("success"):
+        return None
+    if not row.get("planned"):
+        if "was not reconstructed" in row.get("reason", ""):
+            return "not_reconstructed"
+        if "the reconstruction failed" in row.get("reason", ""):
+            return "reconstruction_failed"
+        return _STAGE_CLASS.get(row.get("reason_stage"), "other_planning")
+    if row.get("gt_collision_phase"):
+        return "gt_collision"
+    if not row.get("extracted"):  # dropped, or held but not moved back 70 % of the pull-out
+        return "mujoco_dropped" if not row.get("in_hand") else "mujoco_not_pulled_back"
+    return "mujoco_moved_others"
+
+
+def failure_table(rows: list[dict]) -> str:
+    """Per family and condition, how many tasks failed for each reason (``failure_class``), as a
+    markdown table (only the classes that occur)."""
+    for r in rows:
+        r.setdefault("failure", failure_class(r))
+    used = [f for f in FAILURES if any(r["failure"] == f for r in rows)]
+    lines = [
+        "| family | planning against | n | success | " + " | ".join(used) + " |",
+        "|---|---|---|---|" + "---|" * len(used),
+    ]
+    for fam in dict.fromkeys(r.get("family", "open") for r in rows):
+        rf = [r for r in rows if r.get("family", "open") == fam]
+        for c in _ordered({r["condition"] for r in rf}):
+            rc = [r for r in rf if r["condition"] == c]
+            n_ok = sum(bool(r["success"]) for r in rc)
+            cells = [str(sum(r["failure"] == f for r in rc)) for f in used]
+            lines.append(
+                f"| {fam} | {c} | {len(rc)} | {n_ok} ({n_ok / len(rc):.0%}) | "
+                + " | ".join(cells)
+                + " |"
+            )
+    return "\n".join(lines)
 
 
 def run(args) -> dict:
@@ -512,7 +607,9 @@ def run(args) -> dict:
                     if limit is not None and done.get((fam, b), 0) >= limit:
                         continue
                     try:
-                        rec = reconstructed_versions(ver["task"], work / view / b, b, 8)
+                        rec = reconstructed_versions(
+                            ver["task"], work / view / b, b, 8, reuse=args.reuse
+                        )
                     except Exception as e:  # noqa: BLE001 - a failed reconstruction is a result
                         log.warning("%s: %s reconstruction failed: %s", view, b, e)
                         rec = {"files": [], "name_map": {}, "seconds": float("nan")}
@@ -758,6 +855,12 @@ def main(argv=None) -> int:
         "open (front-row targets seen from above, the family before 2026-12-21); default both",
     )
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--reuse",
+        action="store_true",
+        help="reuse the whole-pipeline reconstructions an earlier run left in --work (the same "
+        "tasks: same seed, family and scene index), to compare planners on identical scenes",
+    )
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     os.environ.setdefault("MUJOCO_GL", "egl")
@@ -776,6 +879,8 @@ def main(argv=None) -> int:
     print(table(res["summary"]))
     print()
     print(stage_table(res["rows"]))
+    print()
+    print(failure_table(res["rows"]))
     if res.get("reconstructions"):
         print()
         print(reconstruction_table(res["reconstructions"]))

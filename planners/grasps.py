@@ -134,6 +134,23 @@ def _width_at(h, c: np.ndarray, y: np.ndarray, cfg: GraspConfig):
     return (ends[0] + ends[1]) / 2, w
 
 
+def hull_of(points: np.ndarray):
+    """The convex hull (trimesh) of (N, 3) points [m]; raises ``PlanningError`` when flat."""
+    return _hull(points)
+
+
+def fits_hull(h, pose: np.ndarray, config: GraspConfig = GraspConfig()) -> bool:
+    """True when a grasp at ``pose`` ((4, 4) tool frame, world: +y closing, +z approach) is a
+    grasp of the object with convex hull ``h`` (``hull_of``): the tool centre inside it, the
+    object reaching at most ``finger_depth`` toward the palm from it (+ 2 mm), and the jaws'
+    line through the centre meeting antipodal faces (friction cone) at a width the gripper
+    holds."""
+    c, y, z = pose[:3, 3], pose[:3, 1], pose[:3, 2]
+    if float(np.max(-(h.vertices - c) @ z)) > config.finger_depth + 0.002:
+        return False
+    return _width_at(h, c, y, config) is not None
+
+
 def target_widths(target_points: np.ndarray) -> dict:
     """What decides whether the jaws fit around an object, measured on the convex hull of its
     (N, 3) world points [m]: ``narrowest_m`` (the smallest width over the hull's face normals,

@@ -1,0 +1,74 @@
+"""What collides with what at one configuration, for failure messages (not a validity check).
+
+``list_collisions(checker, q)`` goes pair by pair through the robot's links (and the held target)
+against every sample's obstacles in the checker's mode, and names each colliding pair with the
+samples it collides in (``planners.reasons.describe_collisions`` turns the list into a sentence).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def list_collisions(ck, q: np.ndarray) -> list[dict]:
+    """What collides at ``q`` in ``ck``'s (a ``CollisionChecker``) current mode. One entry per
+    colliding pair: ``{"robot": link | "held <target>", "obstacle": body (or link, for
+    self-collision), "geom": scene geom name or None, "samples": [k, ...],
+    "partial_samples": bool}``, in the order robot links, held target; self-collisions first.
+    Not counted in ``n_checks``."""
+    import fcl
+
+    ck._update(q)
+    body, layers, held = ck.body, ck.obstacle_layers, ck.held
+    req = fcl.CollisionRequest()
+    hit = lambda a, b: fcl.collide(a, b, req, fcl.CollisionResult()) > 0
+    found: dict[tuple, list[int]] = {}
+    every = list(range(ck.K))
+    links = [g.link for g in ck.robot.geoms]
+    held_name = f"held {ck.target}"
+    for a, b in ck.robot.self_pairs:
+        if hit(body.objs[a], body.objs[b]):
+            found.setdefault((links[a], links[b], None), []).extend(every)
+    if ck.mode != "free":
+        for k, items in enumerate(held.parts):
+            for o, _, _ in items:
+                for i in body.nonhand:
+                    if hit(o, body.objs[i]):
+                        found.setdefault((held_name, links[i], None), []).append(k)
+    P = ck._geom_poses
+    centres, radii = P[:, :3, 3], body.radius
+
+    def near(c, r, g):
+        lo, hi = layers.aabb(g)
+        return np.linalg.norm(np.clip(c, lo, hi) - c) <= r
+
+    for k in range(ck.K):
+        for g in layers.obstacles(k, ck.mode):
+            o = layers.obj(g)
+            for i in range(len(body.objs)):
+                if near(centres[i], radii[i], g) and hit(body.objs[i], o):
+                    found.setdefault((links[i], g.body, g.name), []).append(k)
+        if ck.mode == "free":
+            continue
+        # the padded target against what it did not touch at the grasp; in "attached"
+        # mode the exact target against what it touched
+        against = [(held.parts[k], layers.obstacles(k, "lift"))]
+        if ck.mode == "attached":
+            touched = [g for g in ck.samples[k].other_geoms(ck.target) if g.name in held.touch[k]]
+            against.append(([(o, T, 0.0) for o, T in held.exact[k]], touched))
+        for items, geoms in against:
+            for o, _, rad in items:
+                c = np.asarray(o.getTranslation())
+                for g in geoms:
+                    if (rad == 0.0 or near(c, rad, g)) and hit(o, layers.obj(g)):
+                        found.setdefault((held_name, g.body, g.name), []).append(k)
+    return [
+        {
+            "robot": r,
+            "obstacle": ob,
+            "geom": gn,
+            "samples": sorted(set(ks)),
+            "partial_samples": len(set(ks)) < ck.K,
+        }
+        for (r, ob, gn), ks in found.items()
+    ]

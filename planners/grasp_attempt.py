@@ -1,0 +1,270 @@
+"""One grasp candidate of a retrieval, tried stage by stage: the phases, or why it failed.
+
+``try_grasp`` runs, for one grasp: the open hand alone at the grasp pose, IK, the straight
+approach (from outside the shelf when the arm can), attach and lift, the straight pull-out
+(``planners.pull_out``: how far, along what), the place configuration (``place_goal``), then OMPL
+transfer (target in hand) and transit (target an obstacle), shortcut-smoothed. A failure comes
+back as a :class:`planners.reasons.StageFailure` from :mod:`planners.diagnose`.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+
+import numpy as np
+
+from planners.cartesian import cartesian_path
+from planners.diagnose import (
+    Diagnostics,
+    blocked_edge,
+    hand_collisions,
+    mm,
+    motion_failure,
+    no_ik,
+    why_stopped,
+    with_collisions,
+)
+from planners.errors import NoPlanError
+from planners.grasps import Grasp
+from planners.ik import build_ik, solve_ik
+from planners.ompl_plan import MotionConfig, build_motion_problem, motion_valid, solve_motion
+from planners.pull_out import pull_axis, retreat_distance
+from planners.reasons import StageFailure
+from planners.retrieval_types import Phase, RetrievalProblem
+from planners.smoothing import shortcut
+from planners.stage_clock import StageClock
+
+log = logging.getLogger("planners.retrieval")
+
+
+def sample_retreat_distance(problem: RetrievalProblem, a_h: np.ndarray) -> float:
+    """Pull-out distance along -a_h [m] so the target clears what is in front of it in every
+    sample (``planners.pull_out.retreat_distance``, its unseen depth hedged by
+    ``config.hidden_depth``)."""
+    cfg = problem.config
+    best = cfg.min_retreat
+    for s in problem.samples:
+        tv = np.vstack([g.world_vertices() for g in s.object_geoms(problem.target)])
+        others = [g.world_vertices() for g in s.other_geoms(problem.target)]
+        best = max(
+            best,
+            retreat_distance(
+                tv, others, a_h, cfg.retreat_margin, cfg.min_retreat, cfg.hidden_depth
+            ),
+        )
+    return best
+
+
+def valid_prefix(valid, path: np.ndarray, resolution: float) -> np.ndarray:
+    """The longest prefix of a (M, n) polyline whose states and edges are valid (>= 1 state)."""
+    for i in range(1, len(path)):
+        if not motion_valid(valid, path[i - 1], path[i], resolution, check_ends=True):
+            return path[:i]
+    return path
+
+
+def place_goal(problem: RetrievalProblem) -> np.ndarray | None:
+    """The place configuration, or the nearest wrist/elbow variation of it that is collision-free
+    with the target in hand (a long object held at home can hit the arm or the shelf)."""
+    ck, robot, q0 = problem.checker, problem.robot, problem.place
+    cands = [q0]
+    for j in (5, 3, 4, 6):
+        for dq in (0.4, -0.4, 0.8, -0.8):
+            q = q0.copy()
+            q[j] += dq
+            cands.append(np.clip(q, robot.lower, robot.upper))
+    return next((q for q in cands if ck.state_valid(q)), None)
+
+
+def try_grasp(
+    problem: RetrievalProblem,
+    g: Grasp,
+    rng,
+    deadline: float,
+    diag: Diagnostics | None = None,
+    clock: StageClock | None = None,
+) -> list[Phase] | StageFailure:
+    """The phases of a retrieval with grasp ``g``, or why it failed (the time of each stage
+    goes to ``clock``, via ``enter``: the caller calls ``clock.stop()`` afterwards)."""
+    robot, ck, cfg = problem.robot, problem.checker, problem.config
+    diag = diag if diag is not None else Diagnostics()
+    clock = clock if clock is not None else StageClock()
+    clock.enter("hand_check")
+    ck.detach()
+    if ck.hand_collides_at(g.pose):  # the hand alone, at the grasp: no IK can help
+        log.debug("grasp %.3f: the hand collides at the grasp pose", g.score)
+        found = diag.run("grasp_pose", "grasp_in_collision", hand_collisions, problem, g)
+        text, d = with_collisions(found)
+        return StageFailure(
+            "grasp_pose",
+            "grasp_in_collision",
+            f"the grasp configuration collides{text}",
+            {"hand_only": True, **d},
+        )
+    clock.enter("ik")
+    res = cfg.motion.resolution
+    ck.detach()
+    # seeds: the start, and the start turned toward the grasp (joint 1 = azimuth from the base)
+    rel = np.linalg.inv(robot.base) @ np.r_[g.pose[:3, 3], 1.0]
+    turned = problem.start.copy()
+    turned[0] = np.clip(np.arctan2(rel[1], rel[0]), robot.lower[0], robot.upper[0])
+    ik = build_ik(robot, g.pose, [problem.start, turned], cfg.ik, rng)
+    sol = solve_ik(robot, ik, first=False, preferred=2)  # random seeds only if needed
+    if not sol.success:
+        log.debug("grasp %.3f: no IK", g.score)
+        return no_ik(problem, g, sol, len(ik.seeds))
+    if not ck.state_valid(sol.q):
+        log.debug("grasp %.3f: grasp state in collision", g.score)
+        text, d = with_collisions(
+            diag.run("grasp_pose", "grasp_in_collision", ck.collisions, sol.q)
+        )
+        return StageFailure(
+            "grasp_pose",
+            "grasp_in_collision",
+            f"the grasp configuration collides{text}",
+            {"q": np.round(sol.q, 4).tolist(), **d},
+        )
+    q_g = sol.q
+    clock.enter("approach")
+    step, a = cfg.cartesian_step, pull_axis(g.pose[:3, 2])
+    exit_d = sample_retreat_distance(problem, a)
+    # approach: straight along the tool axis from outside the shelf if the arm can, else shorter
+    along = max(abs(float(a @ g.pose[:3, 2])), 0.3)
+    T_pre = g.pregrasp(max(cfg.grasp.pregrasp_distance, exit_d / along))
+    back = cartesian_path(robot, q_g, T_pre, step, valid=ck.state_valid, partial=True)
+    travel = float(np.linalg.norm(robot.tcp_pose(back[-1])[:3, 3] - g.pose[:3, 3]))
+    if travel < cfg.min_approach - 1e-6:
+        log.debug("grasp %.3f: straight approach only %.3f m long", g.score, travel)
+        why, d = diag.run(
+            "approach",
+            "approach_blocked",
+            why_stopped,
+            problem,
+            back,
+            T_pre,
+            step,
+            default=("", {}),
+        )
+        return StageFailure(
+            "approach",
+            "approach_blocked",
+            f"the straight approach to the grasp is only {mm(travel)} long (needs "
+            f"{mm(cfg.min_approach)})" + (f": {why}" if why else ""),
+            {"approach_m": round(travel, 4), "min_approach_m": cfg.min_approach, **d},
+        )
+    approach = valid_prefix(ck.state_valid, back, res)[::-1]
+    if len(approach) < len(back):
+        log.debug("grasp %.3f: approach in collision between waypoints", g.score)
+        text, d = diag.run(
+            "approach",
+            "approach_blocked",
+            blocked_edge,
+            problem,
+            back[len(approach) - 1],
+            back[len(approach)],
+            default=("", {}),
+        )
+        return StageFailure(
+            "approach",
+            "approach_blocked",
+            "the straight approach collides between its waypoints" + (f": {text}" if text else ""),
+            d,
+        )
+    # attached: lift (as high as allowed, up to lift_height), then pull out as far as possible
+    clock.enter("lift_retreat")
+    ck.attach(q_g)
+    ck.set_mode("lift")
+    T_lift = g.pose.copy()
+    T_lift[:3, 3] += [0, 0, cfg.lift_height]
+    lift = valid_prefix(
+        ck.state_valid,
+        cartesian_path(robot, q_g, T_lift, step / 2, valid=ck.state_valid, partial=True),
+        res,
+    )
+    lifted = float(robot.tcp_pose(lift[-1])[2, 3] - g.pose[2, 3])
+    if lifted < cfg.min_lift:
+        log.debug("grasp %.3f: cannot lift the target %.3f m", g.score, cfg.min_lift)
+        why, d = diag.run(
+            "lift",
+            "lift_collides",
+            why_stopped,
+            problem,
+            lift,
+            T_lift,
+            step / 2,
+            default=("", {}),
+        )
+        return StageFailure(
+            "lift",
+            "lift_collides",
+            f"the target can be lifted only {1000 * lifted:.1f} mm (needs "
+            f"{1000 * cfg.min_lift:.0f} mm)" + (f": {why}" if why else ""),
+            {"lift_m": round(lifted, 4), "min_lift_m": cfg.min_lift, **d},
+        )
+    ck.set_mode("attached")
+    if not ck.state_valid(lift[-1]):
+        log.debug("grasp %.3f: the lifted target still touches its support", g.score)
+        text, d = with_collisions(diag.run("lift", "still_touching", ck.collisions, lift[-1]))
+        return StageFailure(
+            "lift",
+            "still_touching",
+            f"after a lift of {1000 * lifted:.1f} mm the held target still collides{text}",
+            {"lift_m": round(lifted, 4), **d},
+        )
+    T_ret = robot.tcp_pose(lift[-1])
+    T_ret[:3, 3] -= exit_d * a
+    retreat = valid_prefix(
+        ck.state_valid,
+        cartesian_path(robot, lift[-1], T_ret, step, valid=ck.state_valid, partial=True),
+        res,
+    )
+    # OMPL transfer (attached) and transit (free)
+    budget = lambda: max(0.05, min(cfg.motion_time, deadline - time.perf_counter()))
+    mc = lambda: MotionConfig(**{**cfg.motion.__dict__, "time_limit": budget()})
+    clock.enter("place")
+    place = place_goal(problem)
+    if place is None:
+        log.debug("grasp %.3f: no place configuration is free with the target in hand", g.score)
+        text, d = with_collisions(
+            diag.run("place", "place_in_collision", ck.collisions, problem.place)
+        )
+        return StageFailure(
+            "place",
+            "place_in_collision",
+            "the place configuration and its 16 wrist/elbow variations all collide with the "
+            "target in hand" + (f" (at the place configuration: {text[2:]})" if text else ""),
+            {"place": np.round(problem.place, 4).tolist(), **d},
+        )
+    clock.enter("transfer_ompl")
+    try:
+        transfer = solve_motion(
+            build_motion_problem(retreat[-1], place, robot.lower, robot.upper, ck.state_valid, mc())
+        )
+    except NoPlanError as e:
+        return motion_failure("transfer", "transfer (pulled out -> place, target in hand)", e)
+    clock.enter("smoothing")
+    transfer = shortcut(transfer, ck.state_valid, res, cfg.smoothing_iterations, rng)
+    ck.detach()
+    clock.enter("transit_ompl")
+    try:
+        transit = solve_motion(
+            build_motion_problem(
+                problem.start, approach[0], robot.lower, robot.upper, ck.state_valid, mc()
+            )
+        )
+    except NoPlanError as e:
+        return motion_failure("transit", "transit (start -> pre-grasp)", e)
+    clock.enter("smoothing")
+    transit = shortcut(transit, ck.state_valid, res, cfg.smoothing_iterations, rng)
+    clock.stop()
+    closed = max(robot.spec.gripper_closed, g.width / 2 - 0.005)
+    op = robot.spec.gripper_open
+    return [
+        Phase("transit", "free", transit, op),
+        Phase("approach", "free", approach, op),
+        Phase("grasp", "lift", np.stack([q_g, q_g]), closed),
+        Phase("lift", "lift", lift, closed),
+        Phase("retreat", "attached", retreat, closed),
+        Phase("transfer", "attached", transfer, closed),
+    ]

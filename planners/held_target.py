@@ -1,0 +1,149 @@
+"""The target held in the hand, in each of K scene samples: its parts rigid with the tool frame.
+
+``HeldTarget(samples, target, T_w_tcp, ...)`` is built at the grasp (the checker's ``attach``):
+per sample, each of the target's parts as an FCL object padded by ``padding`` (each hull vertex
+pushed out from the centre: margin for its unseen shape and for slip in the grasp) and as it is
+(``exact``), with its part-to-tool transform, a bounding sphere, and the scene geoms that the
+padded part touches at the grasp (``touch``: closer than ``touch_margin``). Against those the
+grasp cannot give the target a margin it does not have, so they are checked with the exact
+part (in "attached" mode; in "lift" mode not at all).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from planners.fcl_util import inflated, manager, managers_collide, set_pose, transform
+from planners.obstacle_layers import ObstacleLayers
+from planners.prefilter import Obstacles
+from planners.world import SceneSample
+
+
+class HeldTarget:
+    """The held target of every sample (world poses set by ``place``).
+
+    Attributes (per sample k, lists of length K):
+        parts: [(padded fcl.CollisionObject, T_tcp_part (4, 4), radius about the part origin
+            [m], padding included), ...] of the target's parts.
+        spheres: [(centre (3,) part frame, padded radius, exact radius [m]), ...] per part.
+        mgrs: broad-phase manager of the padded parts.
+        exact: [(unpadded fcl.CollisionObject, T_tcp_part), ...]; exact_mgrs their manager.
+        touch: names of the scene geoms the padded target touches at the grasp;
+        touch_geoms: those geoms; touch_mgrs: their manager (None when nothing is touched).
+    """
+
+    def __init__(
+        self,
+        samples: list[SceneSample],
+        target: str,
+        T_w_tcp: np.ndarray,
+        padding: float,
+        touch_margin: float,
+        layers: ObstacleLayers,
+    ):
+        """T_w_tcp: (4, 4) tool pose at the grasp, world; padding, touch_margin [m]; layers:
+        the checker's obstacles (their FCL objects are shared)."""
+        import fcl
+
+        inv = np.linalg.inv(T_w_tcp)
+        self.K = len(samples)
+        self.parts, self.spheres, self.mgrs = [], [], []
+        self.exact, self.exact_mgrs = [], []
+        self.touch, self.touch_geoms, self.touch_mgrs = [], [], []
+        self._arrays: dict[str, dict] = {}
+        for s in samples:
+            items, exact, spheres = [], [], []
+            for g in s.object_geoms(target):
+                geom = g.geometry
+                if padding > 0 and len(g.vertices) >= 4:
+                    geom = inflated(g.vertices, padding)
+                o = fcl.CollisionObject(geom, transform(g.pose))
+                rad = float(np.linalg.norm(g.vertices, axis=1).max()) + padding
+                items.append((o, inv @ g.pose, rad))
+                exact.append((fcl.CollisionObject(g.geometry, transform(g.pose)), inv @ g.pose))
+                v = np.asarray(g.vertices, np.float64).reshape(-1, 3)
+                c = (v.min(0) + v.max(0)) / 2 if len(v) else np.zeros(3)
+                r = float(np.linalg.norm(v - c, axis=1).max()) + 1e-6 if len(v) else np.inf
+                spheres.append((c, r + padding, r))
+            self.parts.append(items)
+            self.spheres.append(spheres)
+            self.mgrs.append(manager(o for o, _, _ in items))
+            self.exact.append(exact)
+            self.exact_mgrs.append(manager(o for o, _ in exact))
+            touch, touched, touched_geoms = set(), [], []
+            for g in s.other_geoms(target):
+                for o, _, _ in items:  # padded: what is within the padding counts as touching
+                    d = fcl.distance(o, layers.obj(g), fcl.DistanceRequest(), fcl.DistanceResult())
+                    if d < touch_margin:
+                        touch.add(g.name)
+                        touched.append(layers.obj(g))
+                        touched_geoms.append(g)
+                        break
+            self.touch.append(touch)
+            self.touch_geoms.append(touched_geoms)
+            self.touch_mgrs.append(manager(touched) if touched else None)
+
+    def place(self, T_tcp: np.ndarray, exact: bool) -> None:
+        """Move every sample's padded parts (and, with ``exact``, the unpadded parts of the
+        samples where the target touched something at the grasp) to the tool pose ``T_tcp``
+        (4, 4, world), updating their managers."""
+        for items, mgr in zip(self.parts, self.mgrs):
+            for o, T_rel, _ in items:
+                set_pose(o, T_tcp @ T_rel)
+            mgr.update()
+        if not exact:
+            return
+        for items, mgr, touch in zip(self.exact, self.exact_mgrs, self.touch_mgrs):
+            if touch is None:
+                continue
+            for o, T_rel in items:
+                set_pose(o, T_tcp @ T_rel)
+            mgr.update()
+
+    def collides(self, k: int, layers_k: list, mode: str) -> bool:
+        """The held target of sample k (placed by ``place``) against that sample's obstacles:
+        padded against the managers ``layers_k``, exact (in "attached" mode) against what it
+        touched at the grasp."""
+        if any(managers_collide(self.mgrs[k], m) for m in layers_k):
+            return True
+        if mode == "attached" and self.touch_mgrs[k] is not None:
+            return managers_collide(self.exact_mgrs[k], self.touch_mgrs[k])
+        return False
+
+    def arrays(self, mode: str, layers: ObstacleLayers) -> dict:
+        """The parts of all samples stacked for the pairwise prefilter (cached per mode):
+        T_rel (S, 4, 4) part-to-tool transforms, centre (S, 3) sphere centres in the part
+        frames, r_pad / r (S,) padded / exact radii [m], the FCL objects (``objs`` padded,
+        ``exact``), and per part the obstacles it is checked against as masks over the union
+        sets (``world``: what it did not touch at the grasp; ``touched``: what it touched)."""
+        if mode in self._arrays:
+            return self._arrays[mode]
+        parts = [
+            (k, it, sp, ex)
+            for k in range(self.K)
+            for it, sp, ex in zip(self.parts[k], self.spheres[k], self.exact[k])
+        ]
+        target_mode = "lift" if mode == "attached" else mode
+        world = layers.obstacle_set(target_mode, None)
+        own = [set(map(id, layers.obstacle_set(target_mode, k).objs)) for k in range(self.K)]
+        touched = Obstacles(
+            [(g, layers.obj(g)) for k in range(self.K) for g in self.touch_geoms[k]]
+        )
+        t_own = [{id(layers.obj(g)) for g in self.touch_geoms[k]} for k in range(self.K)]
+        self._arrays[mode] = {
+            "T_rel": np.array([it[1] for _, it, _, _ in parts]).reshape(-1, 4, 4),
+            "centre": np.array([sp[0] for _, _, sp, _ in parts]).reshape(-1, 3),
+            "r_pad": np.array([sp[1] for _, _, sp, _ in parts]),
+            "r": np.array([sp[2] for _, _, sp, _ in parts]),
+            "objs": [it[0] for _, it, _, _ in parts],
+            "exact": [ex[0] for _, _, _, ex in parts],
+            "world": world,
+            "world_mask": np.array(
+                [[id(o) in own[k] for o in world.objs] for k, _, _, _ in parts], bool
+            ).reshape(len(parts), -1),
+            "touched": touched,
+            "touched_mask": np.array(
+                [[id(o) in t_own[k] for o in touched.objs] for k, _, _, _ in parts], bool
+            ).reshape(len(parts), -1),
+        }
+        return self._arrays[mode]

@@ -1,0 +1,88 @@
+"""How far, and along what, a grasped target is pulled straight out of a shelf: pure numpy.
+
+The pull axis is the horizontal part of the grasp's approach (``pull_axis``); the target is
+pulled back against it until its back has passed the front of everything that overlaps it across
+the axis (boards, neighbours, front-row objects), plus a margin (``retreat_distance``).
+
+The target's back is where the camera did not see: a reconstruction (or every one of K samples
+of it) can put it short of the truth. ``hidden_back`` hedges: the back is taken as far as the
+free space behind the believed back reaches (up to the first surface behind it in its footprint,
+a back wall or a second-row object), at most ``max_hidden`` beyond the believed back. Pulling
+that much further costs a few centimetres of straight motion; pulling too little leaves the
+true back of a deep target inside the shelf for the transfer to swing into.
+
+All points are (N, 3) world coordinates [m]; axes are (3,) unit vectors, world frame.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def pull_axis(approach: np.ndarray, snap_deg: float = 30.0) -> np.ndarray:
+    """Horizontal unit axis the target is pulled back against (the horizontal part of the
+    (3,) approach direction), snapped to the nearest world axis when within ``snap_deg``
+    (shelves are usually axis aligned, which keeps ``retreat_distance`` tight)."""
+    a = np.array([approach[0], approach[1], 0.0])
+    a /= max(np.linalg.norm(a), 1e-9)
+    k = int(np.argmax(np.abs(a[:2])))
+    if abs(a[k]) > np.cos(np.deg2rad(snap_deg)):
+        a = np.zeros(3)
+        a[k] = np.sign(approach[k])
+    return a
+
+
+def _across(a: np.ndarray) -> np.ndarray:
+    """(3,) bool: the world axes across the pull axis ``a``."""
+    return np.abs(a) < 0.7
+
+
+def _overlaps(v: np.ndarray, lo: np.ndarray, hi: np.ndarray, across: np.ndarray) -> bool:
+    """True when the AABB of points ``v`` overlaps the box [lo, hi] on the ``across`` axes."""
+    glo, ghi = v.min(0), v.max(0)
+    return bool(np.all((glo[across] <= hi[across]) & (ghi[across] >= lo[across])))
+
+
+def hidden_back(
+    target: np.ndarray, others: list[np.ndarray], a: np.ndarray, max_hidden: float
+) -> float:
+    """The farthest the target's back may reach along ``a`` [m, coordinate along a]: the
+    believed back ``max(target @ a)`` moved on to the nearest surface behind it (the smallest
+    ``min(v @ a)`` of the ``others`` that overlap the target across ``a`` and lie wholly behind
+    its believed back), at most ``max_hidden`` [m] further (also when nothing is behind)."""
+    far = float((target @ a).max())
+    lo, hi = target.min(0) - 0.01, target.max(0) + 0.01
+    across = _across(a)
+    limit = far + max(0.0, max_hidden)
+    for v in others:
+        if len(v) == 0 or not _overlaps(v, lo, hi, across):
+            continue
+        front = float((v @ a).min())
+        if front >= far - 1e-6:
+            limit = min(limit, front)
+    return max(far, limit)
+
+
+def retreat_distance(
+    target: np.ndarray,
+    others: list[np.ndarray],
+    a: np.ndarray,
+    margin: float,
+    min_retreat: float,
+    max_hidden: float = 0.0,
+) -> float:
+    """Pull-out distance [m] along -``a`` so the target's back (``hidden_back``, with
+    ``max_hidden`` [m] of unseen depth allowed) passes the front of every geometry (``others``)
+    that overlaps it across ``a`` and starts before that back, plus ``margin``; at least
+    ``min_retreat``."""
+    far = hidden_back(target, others, a, max_hidden)
+    lo, hi = target.min(0) - 0.01, target.max(0) + 0.01
+    across = _across(a)
+    best = min_retreat
+    for v in others:
+        if len(v) == 0 or not _overlaps(v, lo, hi, across):
+            continue
+        front = float((v @ a).min())
+        if front < far:
+            best = max(best, far - front + margin)
+    return best

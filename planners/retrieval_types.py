@@ -1,0 +1,146 @@
+"""The retrieval task's values: its settings, a built problem, planned phases and the plan.
+
+``RetrievalConfig`` (frozen settings), ``RetrievalProblem`` (what ``build_retrieval`` returns, to
+inspect before solving), ``Phase`` (one planned joint polyline) and ``RetrievalPlan`` (the timed
+result, written to JSON by ``to_dict``). Lengths in metres, angles in radians, times in seconds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from planners.collision import CheckerConfig, CollisionChecker
+from planners.grasps import Grasp, GraspConfig
+from planners.ik import IKConfig
+from planners.ompl_plan import MotionConfig
+from planners.robot import Robot
+from planners.stage_clock import StageClock
+from planners.timing import TimingConfig
+from planners.world import SceneSample
+
+
+@dataclass(frozen=True)
+class RetrievalConfig:
+    """Task settings (lengths in metres, angles in radians, times in seconds).
+
+    Attributes:
+        motion: OMPL settings (planner, time limit, validation resolution, seed).
+        grasp, ik, checker, timing: the pieces' settings.
+        lift_height: straight lift after the grasp [m] (less if the shelf above is closer).
+        min_lift: smallest acceptable lift [m].
+        min_approach: shortest acceptable straight approach [m] (it is as long as needed to start
+            outside the shelf, or ``grasp.pregrasp_distance``, when the arm can).
+        retreat_margin: extra pull beyond the geometry in front of the target [m].
+        hidden_depth: unseen depth the pull-out allows for [m]: the target's back is taken as
+            far as the free space behind its believed back reaches, at most this much further
+            (``planners.pull_out.hidden_back``); 0 = the believed back.
+        min_retreat: smallest pull-out distance [m].
+        cartesian_step: waypoint spacing of straight tool motions [m].
+        dense_resolution: joint step of the final per-sample re-check [rad].
+        max_grasps: grasp candidates tried at most.
+        motion_time: OMPL time per joint-space motion [s] (the whole task is capped by
+            ``motion.time_limit``), so one hard grasp does not use up the budget of the others.
+        smoothing_iterations: shortcut attempts per OMPL segment (after the greedy pass; 15
+            instead of 40 since 2026-12-21: a third of the smoothing checks, paths ~5 % slower).
+        place: (n,) place configuration [rad]; None = the robot's home. If it is in collision with
+            the target in hand, the nearest free variation of joints 4-7 (+-0.4, +-0.8 rad) is used.
+        grasp_dwell: time the gripper is given to close [s].
+        drop_ungraspable: with K > 1 samples, leave out the samples in which the target is wider
+            than the gripper opens in every direction (no grasp can hold it there, so no plan
+            can succeed if that sample is the truth) when some sample is graspable.
+        seed: seed of every numpy random step (grasp sampling, IK seeds, shortcutting).
+    """
+
+    motion: MotionConfig = field(default_factory=MotionConfig)
+    grasp: GraspConfig = field(default_factory=GraspConfig)
+    ik: IKConfig = field(default_factory=IKConfig)
+    checker: CheckerConfig = field(default_factory=CheckerConfig)
+    timing: TimingConfig = field(default_factory=TimingConfig)
+    lift_height: float = 0.02
+    min_lift: float = 0.004
+    min_approach: float = 0.05
+    retreat_margin: float = 0.03
+    hidden_depth: float = 0.10
+    min_retreat: float = 0.10
+    cartesian_step: float = 0.005
+    dense_resolution: float = 0.005
+    max_grasps: int = 40
+    motion_time: float = 2.0
+    smoothing_iterations: int = 15
+    place: tuple[float, ...] | None = None
+    grasp_dwell: float = 0.5
+    drop_ungraspable: bool = True
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class RetrievalProblem:
+    """A built retrieval problem (inspect before solving). grasp_support: per grasp, the
+    fraction of samples it is a grasp in (``planners.robust_grasps``); dropped_samples: the
+    indices of the given samples left out because the target is wider than the gripper in
+    them (``RetrievalConfig.drop_ungraspable``; ``samples`` holds the others)."""
+
+    robot: Robot
+    samples: tuple[SceneSample, ...]
+    target: str
+    checker: CollisionChecker
+    grasps: tuple[Grasp, ...]
+    start: np.ndarray
+    place: np.ndarray
+    config: RetrievalConfig
+    build_clock: StageClock = field(default_factory=StageClock)
+    grasp_support: tuple[float, ...] = ()
+    dropped_samples: tuple[int, ...] = ()
+
+
+@dataclass(frozen=True)
+class Phase:
+    """A planned phase: name, checker mode, joint polyline (M, n), gripper value [m]."""
+
+    name: str
+    mode: str
+    path: np.ndarray
+    gripper: float
+
+
+@dataclass(frozen=True)
+class RetrievalPlan:
+    """The result. times (T,) [s], positions (T, n) [rad], gripper (T,) [m per finger]; phases with
+    their start/end times; clearance (K,) [m] minimum distance to all non-target geometry per
+    sample; collides (K,) bool from the dense re-check; stats (planning time, checks/s, ...)."""
+
+    joint_names: tuple[str, ...]
+    gripper_joint: str
+    times: np.ndarray
+    positions: np.ndarray
+    gripper: np.ndarray
+    phases: tuple[Phase, ...]
+    phase_times: tuple[tuple[str, float, float], ...]
+    grasp: Grasp
+    target: str
+    sample_files: tuple[str, ...]
+    clearance: np.ndarray
+    collides: np.ndarray
+    stats: dict
+
+    def to_dict(self) -> dict:
+        return {
+            "format_version": 1,
+            "status": "planned",
+            "target": self.target,
+            "samples": list(self.sample_files),
+            "joint_names": list(self.joint_names),
+            "gripper_joint": self.gripper_joint,
+            "times": self.times.tolist(),
+            "positions": self.positions.tolist(),
+            "gripper": self.gripper.tolist(),
+            "phases": [{"name": n, "t_start": a, "t_end": b} for n, a, b in self.phase_times],
+            "waypoints": {p.name: p.path.tolist() for p in self.phases},
+            "grasp": self.grasp.to_dict(),
+            "clearance_per_sample": self.clearance.tolist(),
+            "min_clearance": float(self.clearance.min()),
+            "collides_per_sample": self.collides.tolist(),
+            "stats": self.stats,
+        }
