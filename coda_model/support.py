@@ -98,9 +98,11 @@ def rest_on_support(
         obs: the real2sim Observation (depth, K, T_wc, workspace: the grid spans
             ``workspace.size.max()`` on every axis).
         truncation: the grid's TSDF truncation [fine voxels].
-        reach: largest gap filled [m]. sink: depth of the environment's top taken under an
-            object that rests on it [m] (:func:`support_gaps`). seen_free: a cell whose projective TSDF exceeds this
-            [truncation units] was seen empty and is never filled.
+        reach: largest gap filled [m].
+        sink: depth of the environment's top taken under an object that rests on it [m]
+            (:func:`support_gaps`).
+        seen_free: a cell whose projective TSDF exceeds this [truncation units] was seen
+            empty and is never filled.
 
     Returns:
         ``(field, labels, n_filled)``: new arrays (the inputs are unchanged) and the number of

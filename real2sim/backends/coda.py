@@ -9,12 +9,12 @@ by lifting the image's mask-free instance segmentation into it (``identity="lift
 default; a hidden cell goes to the instance whose geometric completion holds it) or by stage
 3's identity codes (``identity="stage3"``); each object's hidden underside then reaches what it
 rests on (``coda_model/support.py``), and a segmented instance the lift lost (thinner than the
-grid's cells) comes back as its geometric completion (:func:`keep_lost_instances`). ``--masks FILE`` switches it to
-the object-first variant (:meth:`CodaBackend.reconstruct_object_first`) with the user's
-instance masks: one unmasked run gives the environment; then every mask gets its own run with
-stage 1 grounded in that mask's pixels only, and the sampled object that best explains the
-mask's observed points is kept. ``ablation=`` applies a Table II variant at inference (see
-:meth:`CodaPipeline.ablate`). The evaluation-only names built on this class
+grid's cells) comes back as its geometric completion (:func:`keep_lost_instances`).
+``--masks FILE`` switches it to the object-first variant
+(:meth:`CodaBackend.reconstruct_object_first`) with the user's instance masks: one unmasked run
+gives the environment; then every mask gets its own run with stage 1 grounded in that mask's
+pixels only, and the sampled object that best explains the mask's observed points is kept.
+``ablation=`` applies a Table II variant at inference (see :meth:`CodaPipeline.ablate`). The evaluation-only names built on this class
 (``coda-object-first`` with ground-truth masks, ``coda-<variant>`` for the Table II variants)
 register in :mod:`real2sim.eval.baselines.coda_variants`.
 
