@@ -14,9 +14,10 @@ grid's cells) comes back as its geometric completion (:func:`keep_lost_instances
 (:meth:`CodaBackend.reconstruct_object_first`) with the user's instance masks: one unmasked run
 gives the environment; then every mask gets its own run with stage 1 grounded in that mask's
 pixels only, and the sampled object that best explains the mask's observed points is kept.
-``ablation=`` applies a Table II variant at inference (see :meth:`CodaPipeline.ablate`). The evaluation-only names built on this class
-(``coda-object-first`` with ground-truth masks, ``coda-<variant>`` for the Table II variants)
-register in :mod:`real2sim.eval.baselines.coda_variants`.
+``ablation=`` applies a Table II variant at inference (see :meth:`CodaPipeline.ablate`). The
+evaluation-only names built on this class (``coda-object-first`` with ground-truth masks,
+``coda-<variant>`` for the Table II variants) register in
+:mod:`real2sim.eval.baselines.coda_variants`.
 
 Importing this module needs neither torch nor coda_model's networks: they load when the
 backend is instantiated (an InputError naming the ``coda`` extra where torch is missing).
