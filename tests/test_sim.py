@@ -230,3 +230,21 @@ def test_conversion_imports_no_backend_model_or_planner():
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
     assert p.returncode == 0, p.stderr
     assert p.stdout.strip() == "[]", p.stdout
+
+
+def test_a_degenerate_coacd_part_is_skipped_not_a_crash(monkeypatch):
+    """CoACD can return a part that merges down to 3 points (hidden_016 of the planning
+    benchmark): its hull has no volume; the other parts are kept and the scene builds."""
+    import coacd
+
+    from real2sim.sim.decompose import _decompose_one
+
+    flat = (
+        np.array([[0, 0, 0], [0.1, 0, 0], [0, 0.1, 0], [1e-13, 0, 0]]),
+        np.array([[0, 1, 2], [0, 2, 3]]),
+    )
+    cube = trimesh.creation.box((0.05, 0.05, 0.05))
+    monkeypatch.setattr(coacd, "run_coacd", lambda *a, **k: [flat, (cube.vertices, cube.faces)])
+    ring = trimesh.creation.annulus(0.03, 0.06, 0.05)  # far from convex: CoACD runs
+    parts = _decompose_one((ring.vertices, ring.faces, CoacdConfig()))
+    assert len(parts) == 1 and np.allclose(np.ptp(parts[0][0], axis=0), 0.05)

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import trimesh
+from scipy.spatial import QhullError
 
 from real2sim.sim.config import CoacdConfig
 
@@ -51,7 +52,10 @@ def _decompose_one(args) -> list[tuple[np.ndarray, np.ndarray]]:
     parts = coacd.run_coacd(coacd.Mesh(verts, faces), **cfg.coacd_kwargs())
     out = []
     for v, f in parts:
-        p = trimesh.Trimesh(np.asarray(v), np.asarray(f), process=True).convex_hull
+        try:
+            p = trimesh.Trimesh(np.asarray(v), np.asarray(f), process=True).convex_hull
+        except QhullError:  # a flat or degenerate part (3 points after merging): no volume
+            continue
         if p.volume > 1e-10:
             out.append((np.asarray(p.vertices), np.asarray(p.faces)))
     if not out:
