@@ -141,10 +141,8 @@ def keep_lost_instances(
     used = [int(o.name.split("_")[-1]) for r in recs for o in r.objects]
     base = max(used, default=-1) + 1
     for r in recs:
-        claimed = np.zeros_like(instances[0].pixel_mask) if instances else None
-        for o in r.objects:
-            if o.pixel_mask is not None and claimed is not None:
-                claimed |= o.pixel_mask
+        masks = [o.pixel_mask for o in r.objects if o.pixel_mask is not None]
+        claimed = np.logical_or.reduce(masks) if masks else False
         for k, inst in enumerate(instances):
             if inst.pixel_mask is None or not inst.pixels or inst.mesh is None:
                 continue
