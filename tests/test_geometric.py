@@ -11,6 +11,7 @@ from real2sim.backends.geometric.completion import (
     ObjectEvidence,
     candidate_voxels,
     complete_objects,
+    faceon_extension,
     reflected_footprint,
 )
 from real2sim.io import load_rgbd_folder
@@ -205,6 +206,52 @@ def test_reflection_adds_no_volume_where_the_camera_sees_the_support():
     np.testing.assert_allclose(c1.min(0), c2.min(0), atol=v + 1e-9)
     np.testing.assert_allclose(c1.max(0), c2.max(0), atol=v + 1e-9)
     assert abs(len(c1) - len(c2)) < 0.03 * len(c2)
+
+
+def _face(width: float, height: float, n: int = 40) -> np.ndarray:
+    """(n*n, 3) points of an upright face at x = 0 facing -x (centred on y = 0, on z = 0)."""
+    y, z = np.meshgrid(np.linspace(-width / 2, width / 2, n), np.linspace(0, height, n))
+    return np.column_stack([np.zeros(y.size), y.ravel(), z.ravel()])
+
+
+def test_a_face_seen_head_on_gets_a_hidden_back_as_deep_as_its_smaller_side():
+    """A box seen face-on from a low camera (no top, no sides) is its front face only; the
+    reflection adds nothing, so the prior gives it a back as deep as the smaller of its visible
+    width and height (times the sample's scale). A pen lying flat stays shallow; a box whose top
+    the camera sees (a deep footprint) gets nothing."""
+    cam = np.array([-1.0, 0.0])
+    face = _face(0.05, 0.12)
+    ref = reflected_footprint(face[:, :2], cam)
+    back = faceon_extension(face, 0.0, ref, cam, ratio=0.35, depth=1.0)
+    np.testing.assert_allclose(back[:, 0], 0.05, atol=2e-3)  # width 5 cm < height 12 cm
+    np.testing.assert_allclose(back[:, 1], face[:, 1])
+    deeper = faceon_extension(face, 0.0, ref, cam, ratio=0.35, depth=1.0, scale=2.0)
+    np.testing.assert_allclose(deeper[:, 0], 0.10, atol=4e-3)
+    pen = _face(0.14, 0.012)
+    assert faceon_extension(pen, 0.0, pen[:0, :2], cam, 0.35, 1.0)[:, 0].max() < 0.013
+    x, y = np.meshgrid(np.linspace(0, 0.08, 40), np.linspace(-0.025, 0.025, 40))
+    top = np.column_stack([x.ravel(), y.ravel(), np.full(x.size, 0.12)])
+    seen_top = np.concatenate([face, top])
+    assert len(faceon_extension(seen_top, 0.0, seen_top[:0, :2], cam, 0.35, 1.0)) == 0
+    assert len(faceon_extension(face, 0.0, ref, cam, ratio=0.0, depth=1.0)) == 0
+
+
+def test_a_face_seen_head_on_completes_as_a_box_not_a_sheet():
+    """End to end through rules (1)-(3): the front face of a 5 x 12 cm box, seen by a camera 1 m
+    in front of it (every pixel sees the face's plane), completes as a 5 cm deep solid behind the
+    face; with the prior off it is a sheet."""
+    from real2sim.camera import intrinsics_matrix, look_at
+
+    K = intrinsics_matrix(280.0, 280.0, 160.0, 120.0)
+    T_wc = look_at(np.array([-1.0, 0.0, 0.06]), np.array([0.0, 0.0, 0.06]))
+    depth = np.full((240, 320), 1.0, np.float32)  # the plane x = 0, perpendicular to the view
+    ev = ObjectEvidence(_face(0.05, 0.12), 0.0)
+    mesh = complete_objects([ev], depth, K, T_wc)[0]
+    assert mesh is not None and mesh.is_watertight
+    assert 0.04 < mesh.extents[0] < 0.06  # depth along the view (5 mm voxels)
+    assert mesh.bounds[0, 0] > -0.006  # nothing grows in front of the face (seen free)
+    sheet = complete_objects([ev], depth, K, T_wc, CompletionConfig(faceon_ratio=0.0))[0]
+    assert sheet is None or sheet.extents[0] < 0.015
 
 
 def _board(half_x=0.15, half_y=0.33):

@@ -20,8 +20,11 @@ bowls and most containers have centrally symmetric footprints, and the two point
 camera's viewing rays graze the object (the visible points at the smallest and the largest
 bearing) lie on opposite sides of the centre: the tangent points of a disc, the diagonal corners
 of a box seen corner-on. Their midpoint is taken as the centre and the visible footprint is
-reflected through it. A box seen face-on has its two front corners as grazing points, so it gains
-nothing (its depth stays unknown); a cylinder or a corner-on box gets its back. Without this an
+reflected through it; a cylinder or a corner-on box gets its back. A box seen face-on has its two
+front corners as grazing points, so the reflection gains nothing: where the footprint is that
+shallow, the visible footprint is repeated behind itself as deep as the smaller of the face's
+width and height (``faceon_extension``), so a face seen head-on by a low camera is a box, not a
+sheet that would be dropped as too thin. Without this an
 object seen from the front is completed as its front half, whose centre of mass sits ahead of the
 hidden half of its base, and it topples in simulation. Reflected cells whose foot the camera
 sees (the support in front of or beside the object) stay empty; above that, rule (3) carves
@@ -49,6 +52,7 @@ __all__ = [
     "ObjectEvidence",
     "candidate_voxels",
     "complete_objects",
+    "faceon_extension",
     "mesh_occupancy",
     "observed_depth",
     "reflected_footprint",
@@ -110,6 +114,54 @@ def reflected_footprint(
     return centre + scale * (centre - points_xy)
 
 
+def faceon_extension(
+    points: np.ndarray,
+    support_z: float,
+    ref_xy: np.ndarray,
+    camera_xy: np.ndarray,
+    ratio: float,
+    depth: float,
+    scale: float = 1.0,
+) -> np.ndarray:
+    """The hidden back of a face seen head-on (the prior of rule 1 where reflection adds none).
+
+    A box seen face-on from a low camera shows its front face only: both grazing points are
+    front corners, the reflection lands on the face itself and the completion would be a sheet
+    (which is then dropped as too thin, so the object vanishes). When the footprint's depth
+    along the view is below ``ratio`` times the object's smaller visible dimension ``s``
+    (its width across the view, its height above the support), the visible footprint is
+    repeated ``depth * scale * s`` behind itself: a box as deep as the smaller of its visible
+    width and height. A pen lying flat is low, so its ``s`` and its extension stay small.
+
+    Args:
+        points: (M, 3) float64 visible points, metres, world frame.
+        support_z: top of the support under them [m].
+        ref_xy: (R, 2) the reflected footprint (``reflected_footprint``), possibly empty.
+        camera_xy: (2,) the camera centre's horizontal position [m], world frame.
+        ratio, depth: ``CompletionConfig.faceon_ratio`` / ``faceon_depth``.
+        scale: the sample's hidden scale (1: the point estimate).
+
+    Returns:
+        (M, 2) float64 footprint points behind the face, or (0, 2) where the footprint is not
+        face-on (or ``ratio`` is 0).
+    """
+    vis_xy = points[:, :2]
+    rel = vis_xy - camera_xy
+    d = rel.mean(axis=0)
+    if ratio <= 0 or len(points) < 3 or np.linalg.norm(d) < 1e-9:
+        return vis_xy[:0]
+    d = d / np.linalg.norm(d)
+    perp = np.array([-d[1], d[0]])
+    xy = np.concatenate([vis_xy, ref_xy]) - camera_xy
+    lo, hi = np.percentile(xy @ np.column_stack([d, perp]), [2, 98], axis=0)
+    along, width = hi - lo
+    height = float(np.percentile(points[:, 2], 98)) - support_z
+    s = min(width, height)
+    if along >= ratio * s:
+        return vis_xy[:0]
+    return vis_xy + (depth * scale * s) * d
+
+
 def _voxel_grid(points: np.ndarray, support_z: float, voxel: float, max_voxels: int):
     lo_xy = points[:, :2].min(axis=0) - 2 * voxel
     hi_xy = points[:, :2].max(axis=0) + 2 * voxel
@@ -150,6 +202,10 @@ def candidate_voxels(
         if cfg.reflect
         else vis_xy[:0]
     )
+    if cfg.reflect:
+        f = (cfg.faceon_ratio, cfg.faceon_depth, ev.hidden_scale)
+        back = faceon_extension(ev.points, ev.support_z, ref_xy, T_wc[:2, 3], *f)
+        ref_xy = np.concatenate([ref_xy, back])
     xy = np.concatenate([vis_xy, ref_xy])
     grid_pts = np.column_stack([xy, np.full(len(xy), ev.points[:, 2].max())])
     xs, ys, zs, vox = _voxel_grid(grid_pts, ev.support_z, cfg.voxel, cfg.max_voxels)

@@ -280,6 +280,11 @@ class CompletionConfig:
     grazing_fraction: the share of points at each bearing extreme that locates the centre.
     voronoi_cell: rule (4) measures distances to the visible points thinned to one per cell of
         this edge [m] (0: every point); half a voxel changes no decision measurably.
+    faceon_ratio: a footprint (visible and reflected) whose depth along the view is below this
+        share of the object's smaller visible dimension (width across the view, height above
+        the support) is a face seen head-on, whose reflection adds nothing (0: off).
+    faceon_depth: such a face is given a hidden depth of this many times that smaller
+        dimension (times the sample's hidden scale), behind its visible points.
     """
 
     voxel: float = 0.005
@@ -290,6 +295,8 @@ class CompletionConfig:
     reflect: bool = True
     grazing_fraction: float = 0.02
     voronoi_cell: float = 0.0025
+    faceon_ratio: float = 0.35
+    faceon_depth: float = 1.0
 
     def __post_init__(self):
         _validate(
