@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from real2sim.reconstruction import object_name
+from real2sim.sim.mjcf import option_xml
 
 
 @dataclass(frozen=True)
@@ -108,6 +109,7 @@ def shelf_scene_xml(
         )
     return f"""<mujoco model="shelf_demo">
   <compiler angle="radian"/>
+  {option_xml(0.002)}
   <visual><global offwidth="1280" offheight="960"/></visual>
   <asset>
 {chr(10).join(assets)}

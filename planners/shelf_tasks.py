@@ -20,6 +20,7 @@ import numpy as np
 
 from real2sim.camera import backproject_pixels, intrinsics_matrix, look_at, transform_points
 from real2sim.reconstruction import object_name
+from real2sim.sim.mjcf import option_xml
 
 
 def _mesh_xml(name: str, v: np.ndarray) -> str:
@@ -49,7 +50,7 @@ def scene_xml(env: list[dict], objects: list[tuple[str, np.ndarray, float, list]
         for e in env
     )
     return (
-        f'<mujoco model="bench"><compiler angle="radian"/><option timestep="0.002"/>'
+        f'<mujoco model="bench"><compiler angle="radian"/>{option_xml(0.002)}'
         f'<visual><global offwidth="1280" offheight="960"/></visual>'
         f'<asset>{"".join(assets)}</asset><worldbody><light pos="-1 0 2.5" dir="1 0 -1"/>'
         f"{envs}{''.join(bodies)}</worldbody></mujoco>"

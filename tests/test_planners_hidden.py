@@ -146,3 +146,23 @@ def test_pull_out_allows_for_unseen_depth_up_to_the_back_wall(robot):
     )
     assert d0 < d1 <= d0 + 0.1 + 1e-9
     assert SHELF_FRONT_X < 0.5  # the demo shelf's front is in reach (sanity of the scene)
+
+
+def test_benchmark_and_demo_scenes_simulate_with_the_physics_of_written_scenes():
+    """The planning benchmark judges plans in its ground-truth scenes and the demo replays them
+    on its shelf: both must use the solver options of the scenes ``real2sim scene`` writes
+    (elliptic cones, impratio), or a held box slips out of the fingers there and not in a user's
+    scene."""
+    import xml.etree.ElementTree as ET
+
+    from planners.shelf_tasks import make_hidden_task, scene_xml
+    from real2sim.sim.mjcf import new_mjcf
+
+    written = mujoco.MjModel.from_xml_string(ET.tostring(new_mjcf("m"), encoding="unicode")).opt
+    task = make_hidden_task(np.random.default_rng(0))
+    objs = [(o["name"], o["vertices"], o["density"], o["rgba"]) for o in task["objects"]]
+    for xml in (scene_xml(task["env"], objs), shelf_scene_xml()):
+        opt = mujoco.MjModel.from_xml_string(xml).opt
+        assert opt.cone == written.cone == mujoco.mjtCone.mjCONE_ELLIPTIC
+        assert opt.impratio == written.impratio > 1
+        assert opt.integrator == written.integrator

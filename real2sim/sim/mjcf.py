@@ -13,6 +13,18 @@ import numpy as np
 
 from real2sim.sim.config import ContactConfig  # also re-exported from here
 
+#: the solver options of every scene written (and of the planning benchmark's ground truth):
+#: implicit integration for stiff contacts and position servos, elliptic friction cones with a
+#: high impedance ratio so that squeezed objects do not slip out of a gripper (MuJoCo's advice
+#: for grasping; pyramidal cones let a held box slide out of the Panda's fingers)
+SOLVER_OPTION = {"integrator": "implicitfast", "cone": "elliptic", "impratio": "10"}
+
+
+def option_xml(timestep: float) -> str:
+    """The ``<option>`` element of a scene with ``SOLVER_OPTION`` and gravity, as MJCF text."""
+    attrs = " ".join(f'{k}="{v}"' for k, v in SOLVER_OPTION.items())
+    return f'<option timestep="{timestep:g}" gravity="0 0 -9.81" {attrs}/>'
+
 
 def _fmt(a) -> str:
     return " ".join(f"{float(x):.9g}" for x in np.ravel(a))
@@ -31,9 +43,7 @@ def new_mjcf(
         "option",
         timestep=f"{contact.timestep:g}",
         gravity="0 0 -9.81",
-        integrator="implicitfast",
-        cone="elliptic",
-        impratio="10",
+        **SOLVER_OPTION,
     )
     vis = ET.SubElement(root, "visual")
     ET.SubElement(vis, "global", offwidth="1920", offheight="1440")
