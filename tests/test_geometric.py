@@ -252,6 +252,18 @@ def test_a_face_seen_head_on_completes_as_a_box_not_a_sheet():
     assert mesh.bounds[0, 0] > -0.006  # nothing grows in front of the face (seen free)
     sheet = complete_objects([ev], depth, K, T_wc, CompletionConfig(faceon_ratio=0.0))[0]
     assert sheet is None or sheet.extents[0] < 0.015
+    deep = complete_objects([ObjectEvidence(ev.points, 0.0, faceon_scale=2.4)], depth, K, T_wc)
+    assert 0.11 < deep[0].extents[0] < 0.13  # a posterior sample 2.4 times as deep
+
+
+def test_faceon_depth_factors_are_log_uniform_in_their_range():
+    from real2sim.backends.geometric.posterior import FACEON_DEPTH_RANGE, draw_faceon_scales
+
+    f = draw_faceon_scales(np.random.default_rng(0), 20000)
+    lo, hi = FACEON_DEPTH_RANGE
+    assert f.min() >= lo and f.max() <= hi
+    assert abs(np.median(f) - np.sqrt(lo * hi)) < 0.03
+    np.testing.assert_array_equal(f[:5], draw_faceon_scales(np.random.default_rng(0), 5))
 
 
 def _board(half_x=0.15, half_y=0.33):

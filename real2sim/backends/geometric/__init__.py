@@ -45,7 +45,12 @@ from real2sim.backends.geometric.environment import EnvironmentModel, environmen
 from real2sim.backends.geometric.fragments import join_fragments
 from real2sim.backends.geometric.masks import read_instance_masks
 from real2sim.backends.geometric.planes import EnvPlane, detect_planes, surface_residual
-from real2sim.backends.geometric.posterior import HIDDEN_SCALE_QUANTILES, draw_hidden_scales
+from real2sim.backends.geometric.posterior import (
+    FACEON_DEPTH_RANGE,
+    HIDDEN_SCALE_QUANTILES,
+    draw_faceon_scales,
+    draw_hidden_scales,
+)
 from real2sim.backends.geometric.segmentation import segment_instances
 from real2sim.backends.geometric.slabs import build_slabs, clip_to_workspace, grow_under, slab_mesh
 from real2sim.backends.geometric.structure import (
@@ -63,6 +68,7 @@ from real2sim.backends.geometric.support import (
 from real2sim.backends.geometric.visibility import flying_pixels, observed_depth
 
 __all__ = [
+    "FACEON_DEPTH_RANGE",
     "HIDDEN_SCALE_QUANTILES",
     "ClearanceConfig",
     "CompletionConfig",
@@ -84,6 +90,7 @@ __all__ = [
     "clip_to_workspace",
     "complete_objects",
     "detect_planes",
+    "draw_faceon_scales",
     "draw_hidden_scales",
     "environment_model",
     "flying_pixels",

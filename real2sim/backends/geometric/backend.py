@@ -21,7 +21,7 @@ from real2sim.backends.geometric.config import GeometricConfig
 from real2sim.backends.geometric.environment import EnvironmentModel, environment_model
 from real2sim.backends.geometric.fragments import join_fragments
 from real2sim.backends.geometric.masks import read_instance_masks
-from real2sim.backends.geometric.posterior import draw_hidden_scales
+from real2sim.backends.geometric.posterior import draw_faceon_scales, draw_hidden_scales
 from real2sim.backends.geometric.segmentation import segment_instances
 from real2sim.backends.geometric.slabs import build_slabs
 from real2sim.backends.geometric.structure import (
@@ -108,13 +108,18 @@ class GeometricBackend:
         ]
         for k in range(1, samples):  # 5. posterior samples of the hidden geometry
             scales = draw_hidden_scales(np.random.default_rng([seed, k]), len(objects))
+            faceon = draw_faceon_scales(np.random.default_rng([seed, k, 1]), len(objects))
             out.append(
                 Reconstruction(
                     env.parts,
-                    resample_objects(obs, env, objects, scales, cfg),
+                    resample_objects(obs, env, objects, scales, cfg, faceon),
                     self.name,
                     seed + k,
-                    {**info, "hidden_scales": np.round(scales, 3).tolist()},
+                    {
+                        **info,
+                        "hidden_scales": np.round(scales, 3).tolist(),
+                        "faceon_scales": np.round(faceon, 3).tolist(),
+                    },
                 )
             )
         return out
@@ -216,6 +221,7 @@ def resample_objects(
     objects: list[ReconstructedObject],
     scales: np.ndarray,
     cfg: GeometricConfig = _DEFAULT,
+    faceon_scales: np.ndarray | None = None,
 ) -> list[ReconstructedObject]:
     """The objects of a reconstruction completed again with their hidden parts scaled.
 
@@ -223,16 +229,20 @@ def resample_objects(
         env: the environment model ``objects`` were reconstructed with (its parts included).
         objects: the point-estimate objects (their ``pixel_mask`` is their evidence).
         scales: (len(objects),) scale of each object's reflected hidden part (rule 1).
+        faceon_scales: (len(objects),) factor on the prior depth of those seen face-on
+            (``completion.faceon_extension``); default 1 (the point estimate's).
 
     Returns:
         New objects with the same names, colours and masks; an object whose completion comes
         out empty keeps its point-estimate mesh.
     """
+    if faceon_scales is None:
+        faceon_scales = np.ones(len(objects))
     evidence = []
-    for o, s in zip(objects, scales):
+    for o, s, f in zip(objects, scales, faceon_scales):
         pts = env.points_world[o.pixel_mask]
         z = env.support_below(pts, cfg.environment.surface_clearance, cfg.support)[0]
-        evidence.append(ObjectEvidence(pts, z, float(s)))
+        evidence.append(ObjectEvidence(pts, z, float(s), float(f)))
     meshes = complete_objects(evidence, obs.depth, obs.K, obs.T_wc, cfg.completion)
     out = [
         ReconstructedObject(

@@ -71,11 +71,14 @@ class ObjectEvidence:
         support_z: top surface height of the support under it [m], world frame.
         hidden_scale: the reflected (hidden) part of the footprint is scaled by this about the
             centre (rule 1); 1 is the point estimate, others are posterior samples.
+        faceon_scale: factor on the prior depth of a face seen head-on (``faceon_extension``);
+            1 is the point estimate.
     """
 
     points: np.ndarray
     support_z: float
     hidden_scale: float = 1.0
+    faceon_scale: float = 1.0
 
 
 def reflected_footprint(
@@ -139,7 +142,7 @@ def faceon_extension(
         ref_xy: (R, 2) the reflected footprint (``reflected_footprint``), possibly empty.
         camera_xy: (2,) the camera centre's horizontal position [m], world frame.
         ratio, depth: ``CompletionConfig.faceon_ratio`` / ``faceon_depth``.
-        scale: the sample's hidden scale (1: the point estimate).
+        scale: the sample's factor on that depth (1: the point estimate).
 
     Returns:
         (M, 2) float64 footprint points behind the face, or (0, 2) where the footprint is not
@@ -203,7 +206,7 @@ def candidate_voxels(
         else vis_xy[:0]
     )
     if cfg.reflect:
-        f = (cfg.faceon_ratio, cfg.faceon_depth, ev.hidden_scale)
+        f = (cfg.faceon_ratio, cfg.faceon_depth, ev.faceon_scale)
         back = faceon_extension(ev.points, ev.support_z, ref_xy, T_wc[:2, 3], *f)
         ref_xy = np.concatenate([ref_xy, back])
     xy = np.concatenate([vis_xy, ref_xy])

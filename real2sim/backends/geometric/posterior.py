@@ -15,6 +15,13 @@ without ``--samples``. Each further sample draws one scale per object from these
 again with its reflected part scaled by it about the centre. Names, the split into objects and
 environment, and the environment itself are those of sample 0: only hidden geometry varies, so
 the planner can match objects across samples by name.
+
+A face seen head-on (``completion.faceon_extension``) has no reflection to scale: its hidden
+depth is a prior, the smaller of its visible width and height. Nothing in the view says how deep
+such a box is, from a flat one to one several times deeper than wide (a product seen from its
+narrow end), so its samples draw the depth factor log-uniformly in ``FACEON_DEPTH_RANGE``, from
+their own random stream (the reflection scales of the same seed are unchanged); the environment
+cuts a sample that reaches past the back wall (``clearance.clear_of_environment``).
 """
 
 from __future__ import annotations
@@ -31,6 +38,17 @@ HIDDEN_SCALE_QUANTILES = (
     (0.90, 1.58),
     (0.95, 2.28),
 )
+
+
+#: (low, high) factor on a face-on object's prior depth, drawn log-uniformly per sample
+FACEON_DEPTH_RANGE = (0.5, 3.0)
+
+
+def draw_faceon_scales(rng: np.random.Generator, n: int) -> np.ndarray:
+    """(n,) float64 factors on the prior depth of faces seen head-on (log-uniform in
+    ``FACEON_DEPTH_RANGE``)."""
+    lo, hi = np.log(FACEON_DEPTH_RANGE)
+    return np.exp(rng.uniform(lo, hi, n))
 
 
 def draw_hidden_scales(rng: np.random.Generator, n: int) -> np.ndarray:
