@@ -24,7 +24,7 @@ reflected through it; a cylinder or a corner-on box gets its back. A box seen fa
 front corners as grazing points, so the reflection gains nothing: where the footprint is that
 shallow, the visible footprint is repeated behind itself as deep as the smaller of the face's
 width and height (``faceon_extension``), so a face seen head-on by a low camera is a box, not a
-sheet that would be dropped as too thin. Without this an
+sheet that would be dropped as too thin. Without the reflection an
 object seen from the front is completed as its front half, whose centre of mass sits ahead of the
 hidden half of its base, and it topples in simulation. Reflected cells whose foot the camera
 sees (the support in front of or beside the object) stay empty; above that, rule (3) carves

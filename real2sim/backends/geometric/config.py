@@ -284,7 +284,8 @@ class CompletionConfig:
         share of the object's smaller visible dimension (width across the view, height above
         the support) is a face seen head-on, whose reflection adds nothing (0: off).
     faceon_depth: such a face is given a hidden depth of this many times that smaller
-        dimension (times the sample's hidden scale), behind its visible points.
+        dimension (times the sample's face-on factor, ``posterior.draw_faceon_scales``),
+        behind its visible points.
     """
 
     voxel: float = 0.005
