@@ -44,6 +44,16 @@ class Diagnostics:
         finally:
             self.seconds += time.perf_counter() - t
 
+    def explain(
+        self, stage: str, code: str, message: str, details: dict, fn, *args
+    ) -> StageFailure:
+        """The failure of (stage, code): ``message`` with ``fn(*args)``'s (text, details) added
+        (": text" and its details after ``details``), looked up as :meth:`run` allows."""
+        why, found = self.run(stage, code, fn, *args, default=("", {}))
+        return StageFailure(
+            stage, code, message + (f": {why}" if why else ""), {**details, **found}
+        )
+
 
 def with_collisions(found: list[dict] | None) -> tuple[str, dict]:
     """(": what collides", {"with": found}) or ("", {}) when not looked up."""

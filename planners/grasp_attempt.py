@@ -136,40 +136,30 @@ def try_grasp(
     travel = float(np.linalg.norm(robot.tcp_pose(back[-1])[:3, 3] - g.pose[:3, 3]))
     if travel < cfg.min_approach - 1e-6:
         log.debug("grasp %.3f: straight approach only %.3f m long", g.score, travel)
-        why, d = diag.run(
+        return diag.explain(
             "approach",
             "approach_blocked",
+            f"the straight approach to the grasp is only {mm(travel)} long (needs "
+            f"{mm(cfg.min_approach)})",
+            {"approach_m": round(travel, 4), "min_approach_m": cfg.min_approach},
             why_stopped,
             problem,
             back,
             T_pre,
             step,
-            default=("", {}),
-        )
-        return StageFailure(
-            "approach",
-            "approach_blocked",
-            f"the straight approach to the grasp is only {mm(travel)} long (needs "
-            f"{mm(cfg.min_approach)})" + (f": {why}" if why else ""),
-            {"approach_m": round(travel, 4), "min_approach_m": cfg.min_approach, **d},
         )
     approach = valid_prefix(ck.state_valid, back, res)[::-1]
     if len(approach) < len(back):
         log.debug("grasp %.3f: approach in collision between waypoints", g.score)
-        text, d = diag.run(
+        return diag.explain(
             "approach",
             "approach_blocked",
+            "the straight approach collides between its waypoints",
+            {},
             blocked_edge,
             problem,
             back[len(approach) - 1],
             back[len(approach)],
-            default=("", {}),
-        )
-        return StageFailure(
-            "approach",
-            "approach_blocked",
-            "the straight approach collides between its waypoints" + (f": {text}" if text else ""),
-            d,
         )
     # attached: lift (as high as allowed, up to lift_height), then pull out as far as possible
     clock.enter("lift_retreat")
@@ -185,22 +175,17 @@ def try_grasp(
     lifted = float(robot.tcp_pose(lift[-1])[2, 3] - g.pose[2, 3])
     if lifted < cfg.min_lift:
         log.debug("grasp %.3f: cannot lift the target %.3f m", g.score, cfg.min_lift)
-        why, d = diag.run(
+        return diag.explain(
             "lift",
             "lift_collides",
+            f"the target can be lifted only {1000 * lifted:.1f} mm (needs "
+            f"{1000 * cfg.min_lift:.0f} mm)",
+            {"lift_m": round(lifted, 4), "min_lift_m": cfg.min_lift},
             why_stopped,
             problem,
             lift,
             T_lift,
             step / 2,
-            default=("", {}),
-        )
-        return StageFailure(
-            "lift",
-            "lift_collides",
-            f"the target can be lifted only {1000 * lifted:.1f} mm (needs "
-            f"{1000 * cfg.min_lift:.0f} mm)" + (f": {why}" if why else ""),
-            {"lift_m": round(lifted, 4), "min_lift_m": cfg.min_lift, **d},
         )
     ck.set_mode("attached")
     if not ck.state_valid(lift[-1]):

@@ -81,6 +81,17 @@ class ObjectEvidence:
     faceon_scale: float = 1.0
 
 
+def _view_axes(points_xy: np.ndarray, camera_xy: np.ndarray):
+    """(d, perp): the horizontal unit direction from the camera to the points' mean, and the
+    direction across the view; None when the camera stands straight above them."""
+    d = (points_xy - camera_xy).mean(axis=0)
+    n = np.linalg.norm(d)
+    if n < 1e-9:
+        return None
+    d = d / n
+    return d, np.array([-d[1], d[0]])
+
+
 def reflected_footprint(
     points_xy: np.ndarray, camera_xy: np.ndarray, grazing_fraction: float = 0.02, scale: float = 1.0
 ) -> np.ndarray:
@@ -97,14 +108,11 @@ def reflected_footprint(
         seen at the smallest and at the largest bearing from the camera (the two grazing points
         of the silhouette; each located by its group's mean lateral offset and far depth).
     """
-    if len(points_xy) < 3:
+    axes = _view_axes(points_xy, camera_xy) if len(points_xy) >= 3 else None
+    if axes is None:  # too few points, or the camera straight above sees the footprint
         return points_xy.copy()
+    d, perp = axes
     rel = points_xy - camera_xy
-    d = rel.mean(axis=0)
-    if np.linalg.norm(d) < 1e-9:  # camera straight above: the top view shows the footprint
-        return points_xy.copy()
-    d = d / np.linalg.norm(d)
-    perp = np.array([-d[1], d[0]])
     depth, lateral = rel @ d, rel @ perp
     bearing = np.arctan2(lateral, depth)
     k = max(3, round(grazing_fraction * len(points_xy)))
@@ -149,12 +157,10 @@ def faceon_extension(
         face-on (or ``ratio`` is 0).
     """
     vis_xy = points[:, :2]
-    rel = vis_xy - camera_xy
-    d = rel.mean(axis=0)
-    if ratio <= 0 or len(points) < 3 or np.linalg.norm(d) < 1e-9:
+    axes = _view_axes(vis_xy, camera_xy) if len(points) >= 3 else None
+    if ratio <= 0 or axes is None:
         return vis_xy[:0]
-    d = d / np.linalg.norm(d)
-    perp = np.array([-d[1], d[0]])
+    d, perp = axes
     xy = np.concatenate([vis_xy, ref_xy]) - camera_xy
     lo, hi = np.percentile(xy @ np.column_stack([d, perp]), [2, 98], axis=0)
     along, width = hi - lo

@@ -60,7 +60,6 @@ class CodaNoFusionBackend(CodaBackend):
 
     def __init__(self, run_dir=None, steps: int | None = None, masks_path=None):
         super().__init__(run_dir, steps, masks_path, fuse=False)
-        self.name = "coda-no-fusion"
 
 
 @register_backend("coda-stage3")
@@ -71,7 +70,6 @@ class CodaStage3Backend(CodaBackend):
 
     def __init__(self, run_dir=None, steps: int | None = None, masks_path=None):
         super().__init__(run_dir, steps, masks_path, identity="stage3", environment="solid")
-        self.name = "coda-stage3"
 
 
 @register_backend("coda-solid-env")
@@ -83,7 +81,6 @@ class CodaSolidEnvBackend(CodaBackend):
 
     def __init__(self, run_dir=None, steps: int | None = None, masks_path=None):
         super().__init__(run_dir, steps, masks_path, environment="solid")
-        self.name = "coda-solid-env"
 
 
 @register_backend("coda-nearest")
@@ -94,7 +91,6 @@ class CodaNearestBackend(CodaBackend):
 
     def __init__(self, run_dir=None, steps: int | None = None, masks_path=None):
         super().__init__(run_dir, steps, masks_path, hidden="nearest")
-        self.name = "coda-nearest"
 
 
 @register_backend("coda-no-rest")
@@ -105,7 +101,6 @@ class CodaNoRestBackend(CodaBackend):
 
     def __init__(self, run_dir=None, steps: int | None = None, masks_path=None):
         super().__init__(run_dir, steps, masks_path, rest=False)
-        self.name = "coda-no-rest"
 
 
 def _register_ablation(variant: str) -> None:
