@@ -5,13 +5,16 @@ K samples, free of collision with that sample's geometry (all K by default). Geo
 every sample (same name, shape and pose) is checked once in a common broad-phase manager; only
 what differs is checked per sample, so K identical samples cost about as much as one.
 
-Robust queries (``delta`` = 0: ``state_valid``, and ``sample_collisions`` whenever nothing
-collides) go pair by pair instead: bounding spheres of the robot's geometries and of the held
-target's parts (all K samples' at once) are tested against the obstacles' AABBs in a few array
-operations, and only the pairs they cannot separate go to FCL's narrow phase (only those
-geometries' poses are set). The answer is the managers' (``state_valid_managers``,
-``sample_collisions_managers``; tests check they agree); most states near a shelf leave 0-5
-pairs to test. ``hand_collides_at`` checks the open hand alone at a tool pose (no IK).
+Robust queries (``delta`` = 0: ``state_valid``, ``first_invalid`` and ``free_mask`` for many
+states at once, and ``sample_collisions`` whenever nothing collides) go pair by pair instead:
+for all the states of a query at once (the states of a motion, a chunk at a time), forward
+kinematics (``planners.batch_fk``) and bounding spheres of the robot's geometries and of the held
+target's parts (all K samples' at once) are tested against each other and the obstacles' AABBs
+in array operations; only the pairs they cannot separate go to FCL's narrow phase, state by
+state (only those geometries' poses are set). The answer is the managers'
+(``state_valid_managers``, ``sample_collisions_managers``; tests check they agree); most states
+near a shelf leave 0-5 pairs to test. ``hand_collides_at`` checks the open hand alone at a tool
+pose (no IK).
 
 Modes: "free" (the target is an obstacle; the hand is open), "attached" (the target moves with
 the tool frame and is checked against everything else), "lift" (attached, but contacts between the
@@ -37,6 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from planners.batch_fk import BatchFK
 from planners.collision_report import list_collisions
 from planners.errors import PlanningError
 from planners.fcl_util import managers_collide, set_pose
@@ -49,6 +53,19 @@ from planners.world import SceneSample
 log = logging.getLogger(__name__)
 
 MODES = ("free", "attached", "lift")
+#: most states whose geometry ``_free_states`` computes at once (memory: ~N x 17 x M floats)
+BATCH = 128
+
+
+def _chunk_sizes(n: int) -> list[int]:
+    """Chunks of the first ``n`` states for ``first_invalid``: small first (a motion that
+    collides mostly does so in its first, coarsest states), then ``BATCH`` at a time."""
+    out, size = [], 8
+    while n > 0:
+        out.append(min(size, n))
+        n -= out[-1]
+        size = min(4 * size, BATCH)
+    return out
 
 
 @dataclass(frozen=True)
@@ -70,6 +87,31 @@ class CheckerConfig:
     def __post_init__(self):
         if not 0.0 <= self.delta < 1.0:
             raise PlanningError(f"delta must be in [0, 1), got {self.delta}.")
+
+
+def _narrow_phase(k: int, poses: dict, tests: list, bounds: list, sides: dict) -> bool:
+    """True when a pair of state ``k`` that the bounding spheres could not separate collides in
+    FCL's narrow phase (``CollisionChecker._free_states``: ``tests``, their per-state
+    ``bounds``, the objects and poses each index names in ``sides``); only the geometries
+    tested are placed, each once."""
+    import fcl
+
+    placed, req = set(), fcl.CollisionRequest()
+
+    def obj(side, i):
+        objs, whose = side
+        if whose is not None and (id(objs), i) not in placed:
+            set_pose(objs[i], poses[whose][i])
+            placed.add((id(objs), i))
+        return objs[i]
+
+    for (kind, _, xs, ys), bd in zip(tests, bounds):
+        lo, hi = bd[k], bd[k + 1]
+        first, second = sides[kind]
+        for x, y in zip(xs[lo:hi].tolist(), ys[lo:hi].tolist()):
+            if fcl.collide(obj(first, x), obj(second, y), req, fcl.CollisionResult()) > 0:
+                return True
+    return False
 
 
 class CollisionChecker:
@@ -98,6 +140,7 @@ class CollisionChecker:
         self.n_checks = 0
         self.check_seconds = 0.0  # wall time inside state_valid / sample_collisions [s]
         self._geom_poses = None
+        self._fk: BatchFK | None = None  # built on the first batched query
 
     @property
     def _touch(self) -> list[set]:
@@ -208,6 +251,11 @@ class CollisionChecker:
         in "attached" mode everything but what it touched at the grasp (the "lift" layers)."""
         return self.layers("lift" if self.mode == "attached" else self.mode)
 
+    def __call__(self, q: np.ndarray) -> bool:
+        """``state_valid``: the checker is the validity callable of the motion planners (which
+        also use its ``first_invalid`` for the states of a motion at once)."""
+        return self.state_valid(q)
+
     def state_valid(self, q: np.ndarray) -> bool:
         """Valid when at most ``floor(delta K)`` samples collide (all K collision-free by default).
 
@@ -229,38 +277,8 @@ class CollisionChecker:
 
     def _free_everywhere(self, q: np.ndarray) -> bool:
         """True when the robot (and the held target) at ``q`` collides in no sample: the same
-        answer as ``state_valid_managers`` with ``delta`` = 0 (joint limits aside), found
-        pair by pair. Bounding spheres of the robot's geometries (and of the held target's
-        parts) are tested against the obstacles' AABBs first; only the pairs they cannot
-        separate go to FCL's narrow phase, and only those geometries' poses are set."""
-        import fcl
-
-        self.n_checks += 1
-        body = self.body
-        P = self.robot.geom_poses(q)
-        self._geom_poses = P
-        centres = np.einsum("gij,gj->gi", P[:, :3, :3], body.sph_c) + P[:, :3, 3]
-        objs, synced = body.objs, set()
-
-        def robot_obj(i):
-            if i not in synced:
-                set_pose(objs[i], P[i])
-                synced.add(i)
-            return objs[i]
-
-        req = fcl.CollisionRequest()
-        hit = lambda a, b: fcl.collide(a, b, req, fcl.CollisionResult()) > 0
-        pairs = body.pairs
-        d = centres[pairs[:, 0]] - centres[pairs[:, 1]]
-        for a, b in pairs[np.einsum("pk,pk->p", d, d) <= body.pair_r2].tolist():
-            if hit(robot_obj(a), robot_obj(b)):
-                return False
-        for i, o in self.obstacle_layers.obstacle_set(self.mode, None).near(centres, body.sph_r):
-            if hit(robot_obj(i), o):
-                return False
-        if self.mode == "free":
-            return True
-        return not self._held_collides(centres, robot_obj, hit)
+        answer as ``state_valid_managers`` with ``delta`` = 0 (joint limits aside)."""
+        return bool(self._free_states(q[None], stop=True)[0])
 
     def hand_collides_at(self, T_tcp: np.ndarray) -> bool:
         """True when the open hand (the links rigid with the tool frame: ``hand_links``) placed
@@ -269,37 +287,108 @@ class CollisionChecker:
         every arm configuration that reaches it. Not counted in ``n_checks``."""
         return self.body.hand_collides_at(T_tcp, self.obstacle_layers.obstacle_set("free", None))
 
-    def _held_collides(self, centres, robot_obj, hit) -> bool:
-        """The held target of any sample (at the robot poses of ``_free_everywhere``: sphere
-        ``centres`` (G, 3)) against the arm's non-hand links and that sample's obstacles:
-        padded against what it did not touch at the grasp, exact (in "attached" mode) against
-        what it touched. All samples' parts are prefiltered at once (bounding spheres against
-        AABBs, masked per sample)."""
-        h = self.held.arrays(self.mode, self.obstacle_layers)
-        T = self.robot.tcp_pose_of_geom_poses() @ h["T_rel"]  # (S, 4, 4) part poses, world
-        ctr = np.einsum("sij,sj->si", T[:, :3, :3], h["centre"]) + T[:, :3, 3]
-        placed = set()
+    def first_invalid(self, Q: np.ndarray) -> int:
+        """Index of the first state of ``Q`` ((N, n_arm), in the order given) that
+        ``state_valid`` rejects; -1 when all are valid (each state examined counts in
+        ``n_checks``, as with ``state_valid``). Robust mode checks the states in chunks, each
+        chunk's geometry at once (``_free_states``), stopping at the first invalid state."""
+        Q = np.atleast_2d(np.asarray(Q, np.float64))
+        if self.allowed > 0:
+            return next((i for i, q in enumerate(Q) if not self.state_valid(q)), -1)
+        t = time.perf_counter()
+        try:
+            lim = self.robot.within_limits_many(Q)
+            stop = int(np.argmin(lim)) if not lim.all() else len(Q)  # first out of limits
+            i = 0
+            for size in _chunk_sizes(stop):
+                ok = self._free_states(Q[i : i + size], stop=True)
+                if not ok.all():
+                    return i + int(np.argmin(ok))
+                i += size
+            return stop if stop < len(Q) else -1
+        finally:
+            self.check_seconds += time.perf_counter() - t
 
-        def part(s, objs):
-            if (s, id(objs)) not in placed:
-                set_pose(objs[s], T[s])
-                placed.add((s, id(objs)))
-            return objs[s]
+    def free_mask(self, Q: np.ndarray) -> np.ndarray:
+        """(N,) bool: the robot (and the held target) at each state of ``Q`` (N, n_arm) collides
+        in no sample (joint limits aside), every state answered."""
+        Q = np.atleast_2d(np.asarray(Q, np.float64))
+        t = time.perf_counter()
+        try:
+            out = [self._free_states(Q[i : i + BATCH], stop=False) for i in range(0, len(Q), BATCH)]
+            return np.concatenate(out) if out else np.zeros(0, dtype=bool)
+        finally:
+            self.check_seconds += time.perf_counter() - t
 
-        nh, sph_r = self.body.nonhand, self.body.sph_r
-        d = ctr[:, None, :] - centres[nh][None]
-        close = np.einsum("sgk,sgk->sg", d, d) <= (h["r_pad"][:, None] + sph_r[nh]) ** 2
-        for s, g in zip(*np.nonzero(close)):
-            if hit(part(s, h["objs"]), robot_obj(nh[g])):
-                return True
-        for s, o in h["world"].near(ctr, h["r_pad"], h["world_mask"]):
-            if hit(part(s, h["objs"]), o):
-                return True
-        if self.mode == "attached":
-            for s, o in h["touched"].near(ctr, h["r"], h["touched_mask"]):
-                if hit(part(s, h["exact"]), o):
-                    return True
-        return False
+    def _poses(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(N, G, 4, 4) geometry poses and (N, 4, 4) tool poses [world] at (N, n_arm) ``Q``:
+        pinocchio for one or two states, ``BatchFK`` for more (same poses to ~1e-15 m)."""
+        if len(Q) > 2:
+            if self._fk is None:
+                self._fk = BatchFK(self.robot)
+            return self._fk.poses(Q)
+        P = [self.robot.geom_poses(q) for q in Q]
+        T = (
+            [self.robot.tcp_pose_of_geom_poses()]
+            if len(Q) == 1
+            else [self.robot.tcp_pose(q) for q in Q]
+        )
+        return np.stack(P), np.stack(T)
+
+    def _free_states(self, Q: np.ndarray, stop: bool) -> np.ndarray:
+        """(N,) bool: collision-free in every sample at each state of ``Q`` (N, n_arm), joint
+        limits aside; with ``stop``, the states after the first collision are left False.
+
+        The geometry of all N states comes first, in array operations: forward kinematics,
+        bounding spheres of the robot's geometries (and of the held target's parts, all K
+        samples' at once) against each other and against the obstacles' AABBs. Then, state by
+        state, only the pairs the spheres cannot separate go to FCL's narrow phase, with only
+        those geometries' poses set; most states near a shelf leave 0-5 pairs."""
+
+        N = len(Q)
+        self.n_checks += 0 if stop else N  # with stop: each state examined
+        body, held = self.body, self.mode != "free"
+        P, T_tcp = self._poses(Q)
+        C = np.einsum("ngij,gj->ngi", P[..., :3, :3], body.sph_c) + P[..., :3, 3]  # (N, G, 3)
+        d = C[:, body.pairs[:, 0]] - C[:, body.pairs[:, 1]]
+        tests = []  # (state, a, b) arrays and how to test them, in the order tested
+        sn, sp = np.nonzero(np.einsum("npk,npk->np", d, d) <= body.pair_r2)
+        tests.append(("self", sn, body.pairs[sp, 0], body.pairs[sp, 1]))
+        obs = self.obstacle_layers.obstacle_set(self.mode, None)
+        on, og, oo = obs.near_many(C, body.sph_r)
+        tests.append(("world", on, og, oo))
+        if held:
+            h = self.held.arrays(self.mode, self.obstacle_layers)
+            T = T_tcp[:, None] @ h["T_rel"]  # (N, S, 4, 4) part poses, world
+            ctr = np.einsum("nsij,sj->nsi", T[..., :3, :3], h["centre"]) + T[..., :3, 3]
+            nh = body.nonhand
+            dd = ctr[:, :, None, :] - C[:, None, nh, :]
+            r2 = (h["r_pad"][:, None] + body.sph_r[nh]) ** 2
+            hn, hs, hg = np.nonzero(np.einsum("nsgk,nsgk->nsg", dd, dd) <= r2)
+            tests.append(("held_arm", hn, hs, nh[hg]))
+            tests.append(("held_world", *h["world"].near_many(ctr, h["r_pad"], h["world_mask"])))
+            if self.mode == "attached":
+                tn, ts, to = h["touched"].near_many(ctr, h["r"], h["touched_mask"])
+                tests.append(("held_touched", tn, ts, to))
+        bounds = [np.searchsorted(t[1], np.arange(N + 1)) for t in tests]
+        busy = np.sum([np.diff(b) for b in bounds], axis=0) > 0
+        # what each test's indices name: (objects, whose poses: robot "P", held parts "T")
+        sides = {
+            "self": ((body.objs, "P"), (body.objs, "P")),
+            "world": ((body.objs, "P"), (obs.all_objs, None)),
+        }
+        if held:
+            sides["held_arm"] = ((h["objs"], "T"), (body.objs, "P"))
+            sides["held_world"] = ((h["objs"], "T"), (h["world"].all_objs, None))
+            sides["held_touched"] = ((h["exact"], "T"), (h["touched"].all_objs, None))
+        ok = np.zeros(N, dtype=bool)
+        for k in range(N):
+            self.n_checks += stop
+            poses = {"P": P[k], "T": T[k] if held else None}
+            ok[k] = not busy[k] or not _narrow_phase(k, poses, tests, bounds, sides)
+            if stop and not ok[k]:
+                break
+        return ok
 
     def state_valid_managers(self, q: np.ndarray) -> bool:
         """``state_valid`` through the broad-phase managers (the reference the pairwise
@@ -339,11 +428,15 @@ class CollisionChecker:
             ("lift" if mode == "lift" else "attached") if self.target is not None else "free"
         )
         out = np.full(self.K, np.inf)
+        memo: dict[tuple[int, int], float] = {}  # a layer shared by samples is measured once
         for k in range(self.K):
             movers = [self.body.mgr] + ([self.held.mgrs[k]] if mode != "free" else [])
             for mv in movers:
                 for m in layers[k]:
-                    dd = fcl.DistanceData()
-                    mv.distance(m, dd, fcl.defaultDistanceCallback)
-                    out[k] = min(out[k], max(0.0, dd.result.min_distance))
+                    key = (id(mv), id(m))
+                    if key not in memo:
+                        dd = fcl.DistanceData()
+                        mv.distance(m, dd, fcl.defaultDistanceCallback)
+                        memo[key] = max(0.0, dd.result.min_distance)
+                    out[k] = min(out[k], memo[key])
         return out

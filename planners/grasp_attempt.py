@@ -148,7 +148,7 @@ def try_grasp(
             T_pre,
             step,
         )
-    approach = valid_prefix(ck.state_valid, back, res)[::-1]
+    approach = valid_prefix(ck, back, res)[::-1]
     if len(approach) < len(back):
         log.debug("grasp %.3f: approach in collision between waypoints", g.score)
         return diag.explain(
@@ -168,7 +168,7 @@ def try_grasp(
     T_lift = g.pose.copy()
     T_lift[:3, 3] += [0, 0, cfg.lift_height]
     lift = valid_prefix(
-        ck.state_valid,
+        ck,
         cartesian_path(robot, q_g, T_lift, step / 2, valid=ck.state_valid, partial=True),
         res,
     )
@@ -200,7 +200,7 @@ def try_grasp(
     T_ret = robot.tcp_pose(lift[-1])
     T_ret[:3, 3] -= exit_d * a
     retreat = valid_prefix(
-        ck.state_valid,
+        ck,
         cartesian_path(robot, lift[-1], T_ret, step, valid=ck.state_valid, partial=True),
         res,
     )
@@ -224,24 +224,22 @@ def try_grasp(
     clock.enter("transfer_ompl")
     try:
         transfer = solve_motion(
-            build_motion_problem(retreat[-1], place, robot.lower, robot.upper, ck.state_valid, mc())
+            build_motion_problem(retreat[-1], place, robot.lower, robot.upper, ck, mc())
         )
     except NoPlanError as e:
         return motion_failure("transfer", "transfer (pulled out -> place, target in hand)", e)
     clock.enter("smoothing")
-    transfer = shortcut(transfer, ck.state_valid, res, cfg.smoothing_iterations, rng)
+    transfer = shortcut(transfer, ck, res, cfg.smoothing_iterations, rng)
     ck.detach()
     clock.enter("transit_ompl")
     try:
         transit = solve_motion(
-            build_motion_problem(
-                problem.start, approach[0], robot.lower, robot.upper, ck.state_valid, mc()
-            )
+            build_motion_problem(problem.start, approach[0], robot.lower, robot.upper, ck, mc())
         )
     except NoPlanError as e:
         return motion_failure("transit", "transit (start -> pre-grasp)", e)
     clock.enter("smoothing")
-    transit = shortcut(transit, ck.state_valid, res, cfg.smoothing_iterations, rng)
+    transit = shortcut(transit, ck, res, cfg.smoothing_iterations, rng)
     clock.stop()
     closed = max(robot.spec.gripper_closed, g.width / 2 - 0.005)
     op = robot.spec.gripper_open

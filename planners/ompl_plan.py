@@ -2,9 +2,11 @@
 
 ``build_motion_problem`` checks start and goal and fixes the space, bounds, planner and
 resolution; ``solve_motion`` runs OMPL and returns the waypoints. The validity checker is any
-callable ``valid(q: (n,) ndarray) -> bool`` (e.g. ``CollisionChecker.state_valid``). Motions
-are checked by OMPL's discrete motion validator at ``resolution`` [rad] (L2 joint step), and every
-returned edge is re-checked here at the same resolution (L-inf joint step).
+callable ``valid(q: (n,) ndarray) -> bool`` (e.g. a ``CollisionChecker``, which also answers
+the states of a motion at once: ``first_invalid``). Motions are checked at ``resolution`` [rad]
+by a motion validator with the states and order of OMPL's discrete one (L2 joint steps, the end
+state first, then the interior coarse-to-fine), handed over together; every returned edge is
+re-checked here at the same resolution (L-inf joint step).
 
 OMPL's RNG is seeded once per process (OMPL ignores later seeds): the first ``solve_motion``
 call sets it from its config, so one process with the same inputs and seed gives the same plan.
@@ -95,6 +97,23 @@ class MotionProblem:
     config: MotionConfig = field(default_factory=MotionConfig)
 
 
+def first_invalid(valid, Q: np.ndarray) -> int:
+    """Index of the first invalid state of ``Q`` (N, n), in its order; -1 when all are valid.
+    ``valid`` is a callable ``q -> bool``; one that also has ``first_invalid(Q)`` (a
+    ``CollisionChecker``) answers all N at once."""
+    batch = getattr(valid, "first_invalid", None)
+    if batch is not None:
+        return batch(Q)
+    return next((i for i, q in enumerate(Q) if not valid(q)), -1)
+
+
+def segment_states(a: np.ndarray, b: np.ndarray, n: int, ends: tuple[int, ...] = ()) -> np.ndarray:
+    """(M, n_dof) states ``a + (b - a) i / n`` of the segment a -> b split into ``n`` steps:
+    the indices ``ends`` first, then the interior coarse-to-fine (bisection order)."""
+    i = np.array(list(ends) + _bisection_order(n), dtype=np.float64)
+    return a + (b - a) * (i / n)[:, None]
+
+
 def motion_valid(
     valid: Callable[[np.ndarray], bool],
     a: np.ndarray,
@@ -107,13 +126,7 @@ def motion_valid(
     States are checked coarse-to-fine (bisection order) so collisions are found early.
     """
     n = max(1, int(np.ceil(np.abs(b - a).max() / resolution)))
-    ts = _bisection_order(n)
-    if check_ends:
-        ts = [0, n] + ts
-    for i in ts:
-        if not valid(a + (b - a) * (i / n)):
-            return False
-    return True
+    return first_invalid(valid, segment_states(a, b, n, (0, n) if check_ends else ())) < 0
 
 
 def _bisection_order(n: int) -> list[int]:
@@ -134,9 +147,25 @@ def _bisection_order(n: int) -> list[int]:
 
 def path_valid(valid, path: np.ndarray, resolution: float) -> bool:
     """All states of a (M, n) polyline valid at ``resolution`` (ends included)."""
-    return all(valid(p) for p in path) and all(
+    return first_invalid(valid, path) < 0 and all(
         motion_valid(valid, path[i], path[i + 1], resolution) for i in range(len(path) - 1)
     )
+
+
+def _motion_validator(ob, si, valid, resolution: float, n: int):
+    """An OMPL motion validator checking the states of a motion at L2 steps <= ``resolution``
+    [rad], the end state first and then the interior coarse-to-fine: the states and order of
+    OMPL's discrete validator, handed to ``first_invalid`` at once (a ``CollisionChecker``
+    answers them in a few array operations instead of one Python call per state)."""
+
+    class Validator(ob.MotionValidator):
+        def checkMotion(self, s1, s2):
+            a = np.array([s1[i] for i in range(n)])
+            b = np.array([s2[i] for i in range(n)])
+            steps = max(1, int(np.ceil(np.linalg.norm(b - a) / resolution)))
+            return first_invalid(valid, segment_states(a, b, steps, (steps,))) < 0
+
+    return Validator(si)
 
 
 def build_motion_problem(
@@ -207,6 +236,7 @@ def solve_motion(problem: MotionProblem) -> np.ndarray:
     ss.setStateValidityChecker(lambda st: bool(valid(np.array([st[i] for i in range(n)]))))
     si = ss.getSpaceInformation()
     si.setStateValidityCheckingResolution(cfg.resolution / space.getMaximumExtent())
+    si.setMotionValidator(_motion_validator(ob, si, valid, cfg.resolution, n))
     st, gl = space.allocState(), space.allocState()
     for i in range(n):
         st[i], gl[i] = float(s[i]), float(g[i])

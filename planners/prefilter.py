@@ -44,13 +44,45 @@ class Obstacles:
         reaches the obstacle's AABB (or its half-space): the only pairs that can collide.
         ``mask``: optional (S, M) bool, which boxed obstacles each sphere is tested against
         (half-spaces: all)."""
+        _, s, j = self.near_many(centres[None], radii, mask)
+        return [(a, self.all_objs[b]) for a, b in zip(s.tolist(), j.tolist())]
+
+    @property
+    def all_objs(self) -> list:
+        """The boxed obstacles' objects, then the half-spaces' (the indices of ``near_many``)."""
+        return self.objs + self.plane_objs
+
+    def near_many(
+        self, centres: np.ndarray, radii: np.ndarray, mask: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``near`` for N states at once: spheres (N, S, 3) centres, (S,) radii [m], ``mask``
+        (S, M) or None. Returns int arrays (state, sphere, obstacle) of the pairs, sorted by
+        state; obstacle indexes ``all_objs`` (boxed first, half-spaces after).
+
+        Each sphere's box swept over the N states is tested against the obstacles' boxes
+        first; only the pairs that overlap are tested state by state."""
         out = []
         if len(self.objs):
-            d = np.clip(centres[:, None, :], self.lo[None], self.hi[None]) - centres[:, None, :]
-            near = np.einsum("smk,smk->sm", d, d) <= (radii * radii)[:, None]
-            i, j = np.nonzero(near & mask if mask is not None else near)
-            out = [(a, self.objs[b]) for a, b in zip(i.tolist(), j.tolist())]
+            lo = centres.min(axis=0) - radii[:, None]  # (S, 3) swept boxes
+            hi = centres.max(axis=0) + radii[:, None]
+            cand = np.ones((len(radii), len(self.objs)), dtype=bool)  # (S, M) boxes overlap
+            for a in range(3):  # per axis (``all`` over a trailing axis of 3 is slow)
+                cand &= (lo[:, a, None] <= self.hi[:, a]) & (hi[:, a, None] >= self.lo[:, a])
+            if mask is not None:
+                cand &= mask
+            si, mi = np.nonzero(cand)
+            c = centres[:, si]  # (N, P, 3)
+            d = np.maximum(self.lo[mi] - c, 0.0) + np.maximum(c - self.hi[mi], 0.0)
+            n, p = np.nonzero(np.einsum("npk,npk->np", d, d) <= radii[si] ** 2)
+            out.append((n, si[p], mi[p]))
         if len(self.plane_objs):
-            i, j = np.nonzero(centres @ self.normals.T - radii[:, None] <= self.offsets[None])
-            out += [(a, self.plane_objs[b]) for a, b in zip(i.tolist(), j.tolist())]
-        return out
+            n, s, h = np.nonzero(centres @ self.normals.T - radii[None, :, None] <= self.offsets)
+            out.append((n, s, h + len(self.objs)))
+        if not out:
+            e = np.zeros(0, dtype=np.int64)
+            return e, e, e
+        if len(out) == 1:
+            return out[0]
+        n, s, j = (np.concatenate(x) for x in zip(*out))
+        order = np.argsort(n, kind="stable")
+        return n[order], s[order], j[order]

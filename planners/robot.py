@@ -384,6 +384,10 @@ class Robot:
     def within_limits(self, q: np.ndarray, tol: float = 1e-9) -> bool:
         return bool(((q >= self.lower - tol) & (q <= self.upper + tol)).all())
 
+    def within_limits_many(self, Q: np.ndarray, tol: float = 1e-9) -> np.ndarray:
+        """(N,) bool: each of the (N, n_arm) configurations within the joint limits."""
+        return ((Q >= self.lower - tol) & (Q <= self.upper + tol)).all(axis=1)
+
     def reach(self) -> tuple[np.ndarray, float]:
         """(shoulder (3,), radius [m]): the world position of the second arm joint at home and
         an upper bound of the tool frame's distance from it, the sum of the distances between

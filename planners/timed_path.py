@@ -53,12 +53,21 @@ def dense_check(
     ck, cfg = problem.checker, problem.config
     hit = np.zeros(ck.K, dtype=bool)
     clear = np.full(ck.K, np.inf)
+    states, of_mode = [], []  # every state at the dense resolution, and its checker mode
     for i in range(len(Q)):
-        ck.set_mode(modes[i])  # the target is attached at the grasp: "free" just ignores it
         a = Q[i - 1] if i > 0 else Q[0]
         n = max(1, int(np.ceil(np.abs(Q[i] - a).max() / cfg.dense_resolution)))
-        for k in range(1 if i > 0 else 0, n + 1):
-            hit |= ck.sample_collisions(a + (Q[i] - a) * (k / n))
+        k = np.arange(1 if i > 0 else 0, n + 1)
+        states.append(a + (Q[i] - a) * (k / n)[:, None])
+        of_mode += [modes[i]] * len(k)
+    S, of_mode = np.vstack(states), np.array(of_mode)
+    for mode in dict.fromkeys(of_mode.tolist()):
+        ck.set_mode(mode)  # the target is attached at the grasp: "free" just ignores it
+        idx = np.flatnonzero(of_mode == mode)
+        for j in idx[~ck.free_mask(S[idx])]:  # per sample only where some sample collides
+            hit |= ck.sample_collisions_managers(S[j])
+    for i in range(len(Q)):
         if i % 5 == 0 or i == len(Q) - 1:
+            ck.set_mode(modes[i])
             clear = np.minimum(clear, ck.clearance(Q[i]))
     return hit, clear

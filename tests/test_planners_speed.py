@@ -83,6 +83,62 @@ def test_pairwise_check_agrees_with_the_broadphase_managers(robot, shelf):
     assert min(seen.values()) > 50, f"the test should see both answers: {seen}"
 
 
+def test_batched_forward_kinematics_matches_pinocchio(robot):
+    """``BatchFK`` gives pinocchio's geometry and tool poses for many configurations at once."""
+    from planners.batch_fk import BatchFK
+
+    Q = np.array([robot.random_q(np.random.default_rng([5, i])) for i in range(50)])
+    P, T = BatchFK(robot).poses(Q)
+    assert P.shape == (50, len(robot.geoms), 4, 4) and T.shape == (50, 4, 4)
+    for q, Pq, Tq in zip(Q, P, T):
+        np.testing.assert_allclose(Pq, robot.geom_poses(q), atol=1e-12)
+        np.testing.assert_allclose(Tq, robot.tcp_pose(q), atol=1e-12)
+
+
+def test_batched_queries_agree_with_the_managers_state_by_state(robot, shelf):
+    """``first_invalid`` and ``free_mask`` (a motion's states at once) give, for every state,
+    the managers' answer, free, lifting and carrying the target, over two samples that differ,
+    with states outside the joint limits among them; the OMPL motion validator and
+    ``motion_valid`` use them."""
+    from planners.ompl_plan import first_invalid, motion_valid
+
+    a = load_scene(shelf)
+    rng = np.random.default_rng(8)
+    b = _with_boxes(shelf, rng.uniform([0.2, -0.4, 0.1], [0.6, 0.4, 0.8], (4, 3)))
+    ck = CollisionChecker(robot, [a, b], TARGET)
+    g = sample_grasps(
+        np.vstack([x.world_vertices() for x in a.object_geoms(TARGET)]),
+        robot.base[:3, 3],
+        rng=np.random.default_rng(0),
+    )[0]
+    q_grasp = solve_ik(robot, build_ik(robot, g.pose, [robot.home]), first=False).q
+    seen, all_valid = {True: 0, False: 0}, 0
+    for mode in ("free", "lift", "attached"):
+        if mode == "free":
+            ck.detach()
+        else:
+            ck.attach(q_grasp)
+            ck.set_mode(mode)
+        for trial in range(12):  # random walks: runs of valid and invalid states
+            q0 = q_grasp if trial % 2 else robot.home
+            Q = q0 + np.cumsum(rng.normal(0, 0.04 if trial % 2 else 0.005, (60, 7)), axis=0)
+            Q[rng.integers(0, 60, 2)] += 3.0 * (trial % 3 == 0)  # some out of the limits
+            ref = np.array([ck.state_valid_managers(q) for q in Q])
+            free = ck.free_mask(Q)
+            lim = robot.within_limits_many(Q)
+            np.testing.assert_array_equal(free[lim], ref[lim])
+            bad = np.flatnonzero(~ref)
+            assert ck.first_invalid(Q) == (bad[0] if len(bad) else -1)
+            assert first_invalid(ck.state_valid, Q) == ck.first_invalid(Q)
+            assert motion_valid(ck, Q[0], Q[1], 0.01) == motion_valid(
+                ck.state_valid, Q[0], Q[1], 0.01
+            )
+            seen[True] += int(ref.sum())
+            seen[False] += int((~ref).sum())
+            all_valid += bool(ref.all())
+    assert min(seen.values()) > 100 and all_valid >= 3, f"both answers should occur: {seen}"
+
+
 def test_hand_check_at_a_grasp_means_its_configuration_collides(robot, shelf):
     """A grasp whose open hand collides at the grasp pose (checked without IK) collides at the
     arm configuration that reaches it, with a hand link; boxes beside the target make some."""
