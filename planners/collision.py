@@ -416,20 +416,25 @@ class CollisionChecker:
         does not count in ``n_checks``, and is slower): ``planners.collision_report``."""
         return list_collisions(self, q)
 
-    def clearance(self, q: np.ndarray) -> np.ndarray:
+    def _clearance_layer_mode(self) -> str:
+        """The obstacles ``clearance`` measures against in the current mode: everything but the
+        target (in "lift" mode also not what it stood on)."""
+        if self.target is None:
+            return "free"
+        return "lift" if self.mode == "lift" else "attached"
+
+    def clearance(self, q: np.ndarray, samples=None) -> np.ndarray:
         """(K,) minimum distance [m] of the robot (and the attached target) to everything in each
         sample except the target itself (and, in "lift" mode, what the target stood on); 0 where
-        in collision."""
+        in collision. With ``samples`` (indices), only those are measured (the others: inf)."""
         import fcl
 
         mode = self.mode
         self._update(q)
-        layers = self.layers(
-            ("lift" if mode == "lift" else "attached") if self.target is not None else "free"
-        )
+        layers = self.layers(self._clearance_layer_mode())
         out = np.full(self.K, np.inf)
         memo: dict[tuple[int, int], float] = {}  # a layer shared by samples is measured once
-        for k in range(self.K):
+        for k in range(self.K) if samples is None else samples:
             movers = [self.body.mgr] + ([self.held.mgrs[k]] if mode != "free" else [])
             for mv in movers:
                 for m in layers[k]:
@@ -439,4 +444,45 @@ class CollisionChecker:
                         mv.distance(m, dd, fcl.defaultDistanceCallback)
                         memo[key] = max(0.0, dd.result.min_distance)
                     out[k] = min(out[k], memo[key])
+        return out
+
+    def clearance_bounds(self, Q: np.ndarray) -> np.ndarray:
+        """(N, K) lower bounds [m] of ``clearance`` at the (N, n_arm) states ``Q`` in the current
+        mode: the gaps between the bounding spheres of the robot's geometries (and of the held
+        target's padded parts) and the obstacles' AABBs (half-spaces), each sphere holding its
+        geometry and each box its obstacle."""
+        Q = np.atleast_2d(np.asarray(Q, np.float64))
+        body = self.body
+        P, T_tcp = self._poses(Q)
+        C = np.einsum("ngij,gj->ngi", P[..., :3, :3], body.sph_c) + P[..., :3, 3]
+        if self.mode != "free":
+            h = self.held.arrays(self.mode, self.obstacle_layers)
+            T = T_tcp[:, None] @ h["T_rel"]
+            ctr = np.einsum("nsij,sj->nsi", T[..., :3, :3], h["centre"]) + T[..., :3, 3]
+        out = np.empty((len(Q), self.K))
+        lm = self._clearance_layer_mode()
+        for k in range(self.K):
+            obs = self.obstacle_layers.obstacle_set(lm, k)
+            out[:, k] = obs.gaps(C, body.sph_r)
+            if self.mode != "free":
+                mine = h["sample"] == k
+                out[:, k] = np.minimum(out[:, k], obs.gaps(ctr[:, mine], h["r_pad"][mine]))
+        return out
+
+    def min_clearance(self, Q: np.ndarray, modes: list[str]) -> np.ndarray:
+        """(K,) the smallest ``clearance`` over the (N, n_arm) states ``Q``, each in its checker
+        mode (``modes``), per sample: the same minimum as measuring every state, with the states
+        whose lower bound (``clearance_bounds``) cannot beat the minimum so far not measured.
+        Leaves the checker in its mode."""
+        out, mode0 = np.full(self.K, np.inf), self.mode
+        of_mode = np.array(modes)
+        for mode in dict.fromkeys(modes):
+            self.set_mode(mode)
+            Qm = Q[of_mode == mode]
+            lb = self.clearance_bounds(Qm)
+            for j in np.argsort(lb.min(axis=1), kind="stable"):  # the most promising first
+                need = np.flatnonzero(lb[j] < out)
+                if len(need):
+                    out = np.minimum(out, self.clearance(Qm[j], need))
+        self.set_mode(mode0)
         return out

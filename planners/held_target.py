@@ -113,7 +113,8 @@ class HeldTarget:
     def arrays(self, mode: str, layers: ObstacleLayers) -> dict:
         """The parts of all samples stacked for the pairwise prefilter (cached per mode):
         T_rel (S, 4, 4) part-to-tool transforms, centre (S, 3) sphere centres in the part
-        frames, r_pad / r (S,) padded / exact radii [m], the FCL objects (``objs`` padded,
+        frames, r_pad / r (S,) padded / exact radii [m], ``sample`` (S,) the sample of each
+        part, the FCL objects (``objs`` padded,
         ``exact``), and per part the obstacles it is checked against as masks over the union
         sets (``world``: what it did not touch at the grasp; ``touched``: what it touched)."""
         if mode in self._arrays:
@@ -135,6 +136,7 @@ class HeldTarget:
             "centre": np.array([sp[0] for _, _, sp, _ in parts]).reshape(-1, 3),
             "r_pad": np.array([sp[1] for _, _, sp, _ in parts]),
             "r": np.array([sp[2] for _, _, sp, _ in parts]),
+            "sample": np.array([k for k, _, _, _ in parts], dtype=int),
             "objs": [it[0] for _, it, _, _ in parts],
             "exact": [ex[0] for _, _, _, ex in parts],
             "world": world,

@@ -86,3 +86,22 @@ class Obstacles:
         n, s, j = (np.concatenate(x) for x in zip(*out))
         order = np.argsort(n, kind="stable")
         return n[order], s[order], j[order]
+
+    def gaps(self, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
+        """(N,) the smallest gap [m] (0 where they overlap) between N states' spheres ((N, S, 3)
+        centres, (S,) radii) and these obstacles' AABBs and half-spaces: a lower bound of the
+        distance between what the spheres hold and the obstacles; inf when there is nothing."""
+        out = np.full(len(centres), np.inf)
+        if centres.shape[1] == 0:
+            return out
+        if len(self.objs):
+            d2 = np.zeros((*centres.shape[:2], len(self.objs)))
+            for a in range(3):  # per axis: (N, S, M) arrays
+                c = centres[:, :, a, None]
+                d = np.maximum(self.lo[:, a] - c, 0.0) + np.maximum(c - self.hi[:, a], 0.0)
+                d2 += d * d
+            out = np.minimum(out, (np.sqrt(d2) - radii[None, :, None]).min(axis=(1, 2)))
+        if len(self.plane_objs):
+            g = centres @ self.normals.T - radii[None, :, None] - self.offsets
+            out = np.minimum(out, g.min(axis=(1, 2)))
+        return np.maximum(out, 0.0)

@@ -52,7 +52,6 @@ def dense_check(
     """Per-sample collision (K,) and clearance (K,) along the timed path at dense resolution."""
     ck, cfg = problem.checker, problem.config
     hit = np.zeros(ck.K, dtype=bool)
-    clear = np.full(ck.K, np.inf)
     states, of_mode = [], []  # every state at the dense resolution, and its checker mode
     for i in range(len(Q)):
         a = Q[i - 1] if i > 0 else Q[0]
@@ -66,8 +65,5 @@ def dense_check(
         idx = np.flatnonzero(of_mode == mode)
         for j in idx[~ck.free_mask(S[idx])]:  # per sample only where some sample collides
             hit |= ck.sample_collisions_managers(S[j])
-    for i in range(len(Q)):
-        if i % 5 == 0 or i == len(Q) - 1:
-            ck.set_mode(modes[i])
-            clear = np.minimum(clear, ck.clearance(Q[i]))
-    return hit, clear
+    every = [i for i in range(len(Q)) if i % 5 == 0 or i == len(Q) - 1]
+    return hit, ck.min_clearance(Q[every], [modes[i] for i in every])

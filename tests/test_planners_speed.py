@@ -139,6 +139,34 @@ def test_batched_queries_agree_with_the_managers_state_by_state(robot, shelf):
     assert min(seen.values()) > 100 and all_valid >= 3, f"both answers should occur: {seen}"
 
 
+def test_min_clearance_is_the_minimum_over_the_states(robot, shelf):
+    """``min_clearance`` (states skipped by their lower bounds) gives per sample the minimum of
+    ``clearance`` over every state, each in its mode; the bounds are below the distances."""
+    a = load_scene(shelf)
+    rng = np.random.default_rng(9)
+    b = _with_boxes(shelf, rng.uniform([0.2, -0.4, 0.1], [0.6, 0.4, 0.8], (4, 3)))
+    ck = CollisionChecker(robot, [a, b], TARGET)
+    g = sample_grasps(
+        np.vstack([x.world_vertices() for x in a.object_geoms(TARGET)]),
+        robot.base[:3, 3],
+        rng=np.random.default_rng(0),
+    )[0]
+    q_grasp = solve_ik(robot, build_ik(robot, g.pose, [robot.home]), first=False).q
+    ck.attach(q_grasp)
+    Q = np.vstack([q_grasp + np.cumsum(rng.normal(0, 0.03, (40, 7)), axis=0), robot.home])
+    Q = np.clip(Q, robot.lower, robot.upper)
+    modes = ["lift"] * 10 + ["attached"] * 21 + ["free"] * 10
+    ref = np.full(ck.K, np.inf)
+    for q, m in zip(Q, modes):
+        ck.set_mode(m)
+        d = ck.clearance(q)
+        assert (ck.clearance_bounds(q[None])[0] <= d + 1e-9).all()
+        ref = np.minimum(ref, d)
+    ck.set_mode("attached")
+    np.testing.assert_allclose(ck.min_clearance(Q, modes), ref, atol=1e-9)
+    assert ck.mode == "attached" and (ref < np.inf).all()
+
+
 def test_hand_check_at_a_grasp_means_its_configuration_collides(robot, shelf):
     """A grasp whose open hand collides at the grasp pose (checked without IK) collides at the
     arm configuration that reaches it, with a hand link; boxes beside the target make some."""
