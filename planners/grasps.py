@@ -94,12 +94,44 @@ def _sample_surface(h, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np
     return p, h.face_normals[f]
 
 
-def _ray_exit(h, p: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Exit points (N, 3) and exit-face normals (N, 3) of rays p + t d (t > 0) inside the hull."""
-    A = h.face_normals  # (F, 3)
-    b = np.einsum("fi,fi->f", A, h.triangles[:, 0])
+@dataclass(frozen=True)
+class _Faces:
+    """A convex hull as half-spaces, world frame: vertices (V, 3) [m], outward unit normals
+    (F, 3) and offsets (F,) [m] (inside: normals @ x <= offsets)."""
+
+    vertices: np.ndarray
+    normals: np.ndarray
+    offsets: np.ndarray
+
+
+def _faces(h) -> _Faces:
+    """The half-spaces of the trimesh hull ``h`` (plain arrays: read once, used many times)."""
+    A = np.asarray(h.face_normals)
+    return _Faces(np.asarray(h.vertices), A, np.einsum("fi,fi->f", A, h.triangles[:, 0]))
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise dot products of (N, 3) arrays (or (N, 3) and (3,)): (a0 b0 + a1 b1) + a2 b2, the
+    rounding of ``a[i] @ b[i]``."""
+    return (a * b).sum(-1)
+
+
+#: rays per block in ``_ray_exit``
+_RAY_BLOCK = 256
+
+
+def _ray_exit(f: _Faces, p: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Exit points (N, 3) and exit-face normals (N, 3) of rays p + t d (t > 0) inside the hull
+    (``_RAY_BLOCK`` rays at a time: the (rays, faces) arrays stay in the CPU cache)."""
+    if len(p) > _RAY_BLOCK:
+        parts = [
+            _ray_exit(f, p[s : s + _RAY_BLOCK], d[s : s + _RAY_BLOCK])
+            for s in range(0, len(p), _RAY_BLOCK)
+        ]
+        return np.concatenate([e for e, _ in parts]), np.concatenate([n for _, n in parts])
+    A = f.normals  # (F, 3)
     Ad = d @ A.T  # (N, F)
-    slack = b[None] - p @ A.T
+    slack = f.offsets[None] - p @ A.T
     with np.errstate(divide="ignore", invalid="ignore"):
         t = np.where(Ad > 1e-9, slack / Ad, np.inf)
     t[t < 1e-6] = np.inf
@@ -108,30 +140,41 @@ def _ray_exit(h, p: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return p + tt[:, None] * d, A[j]
 
 
-def _fit_depth(h, mid: np.ndarray, y: np.ndarray, z: np.ndarray, cfg: GraspConfig):
-    """Tool centre for jaw axis y and approach z: ``mid`` if the object extends at most
-    ``finger_depth`` toward the palm, else moved back along -z and re-checked. Returns
-    (centre (3,), width [m]) or None when the moved contacts are not antipodal / do not fit."""
-    front = float(np.max(-(h.vertices - mid) @ z))
-    if front <= cfg.finger_depth:
-        return _width_at(h, mid, y, cfg)
-    return _width_at(h, mid - (front - cfg.finger_depth) * z, y, cfg)
+def _front(f: _Faces, c: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """(N, K) how far the hull reaches from each point c (N, 3) toward -z (N, K, 3), the palm
+    [m]."""
+    return np.max(-(f.vertices - c[:, None])[:, None] @ z[..., None], axis=2)[..., 0]
 
 
-def _width_at(h, c: np.ndarray, y: np.ndarray, cfg: GraspConfig):
-    """Antipodal contacts of the line c + s y inside the hull: (centre, width) or None."""
-    A = h.face_normals
-    b = np.einsum("fi,fi->f", A, h.triangles[:, 0])
-    if np.any(A @ c - b > 1e-9):
-        return None  # outside the hull
-    ends, normals = _ray_exit(h, np.stack([c, c]), np.stack([y, -y]))
+def _fit_depth(f: _Faces, mid: np.ndarray, y: np.ndarray, z: np.ndarray, cfg: GraspConfig):
+    """Tool centres for jaw axes y (N, 3) and approaches z (N, K, 3): ``mid`` (N, 3) where the
+    object extends at most ``finger_depth`` toward the palm, else moved back along -z and
+    re-checked. Returns ``_width_at``'s (ok, centres, widths [m]) as (N, K), (N, K, 3), (N, K):
+    not ok where the moved contacts are not antipodal / do not fit."""
+    front = _front(f, mid, z)
+    deep = front > cfg.finger_depth
+    c = np.repeat(mid[:, None], z.shape[1], axis=1)
+    c[deep] -= (front[deep] - cfg.finger_depth)[:, None] * z[deep]
+    ok, centre, width = _width_at(f, c.reshape(-1, 3), np.repeat(y, z.shape[1], axis=0), cfg)
+    return ok.reshape(deep.shape), centre.reshape(c.shape), width.reshape(deep.shape)
+
+
+def _width_at(f: _Faces, c: np.ndarray, y: np.ndarray, cfg: GraspConfig):
+    """Antipodal contacts of the lines c + s y (c, y: (N, 3)) inside the hull: (ok (N,),
+    centres (N, 3), widths (N,) [m]), the last two NaN where not ok."""
+    inside = ~np.any((f.normals @ c[:, :, None])[..., 0] - f.offsets > 1e-9, axis=1)
+    ci, yi = c[inside], y[inside]
+    ends, normals = _ray_exit(f, np.concatenate([ci, ci]), np.concatenate([yi, -yi]))
+    e0, e1, n0, n1 = ends[: len(ci)], ends[len(ci) :], normals[: len(ci)], normals[len(ci) :]
     cos_c = np.cos(cfg.friction_cone)
-    if normals[0] @ y < cos_c or normals[1] @ -y < cos_c:
-        return None
-    w = float(np.linalg.norm(ends[0] - ends[1]))
-    if not cfg.min_width < w < cfg.max_width:
-        return None
-    return (ends[0] + ends[1]) / 2, w
+    w = np.linalg.norm(e0 - e1, axis=1)
+    good = (_dot(n0, yi) >= cos_c) & (_dot(n1, -yi) >= cos_c)
+    good &= (cfg.min_width < w) & (w < cfg.max_width)
+    ok = np.zeros(len(c), bool)
+    ok[inside] = good
+    centre, width = np.full((len(c), 3), np.nan), np.full(len(c), np.nan)
+    centre[ok], width[ok] = ((e0 + e1) / 2)[good], w[good]
+    return ok, centre, width
 
 
 def hull_of(points: np.ndarray):
@@ -145,10 +188,16 @@ def fits_hull(h, pose: np.ndarray, config: GraspConfig = GraspConfig()) -> bool:
     object reaching at most ``finger_depth`` toward the palm from it (+ 2 mm), and the jaws'
     line through the centre meeting antipodal faces (friction cone) at a width the gripper
     holds."""
-    c, y, z = pose[:3, 3], pose[:3, 1], pose[:3, 2]
-    if float(np.max(-(h.vertices - c) @ z)) > config.finger_depth + 0.002:
-        return False
-    return _width_at(h, c, y, config) is not None
+    return bool(fits_hull_each(h, pose[None], config)[0])
+
+
+def fits_hull_each(h, poses: np.ndarray, config: GraspConfig = GraspConfig()) -> np.ndarray:
+    """(G,) ``fits_hull`` of each of the (G, 4, 4) grasp poses ``poses`` on the hull ``h``."""
+    f = _faces(h)
+    c, y, z = poses[:, :3, 3], poses[:, :3, 1], poses[:, :3, 2]
+    ok = _front(f, c, z[:, None])[:, 0] <= config.finger_depth + 0.002
+    ok[ok] = _width_at(f, c[ok], y[ok], config)[0]
+    return ok
 
 
 def target_widths(target_points: np.ndarray) -> dict:
@@ -202,8 +251,9 @@ def sample_grasps(
     if np.linalg.norm(front) < 1e-6:
         front = np.array([1.0, 0, 0])
     front /= np.linalg.norm(front)
+    f = _faces(h)
     p, n = _sample_surface(h, config.n_points, rng)
-    q, nq = _ray_exit(h, p, -n)
+    q, nq = _ray_exit(f, p, -n)
     axis = q - p
     width = np.linalg.norm(axis, axis=1)
     ok = (width > config.min_width) & (width < config.max_width) & np.isfinite(width)
@@ -221,61 +271,53 @@ def sample_grasps(
         "jaw_under": 0,
     }
     zmin, zmax = h.vertices[:, 2].min(), h.vertices[:, 2].max()
-    out: list[tuple[int, Grasp]] = []
-    seen = set()
-    for i in np.flatnonzero(ok):
-        y = axis_u[i]
-        mid = (p[i] + q[i]) / 2
-        # approach: the front direction made perpendicular to the jaw axis
-        a0 = front - (front @ y) * y
-        if np.linalg.norm(a0) < 0.3:
-            why["along_approach"] += 1
-            continue  # jaw axis nearly along the approach: not a side grasp
-        a0 /= np.linalg.norm(a0)
-        for ai, ang in enumerate(config.approach_angles):
-            b = np.cross(y, a0)
-            z = np.cos(ang) * a0 + np.sin(ang) * b
-            x = np.cross(y, z)
-            fitted = _fit_depth(h, mid, y, z, config)
-            if fitted is not None and fitted[0][2] - zmin < config.support_clearance:
-                # too close to what the object stands on for the lower finger edge: move up
-                up = mid.copy()
-                up[2] = zmin + config.support_clearance
-                fitted = _fit_depth(h, up, y, z, config)
-            if fitted is None:
-                why["no_fit"] += 1
-                continue
-            c, wdt = fitted
-            if (
-                abs(y[2]) > 0.5
-                and min(c[2] - wdt / 2 * abs(y[2]), c[2]) - zmin < config.support_clearance
-            ):
-                why["jaw_under"] += 1
-                continue  # a jaw would go under the object, into its support
-            T = np.eye(4)
-            T[:3, :3] = np.stack([x, y, z], 1)
-            T[:3, 3] = c
-            key = tuple(np.round(np.r_[c / 0.01, y * 4, z * 4]).astype(int))
-            if key in seen:
-                continue
-            seen.add(key)
-            h_rel = (c[2] - zmin) / max(zmax - zmin, 1e-6)
-            score = (z @ front) + 0.5 * (1 - abs(y[2])) - 0.6 * abs(h_rel - 0.55) - 0.1 * abs(z[2])
-            out.append(
-                (
-                    ai,
-                    Grasp(
-                        T, float(wdt), float(score), np.stack([c - wdt / 2 * y, c + wdt / 2 * y])
-                    ),
-                )
-            )
+    clearance = config.support_clearance
+    y, mid = axis_u[ok], (p[ok] + q[ok]) / 2
+    # approach: the front direction made perpendicular to the jaw axis
+    a0 = front - _dot(y, front)[:, None] * y
+    a0_norm = np.linalg.norm(a0, axis=1)
+    side = a0_norm >= 0.3  # else the jaw axis is nearly along the approach: not a side grasp
+    why["along_approach"] = int(np.sum(~side))
+    y, mid, a0 = y[side], mid[side], a0[side] / a0_norm[side, None]
+    b = np.cross(y, a0)
+    # every (contact, approach angle) pair: (M, A) arrays, then rows in contact-major order
+    n_ang = len(config.approach_angles)
+    z = np.stack([np.cos(ang) * a0 + np.sin(ang) * b for ang in config.approach_angles], 1)
+    fitted, c, wdt = _fit_depth(f, mid, y, z, config)
+    fitted, c, wdt, z = fitted.ravel(), c.reshape(-1, 3), wdt.ravel(), z.reshape(-1, 3)
+    angle = np.tile(np.arange(n_ang), len(y))
+    y, mid = np.repeat(y, n_ang, axis=0), np.repeat(mid, n_ang, axis=0)
+    low = fitted & (c[:, 2] - zmin < clearance)
+    # too close to what the object stands on for the lower finger edge: move up
+    up = mid[low]
+    up[:, 2] = zmin + clearance
+    refit = _fit_depth(f, up, y[low], z[low, None], config)
+    fitted[low], c[low], wdt[low] = refit[0][:, 0], refit[1][:, 0], refit[2][:, 0]
+    why["no_fit"] = int(np.sum(~fitted))
+    # a jaw would go under the object, into its support
+    low_jaw = np.minimum(c[:, 2] - wdt / 2 * np.abs(y[:, 2]), c[:, 2]) - zmin < clearance
+    under = fitted & (np.abs(y[:, 2]) > 0.5) & low_jaw
+    why["jaw_under"] = int(np.sum(under))
+    k = np.flatnonzero(fitted & ~under)
+    # one grasp per 1 cm cell and axes: the first in (contact, angle) order
+    key = np.round(np.c_[c[k] / 0.01, y[k] * 4, z[k] * 4]).astype(int)
+    k = k[np.sort(np.unique(key, axis=0, return_index=True)[1])]
+    h_rel = (c[k, 2] - zmin) / max(zmax - zmin, 1e-6)
+    score = _dot(z[k], front) + 0.5 * (1 - np.abs(y[k, 2])) - 0.6 * np.abs(h_rel - 0.55)
+    score -= 0.1 * np.abs(z[k, 2])
     # best first within each approach angle, then round-robin over the angles (diversity: the
     # reachable pitch depends on the shelf height, unknown here)
-    groups = [
-        sorted((g for a, g in out if a == ai), key=lambda g: -g.score)
-        for ai in range(len(config.approach_angles))
-    ]
-    merged = [g for rnd in zip_longest(*groups) for g in rnd if g is not None]
+    ranked = np.argsort(-score, kind="stable")
+    groups = [ranked[angle[k[ranked]] == ai] for ai in range(n_ang)]
+    merged = [s for rnd in zip_longest(*groups) for s in rnd if s is not None]
+    sel = np.array(merged[: config.max_candidates], int)
+    i = k[sel]
+    T = np.tile(np.eye(4), (len(i), 1, 1))
+    T[:, :3, :3] = np.stack([np.cross(y[i], z[i]), y[i], z[i]], 2)
+    T[:, :3, 3] = c[i]
+    half = (wdt[i] / 2)[:, None] * y[i]
+    contacts = np.stack([c[i] - half, c[i] + half], 1)
+    out = [Grasp(*g) for g in zip(T, wdt[i].tolist(), score[sel].tolist(), contacts)]
     if rejected is not None:
         rejected.update(why)
-    return merged[: config.max_candidates]
+    return out

@@ -8,6 +8,7 @@ step and clamps to the joint limits.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -66,24 +67,44 @@ class IKResult:
     seed_index: int
 
 
-def _rot_log(R: np.ndarray) -> np.ndarray:
-    """so(3) log of a rotation matrix: (3,) axis * angle [rad]."""
-    c = np.clip((np.trace(R) - 1) / 2, -1.0, 1.0)
-    th = np.arccos(c)
-    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+def _rot_log(R: np.ndarray) -> tuple[float, float, float]:
+    """so(3) log of a rotation matrix: axis * angle [rad], as 3 floats."""
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
+    c = min(max((r00 + r11 + r22 - 1) / 2, -1.0), 1.0)
+    th = float(np.arccos(c))  # numpy's, not math.acos: they differ in the last bit
+    w0, w1, w2 = r21 - r12, r02 - r20, r10 - r01
     if th < 1e-9:
-        return w / 2
+        return w0 / 2, w1 / 2, w2 / 2
     if np.pi - th < 1e-6:
         # near pi: axis from the diagonal
+        w = np.array([w0, w1, w2])
         ax = np.sqrt(np.maximum((np.diag(R) + 1) / 2, 0))
         ax *= np.sign(w + (np.abs(w) < 1e-12))
-        return ax * th
-    return w * th / (2 * np.sin(th))
+        return tuple((ax * th).tolist())
+    s = 2 * math.sin(th)
+    return w0 * th / s, w1 * th / s, w2 * th / s
 
 
 def pose_error(T: np.ndarray, target: np.ndarray) -> np.ndarray:
     """(6,) [dp; dw] from pose T to target, world frame [m, rad]."""
-    return np.concatenate([target[:3, 3] - T[:3, 3], _rot_log(target[:3, :3] @ T[:3, :3].T)])
+    (t0, t1, t2), (p0, p1, p2) = target[:3, 3].tolist(), T[:3, 3].tolist()
+    return np.array([t0 - p0, t1 - p1, t2 - p2, *_rot_log(target[:3, :3] @ T[:3, :3].T)])
+
+
+def _error_norms(e: np.ndarray) -> tuple[float, float]:
+    """Euclidean norms of the position and the rotation part of a (6,) ``pose_error`` [m, rad]."""
+    x0, x1, x2, w0, w1, w2 = e.tolist()
+    return math.sqrt(x0 * x0 + x1 * x1 + x2 * x2), math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+
+
+def _tcp_pose_jacobian(robot: Robot, qf: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(4, 4) tool pose and (6, n_arm) tool Jacobian ([v; w], world-aligned axes), world frame,
+    at pinocchio configuration qf (nq,) from one pinocchio pass (the values of
+    ``robot.tcp_pose`` and ``robot.tcp_jacobian``)."""
+    pin = robot._pin
+    J = pin.computeFrameJacobian(robot.model, robot.data, qf, robot.tcp_id, pin.LOCAL_WORLD_ALIGNED)
+    Jw = (robot.base[:3, :3] @ J.reshape(2, 3, -1)).reshape(6, -1)  # J: (6, nv); tool placed
+    return robot.base @ robot.data.oMf[robot.tcp_id].homogeneous, Jw[:, robot.arm_vidx]
 
 
 def build_ik(
@@ -132,27 +153,30 @@ def solve_ik(
     best_ok: IKResult | None = None
     near: IKResult | None = None
     ref = problem.seeds[0]
-    lam2 = cfg.damping**2
+    damp = cfg.damping**2 * np.eye(6)
     for si, q0 in enumerate(problem.seeds):
         if not first and preferred and si == preferred and near is not None:
             break  # a well-conditioned solution from the preferred seeds
         q = np.clip(q0.copy(), robot.lower, robot.upper)
+        qf = robot.full_q(q)
         it = 0
         for it in range(cfg.max_iters):
-            e = pose_error(robot.tcp_pose(q), problem.target)
-            if np.linalg.norm(e[:3]) < cfg.pos_tol and np.linalg.norm(e[3:]) < cfg.rot_tol:
+            qf[robot.arm_idx] = q
+            T, J = _tcp_pose_jacobian(robot, qf)
+            e = pose_error(T, problem.target)
+            pe, re = _error_norms(e)
+            if pe < cfg.pos_tol and re < cfg.rot_tol:
                 break
-            J = robot.tcp_jacobian(q)
-            Jp = J.T @ np.linalg.inv(J @ J.T + lam2 * np.eye(6))
+            Jp = J.T @ np.linalg.inv(J @ J.T + damp)
             dq = Jp @ e
             if cfg.posture_gain > 0:
                 dq += cfg.posture_gain * (robot.home - q - Jp @ (J @ (robot.home - q)))
-            n = np.abs(dq).max()
+            n = max(map(abs, dq.tolist()))
             if n > cfg.max_step:
                 dq *= cfg.max_step / n
-            q = np.clip(q + dq, robot.lower, robot.upper)
-        e = pose_error(robot.tcp_pose(q), problem.target)
-        pe, re = float(np.linalg.norm(e[:3])), float(np.linalg.norm(e[3:]))
+            q = np.minimum(np.maximum(q + dq, robot.lower), robot.upper)
+        else:  # no break: the error at the last step's configuration
+            pe, re = _error_norms(pose_error(robot.tcp_pose(q), problem.target))
         res = IKResult(q, pe < cfg.pos_tol and re < cfg.rot_tol, pe, re, it, si)
         if res.success:
             if first:

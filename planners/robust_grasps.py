@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from planners.errors import PlanningError
-from planners.grasps import Grasp, GraspConfig, fits_hull, hull_of, sample_grasps
+from planners.grasps import Grasp, GraspConfig, fits_hull_each, hull_of, sample_grasps
 
 
 def graspable(points: np.ndarray, base_position: np.ndarray, config: GraspConfig) -> bool:
@@ -61,15 +61,17 @@ def distinct_samples(per_sample: list[np.ndarray]) -> tuple[list[np.ndarray], np
     return out, np.array(counts)
 
 
-def hull_intersection(point_sets: list[np.ndarray], min_radius: float = 0.003):
+def hull_intersection(
+    point_sets: list[np.ndarray], min_radius: float = 0.003, hulls: list | None = None
+):
     """(M, 3) vertices [m] of the intersection of the convex hulls of ``point_sets`` (each
-    (N_k, 3), world), or None when it holds no ball of ``min_radius`` [m] (empty or flat)."""
+    (N_k, 3), world), or None when it holds no ball of ``min_radius`` [m] (empty or flat).
+    ``hulls``: their ``hull_of`` hulls, when already at hand."""
     from scipy.optimize import linprog
     from scipy.spatial import HalfspaceIntersection
 
     rows = []
-    for v in point_sets:
-        h = hull_of(v)
+    for h in hulls if hulls is not None else [hull_of(v) for v in point_sets]:
         n = h.face_normals  # (F, 3) outward
         rows.append(np.c_[n, -np.einsum("fi,fi->f", n, h.triangles[:, 0])])  # n x - d <= 0
     H = np.vstack(rows)
@@ -92,10 +94,12 @@ def grasp_support(
 ) -> np.ndarray:
     """(G,) fraction of samples in which each grasp is a grasp (``fits_hull``): ``hulls`` of
     the distinct samples, ``weights`` (D,) the samples each stands for."""
+    if not grasps:
+        return np.array([])
     w = np.asarray(weights, np.float64) / float(np.sum(weights))
-    return np.array(
-        [sum(wk for h, wk in zip(hulls, w) if fits_hull(h, g.pose, config)) for g in grasps]
-    )
+    poses = np.stack([g.pose for g in grasps])
+    fits = np.array([fits_hull_each(h, poses, config) for h in hulls]).T  # (G, D)
+    return np.array([sum(wk for wk, ok in zip(w, row) if ok) for row in fits])
 
 
 def sample_robust_grasps(
@@ -125,8 +129,8 @@ def sample_robust_grasps(
     if int(np.sum(support >= 1.0 - 1e-9)) >= enough:
         return _ranked(grasps, support, config.max_candidates)
     try:
-        inner = hull_intersection(distinct)
-    except (PlanningError, ValueError, RuntimeError):  # a degenerate hull or qhull failure
+        inner = hull_intersection(distinct, hulls=hulls)
+    except (ValueError, RuntimeError):  # a qhull failure
         inner = None
     extra = []
     if inner is not None and len(inner) >= 4:

@@ -422,3 +422,44 @@ def test_robust_union_check_agrees_with_per_sample_checks(robot, shelf):
             n_hit += per_sample.any()
             assert ck.state_valid(q) == (not per_sample.any())
     assert n_hit > 20, "the test should see collisions"
+
+
+def test_ik_fused_pass_gives_the_robot_pose_and_jacobian_bit_for_bit(robot):
+    from planners.ik import _tcp_pose_jacobian
+
+    rng = np.random.default_rng(2)
+    for _ in range(20):
+        q = robot.random_q(rng)
+        T, J = _tcp_pose_jacobian(robot, robot.full_q(q))
+        np.testing.assert_array_equal(T, robot.tcp_pose(q))
+        np.testing.assert_array_equal(J, robot.tcp_jacobian(q))
+
+
+def test_pose_error_rotation_part_is_the_rotation_vector():
+    from scipy.spatial.transform import Rotation
+
+    for rv in ([0, 0, 0], [1e-10, 0, 0], [0.3, -0.2, 0.1], [0, 0, np.pi - 1e-8], [np.pi, 0, 0]):
+        G = np.eye(4)
+        G[:3, :3] = Rotation.from_rotvec(rv).as_matrix()
+        G[:3, 3] = [0.1, 0.2, 0.3]
+        e = pose_error(np.eye(4), G)
+        np.testing.assert_allclose(e[:3], [0.1, 0.2, 0.3])
+        np.testing.assert_allclose(np.abs(e[3:]), np.abs(rv), atol=1e-6)  # the sign at pi
+
+
+def test_grasp_contacts_straddle_the_tool_centre_and_grasps_are_distinct():
+    import trimesh
+
+    box = trimesh.creation.box((0.05, 0.06, 0.15))
+    box.apply_translation([0.0, 0.0, 0.3])
+    why: dict = {}
+    gs = sample_grasps(
+        box.vertices, np.array([-0.55, 0, 0]), rng=np.random.default_rng(1), rejected=why
+    )
+    assert len(gs) == 60 and why["points"] == 300
+    keys = set()
+    for g in gs:
+        c, y = g.pose[:3, 3], g.pose[:3, 1]
+        np.testing.assert_allclose(g.contacts, [c - g.width / 2 * y, c + g.width / 2 * y])
+        keys.add(tuple(np.round(np.r_[c / 0.01, y * 4, g.pose[:3, 2] * 4]).astype(int)))
+    assert len(keys) == len(gs)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from planners.grasp_attempt import sample_retreat_distance
-from planners.grasps import GraspConfig, fits_hull, hull_of, sample_grasps
+from planners.grasps import GraspConfig, fits_hull, fits_hull_each, hull_of, sample_grasps
 from planners.pull_out import hidden_back, pull_axis, retreat_distance
 from planners.retrieval import RetrievalConfig, build_retrieval
 from planners.robot import load_robot
@@ -166,3 +166,14 @@ def test_benchmark_and_demo_scenes_simulate_with_the_physics_of_written_scenes()
         assert opt.cone == written.cone == mujoco.mjtCone.mjCONE_ELLIPTIC
         assert opt.impratio == written.impratio > 1
         assert opt.integrator == written.integrator
+
+
+def test_fits_hull_each_is_fits_hull_per_pose():
+    cfg = GraspConfig()
+    wide = box([0.0, -0.045, 0.0], [0.09, 0.045, 0.1])
+    poses = np.stack([g.pose for g in sample_grasps(A, BASE, cfg, np.random.default_rng(0))])
+    for h in (hull_of(A), hull_of(B), hull_of(wide)):
+        each = fits_hull_each(h, poses, cfg)
+        assert each.tolist() == [fits_hull(h, p, cfg) for p in poses]
+    assert fits_hull_each(hull_of(A), poses, cfg).all()
+    assert not fits_hull_each(hull_of(wide), poses, cfg).any()
