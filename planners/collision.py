@@ -327,12 +327,10 @@ class CollisionChecker:
             if self._fk is None:
                 self._fk = BatchFK(self.robot)
             return self._fk.poses(Q)
-        P = [self.robot.geom_poses(q) for q in Q]
-        T = (
-            [self.robot.tcp_pose_of_geom_poses()]
-            if len(Q) == 1
-            else [self.robot.tcp_pose(q) for q in Q]
-        )
+        P, T = [], []
+        for q in Q:
+            P.append(self.robot.geom_poses(q))
+            T.append(self.robot.tcp_pose_of_geom_poses())  # of the FK just done
         return np.stack(P), np.stack(T)
 
     def _free_states(self, Q: np.ndarray, stop: bool) -> np.ndarray:

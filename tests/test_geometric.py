@@ -590,3 +590,34 @@ def test_geometric_config_rejects_bad_values_and_keeps_replace_working():
     assert replace(cfg, environment=replace(cfg.environment, seed=3)).environment.seed == 3
     with pytest.raises(InputError, match="EnvironmentConfig.min_fill"):
         replace(cfg.environment, min_fill=float("nan"))
+
+
+def test_a_wall_rectangle_ends_where_the_camera_saw_past_it():
+    """A wall patch whose rectangle reaches 5 cm into observed free space at its top (a cabinet
+    front joined with the side walls' front edges, seen by a low camera) is cut back to the
+    free space's start (no 1 cm slab margin beyond it); the sides with no free space stay."""
+    import cv2
+
+    from real2sim.backends.geometric.config import EnvironmentConfig
+    from real2sim.backends.geometric.planes import _trim_seen_through
+
+    cfg = EnvironmentConfig()
+    free_from = 0.20  # in-plane v [m] above which the camera saw past the plane
+
+    def seen_fraction(rect):
+        pts = cv2.boxPoints(rect)
+        lo, hi = pts[:, 1].min(), pts[:, 1].max()
+        return float(np.clip((hi - max(lo, free_from)) / (hi - lo), 0.0, 1.0))
+
+    for angle, size in ((0.0, (0.7, 0.45)), (90.0, (0.45, 0.7))):  # either side along v
+        rect = ((0.0, 0.025), size, angle)  # v from -0.2 to 0.25: 5 cm past the free space
+        (cx, cy), (w, h), _ = _trim_seen_through(rect, seen_fraction, cfg)
+        pts = cv2.boxPoints(((cx, cy), (w, h), angle))
+        assert pts[:, 1].max() + cfg.slab_margin == pytest.approx(free_from, abs=cfg.cell / 2)
+        assert pts[:, 1].min() == pytest.approx(-0.2, abs=1e-6)
+        np.testing.assert_allclose([pts[:, 0].min(), pts[:, 0].max()], [-0.35, 0.35], atol=1e-6)
+    assert _trim_seen_through(((0, 0), (0.7, 0.4), 0.0), lambda r: 0.0, cfg) == (
+        (0.0, 0.0),
+        (0.7, 0.4),
+        0.0,
+    )

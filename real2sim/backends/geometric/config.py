@@ -60,6 +60,13 @@ class EnvironmentConfig:
             histogram peak [m].
         max_wall_failures: wall hypotheses stop after this many rejected ones.
         max_seen_through: a slab rectangle may overlap observed free space by at most this share.
+        trim_seen_through: a wall rectangle's side moves in, ``cell`` / 2 at a time, while more
+            than this share of its outermost strip is observed free space (the camera saw past
+            it: the strip is not wall), and then by ``slab_margin`` more, so that its slab ends
+            where the free space begins (a cabinet front seen by a low camera together with the
+            side walls' front edges otherwise rises above the board it holds, a lip that is not
+            there).
+        slab_margin: slabs extend this far beyond their patch rectangle [m].
         max_planes: stop after this many planes.
         min_edge_points: points a height band needs to be tried as a board seen edge-on.
         support_thickness: slab thickness under horizontal surfaces [m].
@@ -89,6 +96,8 @@ class EnvironmentConfig:
     horizontal_cos: float = 0.998
     min_separation: float = 0.1
     max_seen_through: float = 0.15
+    trim_seen_through: float = 0.5
+    slab_margin: float = 0.01
     vertical_sin: float = 0.1
     max_planes: int = 8
     min_edge_points: int = 300
@@ -115,6 +124,7 @@ class EnvironmentConfig:
                 "min_fill_wall",
                 "horizontal_cos",
                 "max_seen_through",
+                "trim_seen_through",
                 "vertical_sin",
                 "parallel_cos",
             ),

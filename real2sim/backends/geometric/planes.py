@@ -130,6 +130,35 @@ def _surface_patch(
     return patch, rect
 
 
+def _trim_seen_through(rect, seen_fraction, cfg: EnvironmentConfig):
+    """A cv2 rotated rectangle (in-plane coordinates [m]) with each side moved in, ``cfg.cell``
+    / 2 at a time, while more than ``cfg.trim_seen_through`` of its outermost strip is where the
+    camera saw past the plane (``seen_fraction`` of a rectangle), down to ``cfg.min_extent``;
+    a side that moved goes in by ``cfg.slab_margin`` more, so that the slab built on it
+    (``slabs.slab_mesh``) ends where the free space begins."""
+    (cx, cy), (w, h), angle = rect
+    t = np.deg2rad(angle)
+    axes = (np.array([np.cos(t), np.sin(t)]), np.array([-np.sin(t), np.cos(t)]))  # w, h sides
+    centre, ext, strip = np.array([cx, cy], np.float64), np.array([w, h], np.float64), cfg.cell / 2
+    for a in (0, 1):
+        for sign in (1.0, -1.0):
+            moved = False
+            while ext[a] - strip >= cfg.min_extent:
+                size = ext.copy()
+                size[a] = strip
+                c = centre + sign * axes[a] * (ext[a] - strip) / 2
+                if seen_fraction((tuple(c), tuple(size), angle)) <= cfg.trim_seen_through:
+                    break
+                ext[a] -= strip
+                centre -= sign * axes[a] * strip / 2
+                moved = True
+            if moved:
+                cut = min(cfg.slab_margin, ext[a] - cfg.min_extent)
+                ext[a] -= cut
+                centre -= sign * axes[a] * cut / 2
+    return (tuple(centre), tuple(ext), angle)
+
+
 def detect_planes(
     points: np.ndarray,
     camera_pos: np.ndarray,
@@ -277,6 +306,10 @@ def detect_planes(
                 # exclude these points from further hypotheses of this orientation
                 remaining = np.setdiff1d(remaining, idx, assume_unique=True)
                 continue
+            if tag == "v":
+                rect = _trim_seen_through(
+                    rect, lambda r: seen_through_fraction(to_world(r), seen_through), cfg
+                )
             corners = to_world(rect)
             if tag == "h":
                 kind = "support" if pl.normal[2] > 0 else "ceiling"

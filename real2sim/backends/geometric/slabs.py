@@ -77,13 +77,14 @@ def slab_mesh(
     env: EnvPlane,
     workspace: Workspace | None,
     cfg: EnvironmentConfig,
-    margin: float = 0.01,
+    margin: float | None = None,
     keep: list[np.ndarray] | None = None,
 ) -> trimesh.Trimesh | None:
     """Solid box behind an environment patch (away from the camera), clipped to B.
 
     Args:
         workspace: B; None leaves the box unclipped.
+        margin: how far the box extends beyond the patch [m] (None: ``cfg.slab_margin``).
         keep: (M, 3) float64 point sets (metres, world frame) of objects resting on the patch:
             the slab under each one's xy bounding box (plus ``margin``) is kept where it lies
             outside B, so an object standing at B's edge is not left hanging over a cut.
@@ -91,6 +92,7 @@ def slab_mesh(
     Returns None if nothing of it lies inside B.
     """
     thick = cfg.wall_thickness if env.kind == "wall" else cfg.support_thickness
+    margin = cfg.slab_margin if margin is None else margin
     c = env.corners
     a, b = c[1] - c[0], c[3] - c[0]
     la, lb = np.linalg.norm(a), np.linalg.norm(b)
