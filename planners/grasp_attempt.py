@@ -64,6 +64,27 @@ def valid_prefix(valid, path: np.ndarray, resolution: float) -> np.ndarray:
     return path
 
 
+def slide_clear(problem: RetrievalProblem, lift: np.ndarray, a: np.ndarray) -> np.ndarray:
+    """The lift (M, n) continued, still in "lift" mode (contacts with what the target touched
+    at the grasp allowed), straight along the pull-out direction ``-a`` (3,) by up to
+    ``config.release_distance``, to its first waypoint where the target is clear in "attached"
+    mode (what lifting does not leave: a wall flush with the target's back or side, which the
+    target slides off); the lift unchanged if none is. Leaves the checker in "attached"."""
+    robot, ck, cfg = problem.robot, problem.checker, problem.config
+    T = robot.tcp_pose(lift[-1])
+    T[:3, 3] -= cfg.release_distance * a
+    ck.set_mode("lift")
+    step = cfg.cartesian_step / 2
+    slide = valid_prefix(
+        ck,
+        cartesian_path(robot, lift[-1], T, step, valid=ck.state_valid, partial=True),
+        cfg.motion.resolution,
+    )
+    ck.set_mode("attached")
+    clear = next((i for i in range(1, len(slide)) if ck.state_valid(slide[i])), None)
+    return lift if clear is None else np.vstack([lift, slide[1 : clear + 1]])
+
+
 def place_goal(problem: RetrievalProblem) -> np.ndarray | None:
     """The place configuration, or the nearest wrist/elbow variation of it that is collision-free
     with the target in hand (a long object held at home can hit the arm or the shelf)."""
@@ -188,6 +209,8 @@ def try_grasp(
             step / 2,
         )
     ck.set_mode("attached")
+    if not ck.state_valid(lift[-1]):
+        lift = slide_clear(problem, lift, a) if cfg.release_distance > 0 else lift
     if not ck.state_valid(lift[-1]):
         log.debug("grasp %.3f: the lifted target still touches its support", g.score)
         text, d = with_collisions(diag.run("lift", "still_touching", ck.collisions, lift[-1]))

@@ -30,6 +30,10 @@ class RetrievalConfig:
         grasp, ik, checker, timing: the pieces' settings.
         lift_height: straight lift after the grasp [m] (less if the shelf above is closer).
         min_lift: smallest acceptable lift [m].
+        release_distance: when the lifted target still touches what it touched at the grasp (a
+            wall flush with its back or side, which lifting does not leave), the lift goes on
+            along the pull-out direction by up to this much [m], those contacts still allowed,
+            until the target is clear (``grasp_attempt.slide_clear``); 0 = no slide.
         min_approach: shortest acceptable straight approach [m] (it is as long as needed to start
             outside the shelf, or ``grasp.pregrasp_distance``, when the arm can).
         retreat_margin: extra pull beyond the geometry in front of the target [m].
@@ -60,6 +64,7 @@ class RetrievalConfig:
     timing: TimingConfig = field(default_factory=TimingConfig)
     lift_height: float = 0.02
     min_lift: float = 0.004
+    release_distance: float = 0.02
     min_approach: float = 0.05
     retreat_margin: float = 0.03
     hidden_depth: float = 0.10

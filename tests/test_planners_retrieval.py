@@ -179,3 +179,31 @@ def test_same_seed_same_plan_and_planner_choice(setup, tmp_path):
         np.asarray(outs[0]["positions"]), np.asarray(outs[1]["positions"])
     )
     assert outs[2]["stats"]["planner"] == "rrtstar"
+
+
+def test_a_target_flush_with_a_wall_slides_off_it_before_the_pull_out(setup):
+    """A wall 1 mm into the target's back (a completion cut at a back wall, decomposed): lifting
+    does not leave it, so every grasp used to fail "still touching"; the lift now goes on along
+    the pull-out direction, contacts with the wall still allowed, until the target is clear."""
+    from planners.errors import UnreachableError
+
+    _d, scene, robot, sample, _plan = setup
+    v = np.vstack([g.world_vertices() for g in sample.object_geoms(TARGET)])
+    lo, hi = v.min(0), v.max(0)
+    half = 0.04
+    wall = _with_box(scene, [hi[0] + half - 0.001, (lo[1] + hi[1]) / 2, (lo[2] + hi[2]) / 2], half)
+    cfg = RetrievalConfig(motion=MotionConfig(time_limit=20.0))
+    plan = solve_retrieval(build_retrieval(robot, [wall], TARGET, cfg))
+    assert not plan.collides.any()
+    lift = plan.phases[3].path
+    ck = CollisionChecker(robot, [wall], TARGET)
+    ck.attach(plan.phases[2].path[0])
+    ck.set_mode("attached")
+    assert not ck.state_valid(lift[0]) and ck.state_valid(lift[-1])
+    moved = robot.tcp_pose(lift[-1])[:3, 3] - robot.tcp_pose(lift[0])[:3, 3]
+    assert moved[0] < -0.0005 and np.linalg.norm(moved[:2]) <= cfg.release_distance + 1e-3
+    with pytest.raises(UnreachableError) as e:
+        solve_retrieval(
+            build_retrieval(robot, [wall], TARGET, RetrievalConfig(release_distance=0.0))
+        )
+    assert "still_touching" in {f.code for f in e.value.reason.stages}
