@@ -45,7 +45,10 @@ class RetrievalConfig:
         dense_resolution: joint step of the final per-sample re-check [rad].
         max_grasps: grasp candidates tried at most.
         motion_time: OMPL time per joint-space motion [s] (the whole task is capped by
-            ``motion.time_limit``), so one hard grasp does not use up the budget of the others.
+            ``motion.time_limit``), so one hard grasp does not use up the budget of the others
+            (1 s since 2026-12-22: of 167 motions RRTConnect found on 99 hidden-family K = 8
+            tasks, 3 took more than 1 s, at most 1.8 s, while 37 that it did not find used up
+            their 2 s).
         smoothing_iterations: shortcut attempts per OMPL segment (after the greedy pass; 15
             instead of 40 since 2026-12-21: a third of the smoothing checks, paths ~5 % slower).
         place: (n,) place configuration [rad]; None = the robot's home. If it is in collision with
@@ -72,7 +75,7 @@ class RetrievalConfig:
     cartesian_step: float = 0.005
     dense_resolution: float = 0.005
     max_grasps: int = 40
-    motion_time: float = 2.0
+    motion_time: float = 1.0
     smoothing_iterations: int = 15
     place: tuple[float, ...] | None = None
     grasp_dwell: float = 0.5
