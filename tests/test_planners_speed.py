@@ -52,12 +52,11 @@ def _target_centre(sample) -> np.ndarray:
     return np.vstack([g.world_vertices() for g in sample.object_geoms(TARGET)]).mean(0)
 
 
-def test_pairwise_check_agrees_with_the_broadphase_managers(robot, shelf):
-    """The prefiltered pair-by-pair check (bounding spheres against AABBs, then FCL's narrow
-    phase) gives exactly the managers' answer, free, lifting and carrying the target, in
-    robust mode over two samples that differ."""
+def _two_samples_and_a_grasp(robot, shelf, seed: int):
+    """A robust checker over the shelf and the shelf plus 4 random boxes, a grasp configuration
+    of the target in the first, and the random generator (seeded ``seed``) that placed them."""
     a = load_scene(shelf)
-    rng = np.random.default_rng(3)
+    rng = np.random.default_rng(seed)
     b = _with_boxes(shelf, rng.uniform([0.2, -0.4, 0.1], [0.6, 0.4, 0.8], (4, 3)))
     ck = CollisionChecker(robot, [a, b], TARGET)
     g = sample_grasps(
@@ -65,14 +64,28 @@ def test_pairwise_check_agrees_with_the_broadphase_managers(robot, shelf):
         robot.base[:3, 3],
         rng=np.random.default_rng(0),
     )[0]
-    q_grasp = solve_ik(robot, build_ik(robot, g.pose, [robot.home]), first=False).q
-    seen = {True: 0, False: 0}
+    return ck, solve_ik(robot, build_ik(robot, g.pose, [robot.home]), first=False).q, rng
+
+
+def _each_mode(ck, q_grasp):
+    """The checker set to "free", "lift" and "attached" (the target held at ``q_grasp``) in
+    turn, yielding each mode's name."""
     for mode in ("free", "lift", "attached"):
         if mode == "free":
             ck.detach()
         else:
             ck.attach(q_grasp)
             ck.set_mode(mode)
+        yield mode
+
+
+def test_pairwise_check_agrees_with_the_broadphase_managers(robot, shelf):
+    """The prefiltered pair-by-pair check (bounding spheres against AABBs, then FCL's narrow
+    phase) gives exactly the managers' answer, free, lifting and carrying the target, in
+    robust mode over two samples that differ."""
+    ck, q_grasp, rng = _two_samples_and_a_grasp(robot, shelf, 3)
+    seen = {True: 0, False: 0}
+    for mode in _each_mode(ck, q_grasp):
         for i in range(200):
             q = q_grasp + rng.normal(0, 0.25, 7) if i % 2 else robot.random_q(rng)
             q = np.clip(q, robot.lower, robot.upper)
@@ -102,23 +115,9 @@ def test_batched_queries_agree_with_the_managers_state_by_state(robot, shelf):
     ``motion_valid`` use them."""
     from planners.ompl_plan import first_invalid, motion_valid
 
-    a = load_scene(shelf)
-    rng = np.random.default_rng(8)
-    b = _with_boxes(shelf, rng.uniform([0.2, -0.4, 0.1], [0.6, 0.4, 0.8], (4, 3)))
-    ck = CollisionChecker(robot, [a, b], TARGET)
-    g = sample_grasps(
-        np.vstack([x.world_vertices() for x in a.object_geoms(TARGET)]),
-        robot.base[:3, 3],
-        rng=np.random.default_rng(0),
-    )[0]
-    q_grasp = solve_ik(robot, build_ik(robot, g.pose, [robot.home]), first=False).q
+    ck, q_grasp, rng = _two_samples_and_a_grasp(robot, shelf, 8)
     seen, all_valid = {True: 0, False: 0}, 0
-    for mode in ("free", "lift", "attached"):
-        if mode == "free":
-            ck.detach()
-        else:
-            ck.attach(q_grasp)
-            ck.set_mode(mode)
+    for mode in _each_mode(ck, q_grasp):
         for trial in range(12):  # random walks: runs of valid and invalid states
             q0 = q_grasp if trial % 2 else robot.home
             Q = q0 + np.cumsum(rng.normal(0, 0.04 if trial % 2 else 0.005, (60, 7)), axis=0)
@@ -142,16 +141,7 @@ def test_batched_queries_agree_with_the_managers_state_by_state(robot, shelf):
 def test_min_clearance_is_the_minimum_over_the_states(robot, shelf):
     """``min_clearance`` (states skipped by their lower bounds) gives per sample the minimum of
     ``clearance`` over every state, each in its mode; the bounds are below the distances."""
-    a = load_scene(shelf)
-    rng = np.random.default_rng(9)
-    b = _with_boxes(shelf, rng.uniform([0.2, -0.4, 0.1], [0.6, 0.4, 0.8], (4, 3)))
-    ck = CollisionChecker(robot, [a, b], TARGET)
-    g = sample_grasps(
-        np.vstack([x.world_vertices() for x in a.object_geoms(TARGET)]),
-        robot.base[:3, 3],
-        rng=np.random.default_rng(0),
-    )[0]
-    q_grasp = solve_ik(robot, build_ik(robot, g.pose, [robot.home]), first=False).q
+    ck, q_grasp, rng = _two_samples_and_a_grasp(robot, shelf, 9)
     ck.attach(q_grasp)
     Q = np.vstack([q_grasp + np.cumsum(rng.normal(0, 0.03, (40, 7)), axis=0), robot.home])
     Q = np.clip(Q, robot.lower, robot.upper)
