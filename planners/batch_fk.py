@@ -53,7 +53,6 @@ class BatchFK:
     def __init__(self, robot):
         pin, model, data = robot._pin, robot.model, robot.model.createData()
         q_ref = robot.full_q(robot.home)
-        pin.forwardKinematics(model, data, q_ref)
         arm_q = {int(i): a for a, i in enumerate(robot.arm_idx)}
         self.parents = [int(model.parents[j]) for j in range(model.njoints)]
         self.fixed: dict[int, np.ndarray] = {}  # joint -> (4, 4) parent-to-joint, not planned
@@ -66,7 +65,7 @@ class BatchFK:
                 self.moving[j] = (M, kind, axis, arm_q[jm.idx_q])
             elif any(int(i) in arm_q for i in range(jm.idx_q, jm.idx_q + jm.nq)):
                 raise PlanningError(f"Arm joint {model.names[j]!r} has {jm.nq} coordinates.")
-        pin.forwardKinematics(model, data, q_ref)
+        pin.forwardKinematics(model, data, q_ref)  # the joints not planned, where full_q puts them
         for j in range(1, model.njoints):
             if j not in self.moving:
                 self.fixed[j] = data.liMi[j].homogeneous.copy()

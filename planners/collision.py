@@ -333,6 +333,21 @@ class CollisionChecker:
             T.append(self.robot.tcp_pose_of_geom_poses())  # of the FK just done
         return np.stack(P), np.stack(T)
 
+    def _spheres(self, Q: np.ndarray) -> tuple:
+        """The bounding-sphere geometry at the (N, n_arm) states ``Q``: (N, G, 4, 4) robot
+        geometry poses, (N, G, 3) their sphere centres [m, world]; and, with a held target (not
+        in "free" mode), its parts' (N, S, 4, 4) poses, (N, S, 3) sphere centres and
+        ``HeldTarget.arrays`` (else three None)."""
+        body = self.body
+        P, T_tcp = self._poses(Q)
+        C = np.einsum("ngij,gj->ngi", P[..., :3, :3], body.sph_c) + P[..., :3, 3]
+        if self.mode == "free":
+            return P, C, None, None, None
+        h = self.held.arrays(self.mode, self.obstacle_layers)
+        T = T_tcp[:, None] @ h["T_rel"]
+        ctr = np.einsum("nsij,sj->nsi", T[..., :3, :3], h["centre"]) + T[..., :3, 3]
+        return P, C, T, ctr, h
+
     def _free_states(self, Q: np.ndarray, stop: bool) -> np.ndarray:
         """(N,) bool: collision-free in every sample at each state of ``Q`` (N, n_arm), joint
         limits aside; with ``stop``, the states after the first collision are left False.
@@ -342,12 +357,10 @@ class CollisionChecker:
         samples' at once) against each other and against the obstacles' AABBs. Then, state by
         state, only the pairs the spheres cannot separate go to FCL's narrow phase, with only
         those geometries' poses set; most states near a shelf leave 0-5 pairs."""
-
         N = len(Q)
         self.n_checks += 0 if stop else N  # with stop: each state examined
         body, held = self.body, self.mode != "free"
-        P, T_tcp = self._poses(Q)
-        C = np.einsum("ngij,gj->ngi", P[..., :3, :3], body.sph_c) + P[..., :3, 3]  # (N, G, 3)
+        P, C, T, ctr, h = self._spheres(Q)
         d = C[:, body.pairs[:, 0]] - C[:, body.pairs[:, 1]]
         tests = []  # (state, a, b) arrays and how to test them, in the order tested
         sn, sp = np.nonzero(np.einsum("npk,npk->np", d, d) <= body.pair_r2)
@@ -356,9 +369,6 @@ class CollisionChecker:
         on, og, oo = obs.near_many(C, body.sph_r)
         tests.append(("world", on, og, oo))
         if held:
-            h = self.held.arrays(self.mode, self.obstacle_layers)
-            T = T_tcp[:, None] @ h["T_rel"]  # (N, S, 4, 4) part poses, world
-            ctr = np.einsum("nsij,sj->nsi", T[..., :3, :3], h["centre"]) + T[..., :3, 3]
             nh = body.nonhand
             dd = ctr[:, :, None, :] - C[:, None, nh, :]
             r2 = (h["r_pad"][:, None] + body.sph_r[nh]) ** 2
@@ -450,19 +460,13 @@ class CollisionChecker:
         target's padded parts) and the obstacles' AABBs (half-spaces), each sphere holding its
         geometry and each box its obstacle."""
         Q = np.atleast_2d(np.asarray(Q, np.float64))
-        body = self.body
-        P, T_tcp = self._poses(Q)
-        C = np.einsum("ngij,gj->ngi", P[..., :3, :3], body.sph_c) + P[..., :3, 3]
-        if self.mode != "free":
-            h = self.held.arrays(self.mode, self.obstacle_layers)
-            T = T_tcp[:, None] @ h["T_rel"]
-            ctr = np.einsum("nsij,sj->nsi", T[..., :3, :3], h["centre"]) + T[..., :3, 3]
+        _, C, _, ctr, h = self._spheres(Q)
         out = np.empty((len(Q), self.K))
         lm = self._clearance_layer_mode()
         for k in range(self.K):
             obs = self.obstacle_layers.obstacle_set(lm, k)
-            out[:, k] = obs.gaps(C, body.sph_r)
-            if self.mode != "free":
+            out[:, k] = obs.gaps(C, self.body.sph_r)
+            if h is not None:
                 mine = h["sample"] == k
                 out[:, k] = np.minimum(out[:, k], obs.gaps(ctr[:, mine], h["r_pad"][mine]))
         return out

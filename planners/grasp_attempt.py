@@ -69,8 +69,11 @@ def slide_clear(problem: RetrievalProblem, lift: np.ndarray, a: np.ndarray) -> n
     at the grasp allowed), straight along the pull-out direction ``-a`` (3,) by up to
     ``config.release_distance``, to its first waypoint where the target is clear in "attached"
     mode (what lifting does not leave: a wall flush with the target's back or side, which the
-    target slides off); the lift unchanged if none is. Leaves the checker in "attached"."""
+    target slides off); the lift unchanged if none is (or ``release_distance`` is 0). Leaves
+    the checker in "attached"."""
     robot, ck, cfg = problem.robot, problem.checker, problem.config
+    if cfg.release_distance <= 0:
+        return lift
     T = robot.tcp_pose(lift[-1])
     T[:3, 3] -= cfg.release_distance * a
     ck.set_mode("lift")
@@ -210,7 +213,7 @@ def try_grasp(
         )
     ck.set_mode("attached")
     if not ck.state_valid(lift[-1]):
-        lift = slide_clear(problem, lift, a) if cfg.release_distance > 0 else lift
+        lift = slide_clear(problem, lift, a)
     if not ck.state_valid(lift[-1]):
         log.debug("grasp %.3f: the lifted target still touches its support", g.score)
         text, d = with_collisions(diag.run("lift", "still_touching", ck.collisions, lift[-1]))
