@@ -140,9 +140,13 @@ def test_samples_vary_only_the_hidden_geometry(recon):
 
 def test_hidden_scales_follow_the_measured_quantiles():
     from real2sim.backends.geometric.completion import reflected_footprint
-    from real2sim.backends.geometric.posterior import HIDDEN_SCALE_QUANTILES, draw_hidden_scales
+    from real2sim.backends.geometric.posterior import (
+        HIDDEN_SCALE_QUANTILES,
+        hidden_scales,
+        sample_levels,
+    )
 
-    s = draw_hidden_scales(np.random.default_rng(0), 20000)
+    s = hidden_scales(sample_levels(0, 3, 20000))  # one sample's scales over 20000 objects
     lo, hi = HIDDEN_SCALE_QUANTILES[0][0], HIDDEN_SCALE_QUANTILES[-1][0]  # drawn within 5-95 %
     for level, value in HIDDEN_SCALE_QUANTILES[1:-1]:
         assert abs(np.mean(s <= value) - (level - lo) / (hi - lo)) < 0.02
@@ -257,13 +261,35 @@ def test_a_face_seen_head_on_completes_as_a_box_not_a_sheet():
 
 
 def test_faceon_depth_factors_are_log_uniform_in_their_range():
-    from real2sim.backends.geometric.posterior import FACEON_DEPTH_RANGE, draw_faceon_scales
+    from real2sim.backends.geometric.posterior import (
+        FACEON_DEPTH_RANGE,
+        faceon_scales,
+        sample_levels,
+    )
 
-    f = draw_faceon_scales(np.random.default_rng(0), 20000)
+    f = faceon_scales(sample_levels(0, 5, 20000, stream=1))
     lo, hi = FACEON_DEPTH_RANGE
     assert f.min() >= lo and f.max() <= hi
     assert abs(np.median(f) - np.sqrt(lo * hi)) < 0.03
-    np.testing.assert_array_equal(f[:5], draw_faceon_scales(np.random.default_rng(0), 5))
+    np.testing.assert_array_equal(f[:5], faceon_scales(sample_levels(0, 5, 5, stream=1)))
+
+
+def test_posterior_levels_are_stratified_per_object():
+    from real2sim.backends.geometric.posterior import sample_levels, van_der_corput
+
+    assert [van_der_corput(k) for k in range(1, 8)] == [0.5, 0.25, 0.75, 0.125, 0.625, 0.375, 0.875]
+    lv = np.stack([sample_levels(4, k, 1000) for k in range(1, 8)])  # (7 samples, 1000 objects)
+    eighths = (lv - lv[0]) * 8  # 7 distinct points of one lattice 1/8 apart, whatever the shift
+    np.testing.assert_allclose(eighths, np.round(eighths), atol=1e-9)
+    assert (np.diff(np.sort(np.round(eighths) % 8, axis=0), axis=0) > 0).all()
+    top = lv.max(axis=0)  # each object's deepest sample: above 3/4 always, above 7/8 in 7 of 8
+    assert top.min() >= 0.75 - 1e-12 and abs(np.mean(top >= 0.875) - 0.875) < 0.03
+    # (7 independent draws: 0.875^7 = 39 % of the objects below 7/8); each level alone is
+    # uniform, and the objects' shifts are independent of each other and of the stream
+    assert abs(np.mean(lv[0] < 0.3) - 0.3) < 0.05
+    assert abs(np.corrcoef(lv[0, :-1], lv[0, 1:])[0, 1]) < 0.1
+    assert not np.allclose(sample_levels(4, 1, 5), sample_levels(4, 1, 5, stream=1))
+    np.testing.assert_array_equal(sample_levels(4, 2, 3), sample_levels(4, 2, 10)[:3])
 
 
 def _board(half_x=0.15, half_y=0.33):

@@ -48,8 +48,9 @@ from real2sim.backends.geometric.planes import EnvPlane, detect_planes, surface_
 from real2sim.backends.geometric.posterior import (
     FACEON_DEPTH_RANGE,
     HIDDEN_SCALE_QUANTILES,
-    draw_faceon_scales,
-    draw_hidden_scales,
+    faceon_scales,
+    hidden_scales,
+    sample_levels,
 )
 from real2sim.backends.geometric.segmentation import segment_instances
 from real2sim.backends.geometric.slabs import build_slabs, clip_to_workspace, grow_under, slab_mesh
@@ -90,11 +91,11 @@ __all__ = [
     "clip_to_workspace",
     "complete_objects",
     "detect_planes",
-    "draw_faceon_scales",
-    "draw_hidden_scales",
     "environment_model",
+    "faceon_scales",
     "flying_pixels",
     "grow_under",
+    "hidden_scales",
     "inferred_support",
     "is_container",
     "is_structure_piece",
@@ -107,6 +108,7 @@ __all__ = [
     "reflected_footprint",
     "resample_objects",
     "rests_on_other_object",
+    "sample_levels",
     "segment_instances",
     "slab_mesh",
     "support_below",

@@ -6,7 +6,7 @@
 4. structure     structure.classify_segment; slabs.build_slabs under what rests on them;
    and support   fragments.join_fragments; support.add_inferred_supports; fixed parts;
                  clearance.clear_of_environment
-5. samples       posterior.draw_hidden_scales, resample_objects
+5. samples       posterior.sample_levels, hidden_scales, resample_objects
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from real2sim.backends.geometric.config import GeometricConfig
 from real2sim.backends.geometric.environment import EnvironmentModel, environment_model
 from real2sim.backends.geometric.fragments import join_fragments
 from real2sim.backends.geometric.masks import read_instance_masks
-from real2sim.backends.geometric.posterior import draw_faceon_scales, draw_hidden_scales
+from real2sim.backends.geometric.posterior import faceon_scales, hidden_scales, sample_levels
 from real2sim.backends.geometric.segmentation import segment_instances
 from real2sim.backends.geometric.slabs import build_slabs
 from real2sim.backends.geometric.structure import (
@@ -107,8 +107,8 @@ class GeometricBackend:
             )
         ]
         for k in range(1, samples):  # 5. posterior samples of the hidden geometry
-            scales = draw_hidden_scales(np.random.default_rng([seed, k]), len(objects))
-            faceon = draw_faceon_scales(np.random.default_rng([seed, k, 1]), len(objects))
+            scales = hidden_scales(sample_levels(seed, k, len(objects)))
+            faceon = faceon_scales(sample_levels(seed, k, len(objects), stream=1))
             out.append(
                 Reconstruction(
                     env.parts,

@@ -294,7 +294,7 @@ class CompletionConfig:
         share of the object's smaller visible dimension (width across the view, height above
         the support) is a face seen head-on, whose reflection adds nothing (0: off).
     faceon_depth: such a face is given a hidden depth of this many times that smaller
-        dimension (times the sample's face-on factor, ``posterior.draw_faceon_scales``),
+        dimension (times the sample's face-on factor, ``posterior.faceon_scales``),
         behind its visible points.
     """
 
