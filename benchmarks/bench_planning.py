@@ -583,6 +583,9 @@ def run(args) -> dict:
     backends = parse_backends(args.backend)
     if backends and args.synth:
         raise SystemExit("--backend needs the built-in tasks (no --synth)")
+    known = [*CONDITIONS[1:], *(f"{b}{k}" for b in backends for k in (1, 8))]
+    if args.rows and set(args.rows) - set(known):
+        raise SystemExit(f"--rows {sorted(set(args.rows) - set(known))}: no such row ({known})")
     done = {}  # (family, backend) -> scenes reconstructed
     for fam, view, make in _jobs(args, work):
         ver = make()
@@ -619,6 +622,8 @@ def run(args) -> dict:
                     recon.append({"family": fam, "scene": view, "backend": b, "s": rec["seconds"]})
                 name = ver[f"{b}_map"].get(target)
                 conds += [(f"{b}1", name), (f"{b}8", name)]
+            if args.rows:  # only the rows asked for (gt always: it decides what is a task)
+                conds = [(c, n) for c, n in conds if c in args.rows]
             for cond, name in [(("gt", target))] + conds:
                 if cond != "gt":
                     row = {**base, "condition": cond}
@@ -855,6 +860,13 @@ def main(argv=None) -> int:
         "open (front-row targets seen from above, the family before 2026-12-21); default both",
     )
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--rows",
+        nargs="+",
+        default=None,
+        help="plan only these rows besides gt (which decides the tasks): visible, one, k8, "
+        "NAME1, NAME8 (e.g. --rows geometric8 to compare planners on K = 8 alone)",
+    )
     p.add_argument(
         "--reuse",
         action="store_true",
