@@ -108,10 +108,14 @@ def try_grasp(
     deadline: float,
     diag: Diagnostics | None = None,
     clock: StageClock | None = None,
+    motion_time: float | None = None,
 ) -> list[Phase] | StageFailure:
     """The phases of a retrieval with grasp ``g``, or why it failed (the time of each stage
-    goes to ``clock``, via ``enter``: the caller calls ``clock.stop()`` afterwards)."""
+    goes to ``clock``, via ``enter``: the caller calls ``clock.stop()`` afterwards). Each OMPL
+    motion gets ``motion_time`` [s] (None: ``config.motion_time``), less if ``deadline`` is
+    nearer."""
     robot, ck, cfg = problem.robot, problem.checker, problem.config
+    motion_time = cfg.motion_time if motion_time is None else motion_time
     diag = diag if diag is not None else Diagnostics()
     clock = clock if clock is not None else StageClock()
     clock.enter("hand_check")
@@ -231,7 +235,7 @@ def try_grasp(
         res,
     )
     # OMPL transfer (attached) and transit (free)
-    budget = lambda: max(0.05, min(cfg.motion_time, deadline - time.perf_counter()))
+    budget = lambda: max(0.05, min(motion_time, deadline - time.perf_counter()))
     mc = lambda: MotionConfig(**{**cfg.motion.__dict__, "time_limit": budget()})
     clock.enter("place")
     place = place_goal(problem)

@@ -156,17 +156,30 @@ def solve_retrieval(problem: RetrievalProblem) -> RetrievalPlan:
             time_limit_s=cfg.motion.time_limit,
         )
         raise UnreachableError(reason.message(), reason)
-    for g in problem.grasps[: cfg.max_grasps]:
+    candidates = list(problem.grasps[: cfg.max_grasps])
+    # two passes: every grasp with first_motion_time per OMPL motion, then the grasps whose
+    # motion was not found in it with motion_time (a hard or hopeless grasp first costs little)
+    first = min(cfg.first_motion_time, cfg.motion_time) or cfg.motion_time
+    queue = [(g, first, i) for i, g in enumerate(candidates)]
+    failed_at: dict[int, int] = {}  # grasp index -> its entry in failures
+    while queue:
+        g, motion_time, gi = queue.pop(0)
         deadline = t0 + cfg.motion.time_limit + diag.seconds
         if time.perf_counter() > deadline:
             break
-        tried += 1
+        tried += gi not in failed_at
         try:
-            phases = try_grasp(problem, g, rng, deadline, diag, clock)
+            phases = try_grasp(problem, g, rng, deadline, diag, clock, motion_time)
         finally:
             clock.stop()
         if isinstance(phases, StageFailure):
+            if gi in failed_at:  # its second pass: this failure replaces the first
+                failures[failed_at[gi]] = phases
+                continue
+            failed_at[gi] = len(failures)
             failures.append(phases)
+            if motion_time < cfg.motion_time and phases.code == "planner_timeout":
+                queue.append((g, cfg.motion_time, gi))
             continue
         t_plan, cpu_plan = time.perf_counter() - t0, time.process_time() - c0
         n_plan_checks = ck.n_checks
@@ -200,9 +213,11 @@ def solve_retrieval(problem: RetrievalProblem) -> RetrievalPlan:
             "checks_per_s": n_plan_checks / max(t_plan, 1e-9),
             "checks_per_cpu_s": n_plan_checks / max(cpu_plan, 1e-9),
             "grasps_tried": tried,
+            "grasp_index": gi,
             "grasp_support": (
-                problem.grasp_support[tried - 1] if len(problem.grasp_support) >= tried else None
+                problem.grasp_support[gi] if len(problem.grasp_support) > gi else None
             ),
+            "motion_time_s": motion_time,
             "grasp_candidates": len(problem.grasps),
             "K": ck.K,
             "samples_dropped": list(problem.dropped_samples),
@@ -234,7 +249,7 @@ def solve_retrieval(problem: RetrievalProblem) -> RetrievalPlan:
         )
     elapsed = time.perf_counter() - t0
     deadline = t0 + cfg.motion.time_limit + diag.seconds
-    untried = min(cfg.max_grasps, len(problem.grasps)) - tried
+    untried = len(candidates) - tried
     if (time.perf_counter() > deadline and untried > 0) or not failures:
         failures.append(
             StageFailure(

@@ -49,6 +49,11 @@ class RetrievalConfig:
             (1 s since 2026-12-22: of 167 motions RRTConnect found on 99 hidden-family K = 8
             tasks, 3 took more than 1 s, at most 1.8 s, while 37 that it did not find used up
             their 2 s).
+        first_motion_time: OMPL time per motion on the first pass over the grasps [s]: every
+            grasp is tried with it, best first, and only the grasps whose motion was not found
+            in it are tried again, with ``motion_time``, after all of them (0 = one pass with
+            ``motion_time``). A grasp whose transfer is hard or impossible then delays the
+            next grasp by this much instead of by ``motion_time``.
         smoothing_iterations: shortcut attempts per OMPL segment (after the greedy pass; 15
             instead of 40 since 2026-12-21: a third of the smoothing checks, paths ~5 % slower).
         place: (n,) place configuration [rad]; None = the robot's home. If it is in collision with
@@ -76,6 +81,7 @@ class RetrievalConfig:
     dense_resolution: float = 0.005
     max_grasps: int = 40
     motion_time: float = 1.0
+    first_motion_time: float = 0.25
     smoothing_iterations: int = 15
     place: tuple[float, ...] | None = None
     grasp_dwell: float = 0.5

@@ -207,3 +207,34 @@ def test_a_target_flush_with_a_wall_slides_off_it_before_the_pull_out(setup):
             build_retrieval(robot, [wall], TARGET, RetrievalConfig(release_distance=0.0))
         )
     assert "still_touching" in {f.code for f in e.value.reason.stages}
+
+
+def test_grasps_whose_motion_is_not_found_quickly_are_retried_after_the_others(setup, monkeypatch):
+    """First pass: every grasp with ``first_motion_time`` per OMPL motion; then, with
+    ``motion_time``, only the grasps whose motion timed out, and their second failure is the
+    one reported."""
+    from planners import retrieval
+    from planners.errors import UnreachableError
+    from planners.reasons import StageFailure
+
+    _d, _scene, robot, sample, _plan = setup
+    cfg = RetrievalConfig(motion=MotionConfig(time_limit=20.0), max_grasps=3)
+    problem = build_retrieval(robot, [sample], TARGET, cfg)
+    index = {id(g): i for i, g in enumerate(problem.grasps)}
+    calls = []
+
+    def fake(problem, g, rng, deadline, diag, clock, motion_time):
+        i = index[id(g)]
+        calls.append((i, motion_time))
+        if i == 1:  # not a motion failure: not retried
+            return StageFailure("approach", "approach_blocked", "blocked")
+        code = "planner_timeout" if motion_time < 1.0 else "motion_in_collision"
+        return StageFailure("transfer", code, f"grasp {i} at {motion_time:g} s")
+
+    monkeypatch.setattr(retrieval, "try_grasp", fake)
+    with pytest.raises(UnreachableError) as e:
+        solve_retrieval(problem)
+    assert calls == [(0, 0.25), (1, 0.25), (2, 0.25), (0, 1.0), (2, 1.0)]
+    codes = {f.code for f in e.value.reason.stages}
+    assert "motion_in_collision" in codes and "planner_timeout" not in codes
+    assert e.value.reason.grasps_tried == 3
