@@ -389,6 +389,23 @@ def test_small_pieces_next_to_an_object_join_it_and_isolated_small_objects_stay(
     assert out[0].mesh.volume == pytest.approx(0.1**3 + 0.015**3)
     assert out[0].pixel_mask[1, 0] and out[0].pixel_mask[0, 0] and out[0].pixels == 2
 
+    # a rider: 8 cm3 on no support of its own (its base 6 cm above the table), 1.5 cm above
+    # the object it was cut from, joins it; the same piece standing on the table stays
+    def scene(rider_z=0.125):
+        return [
+            box((0.1, 0.1, 0.1), (0, 0, 0.05), "object_0"),
+            box((0.02, 0.02, 0.02), (0, 0, rider_z), "object_1"),
+            box((0.02, 0.02, 0.02), (0.065, 0, 0.01), "object_2"),  # 5 mm off object_0's face
+        ]
+
+    support_z = {"object_0": 0.0, "object_1": 0.0, "object_2": 0.0}
+    cfg = FragmentConfig(volume=5e-6, gap=0.01, rider_volume=25e-6, rider_gap=0.02)
+    out = join_fragments(scene(), cfg, support_z)
+    assert [o.name for o in out] == ["object_0", "object_2"]
+    assert out[0].mesh.volume == pytest.approx(0.1**3 + 0.02**3)
+    assert len(join_fragments(scene(), cfg)) == 3  # no support heights: no riders
+    assert len(join_fragments(scene(rider_z=0.135), cfg, support_z)) == 3  # 2.5 cm above it
+
 
 def _bin_points(rng, lo=(0.0, 0.0), size=(0.3, 0.24), height=0.12, yaw=0.4):
     """Visible points of a bin seen from above: its four walls and its floor (z 0), yawed."""

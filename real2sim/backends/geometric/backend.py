@@ -177,7 +177,7 @@ def objects_from_masks(
         else:
             unsupported.add(out[-1].name)
     env.parts[:] = build_slabs(obs, env, cfg, resting)  # and support
-    out = join_fragments(out, cfg.fragments)
+    out = join_fragments(out, cfg.fragments, support_z)
     add_inferred_supports(out, env.parts, unsupported, support_z, cfg)
     for mesh, rgba, kind in fixed:  # concave: boxes, not convex hulls that would bulge
         env.parts.append(

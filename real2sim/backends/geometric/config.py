@@ -471,10 +471,20 @@ class FragmentConfig:
         volume: fragments are smaller than this (mesh volume, or bounding-box volume where the
             mesh is not watertight) [m^3].
         gap: and within this surface distance of their host [m].
+        rider_volume: so is an object smaller than this [m^3] whose base is more than
+            ``rider_height`` [m] above the support it was completed on: it stands on no support
+            of its own and leans or sits on its host (a bag's light top edge, a toy brick's lit
+            stud, cut off by the colour cue; 0 = off) ...
+        rider_gap: ... and joins the nearest larger object within this of its surface [m] (its
+            host's completion leaves room where its pixels were cut out: 1.1-1.3 cm on the four
+            riders of the 9 UCN frames, each of which toppled or was anchored on its own).
     """
 
     volume: float = 5e-6
     gap: float = 0.01
+    rider_volume: float = 25e-6
+    rider_height: float = 0.005
+    rider_gap: float = 0.02
 
     def __post_init__(self):
         _validate(self)
