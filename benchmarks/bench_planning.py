@@ -357,25 +357,35 @@ def judge(plan, gt_xml: str, robot, composed_xml: str, gt_target: str | None = N
     gt = load_scene(gt_xml)
     gt_target = gt_target or plan.target
     ck = CollisionChecker(
-        robot, [gt], gt_target, CheckerConfig(attached_padding=0.0)
-    )  # the true shape
+        robot, [gt], gt_target, CheckerConfig(attached_padding=0.0, object_padding=0.0)
+    )  # the true shapes
     ck.attach(plan.phases[2].path[0])
     spans = plan.phase_times
     mode_of = {"transit": "free", "approach": "free", "grasp": "lift", "lift": "lift"}
-    collide_phase = None
+    collide_phase, collided = None, []
     for i in range(1, len(plan.times)):
         t = plan.times[i]
         name = next((n for n, a, b in spans if a < t <= b + 1e-9), spans[-1][0])
         ck.set_mode(mode_of.get(name, "attached"))
         a, b = plan.positions[i - 1], plan.positions[i]
         n = max(1, int(np.ceil(np.abs(b - a).max() / 0.005)))
-        if any(ck.sample_collisions(a + (b - a) * k / n)[0] for k in range(1, n + 1)):
+        hit = next(
+            (
+                q
+                for q in a + (b - a) * (np.arange(1, n + 1) / n)[:, None]
+                if ck.sample_collisions(q)[0]
+            ),
+            None,
+        )
+        if hit is not None:
             collide_phase = name
+            collided = [f"{c['robot']}-{c['obstacle']}" for c in ck.collisions(hit)]
             break
     ex = execute_plan(composed_xml, {**plan.to_dict(), "target": gt_target})
     ok = collide_phase is None and ex.extracted and ex.max_other_vs_idle < 0.01
     return {
         "gt_collision_phase": collide_phase,
+        "gt_collision_with": collided,  # robot part - obstacle, at the first colliding state
         "extracted": ex.extracted,
         "in_hand": ex.target_in_hand,
         "max_other_motion": ex.max_other_motion,
@@ -468,6 +478,8 @@ def plan_row(robot, cfg, ver, cond, name, target, composed) -> dict:
             min_clearance=float(plan.clearance.min()),
             stage_s=plan.stats.get("stage_s", {}),
             stage_checks=plan.stats.get("stage_checks", {}),
+            grasp=plan.grasp.to_dict(),
+            grasp_support=plan.stats.get("grasp_support"),
         )
         t1 = time.perf_counter()
         row.update(judge(plan, ver["gt"][0], robot, str(composed), gt_target=target))

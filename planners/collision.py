@@ -48,7 +48,7 @@ from planners.held_target import HeldTarget
 from planners.obstacle_layers import ObstacleLayers
 from planners.robot import Robot
 from planners.robot_body import RobotBody
-from planners.world import SceneSample
+from planners.world import SceneSample, pad_objects
 
 log = logging.getLogger(__name__)
 
@@ -78,11 +78,17 @@ class CheckerConfig:
             target at grasp time (those contacts are allowed in "lift" mode only).
         attached_padding: the held target is checked inflated by this much [m] (each hull vertex
             pushed out from the centre): margin for its unseen shape and for slip in the grasp.
+        object_padding: the free objects other than the target are checked grown by this much
+            [m] (``world.pad_objects``), by the robot and by the held target alike: a
+            reconstruction puts their seen surfaces only to a few millimetres (5 mm voxels),
+            and on the hidden-family benchmark plans that passed a neighbour 0.3-3 mm away in
+            every sample hit it in the ground truth. Clearances are to the grown objects.
     """
 
     delta: float = 0.0
     touch_margin: float = 0.002
     attached_padding: float = 0.01
+    object_padding: float = 0.005
 
     def __post_init__(self):
         if not 0.0 <= self.delta < 1.0:
@@ -130,6 +136,7 @@ class CollisionChecker:
     ):
         if not samples:
             raise PlanningError("At least one scene sample is needed.")
+        samples = [pad_objects(s, config.object_padding, target) for s in samples]
         self.robot, self.samples, self.target, self.config = robot, samples, target, config
         self.K = len(samples)
         self.allowed = math.floor(config.delta * self.K + 1e-9)

@@ -33,7 +33,9 @@ class GraspConfig:
         pregrasp_distance: stand-off of the pre-grasp along -approach [m].
         finger_depth: how far the object may extend from the tool centre toward the palm [m];
             deeper grasps are moved back along the approach (grasping the front part) and
-            re-checked for antipodal contacts there.
+            re-checked for antipodal contacts there. 30 mm leaves the palm about 8 mm off the
+            object's reconstructed surface (35 mm, before 2026-12-23, left 2.7 mm, and seen
+            edges reconstructed a few millimetres short put the palm into the true object).
         support_clearance: lowest tool-centre height above the object's bottom [m] (the finger
             pads are 17.5 mm wide), assuming the object stands on its lowest point.
     """
@@ -45,7 +47,7 @@ class GraspConfig:
     approach_angles: tuple[float, ...] = (0.0, -0.4, 0.4, -0.8, 0.8, -1.2, 1.2)
     max_candidates: int = 60
     pregrasp_distance: float = 0.10
-    finger_depth: float = 0.035
+    finger_depth: float = 0.030
     support_clearance: float = 0.013
 
 

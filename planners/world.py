@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from planners.errors import PlanningError, TargetError
-from planners.geometry import convex_from_vertices
+from planners.geometry import convex_from_vertices, padded_vertices
 
 log = logging.getLogger(__name__)
 
@@ -128,6 +128,22 @@ class SceneSample:
 
     def other_geoms(self, name: str) -> list[SceneGeom]:
         return [g for g in self.geoms if g.body != name]
+
+
+def pad_objects(sample: SceneSample, pad: float, keep: str | None = None) -> SceneSample:
+    """``sample`` with the collision geoms of its free objects, except ``keep``'s, replaced by
+    their convex hulls grown by ``pad`` [m] (``geometry.padded_vertices``; a primitive by the
+    hull of its box corners); the environment unchanged. ``pad`` <= 0: ``sample`` itself."""
+    if pad <= 0:
+        return sample
+    movable = set(sample.objects) - {keep}
+    geoms = []
+    for g in sample.geoms:
+        if g.body in movable and len(g.vertices) >= 4:
+            geom, hull = convex_from_vertices(padded_vertices(g.vertices, pad))
+            g = SceneGeom(g.name, g.body, g.pose, "mesh", geom, np.asarray(hull))
+        geoms.append(g)
+    return SceneSample(sample.path, tuple(geoms), sample.objects, sample.model)
 
 
 def load_scene(path: str | Path) -> SceneSample:

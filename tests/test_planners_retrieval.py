@@ -204,7 +204,9 @@ def test_a_target_flush_with_a_wall_slides_off_it_before_the_pull_out(setup):
     assert moved[0] < -0.0005 and np.linalg.norm(moved[:2]) <= cfg.release_distance + 1e-3
     with pytest.raises(UnreachableError) as e:
         solve_retrieval(
-            build_retrieval(robot, [wall], TARGET, RetrievalConfig(release_distance=0.0))
+            build_retrieval(  # time enough for all 40 grasps on a loaded machine
+                robot, [wall], TARGET, RetrievalConfig(cfg.motion, release_distance=0.0)
+            )
         )
     assert "still_touching" in {f.code for f in e.value.reason.stages}
 
