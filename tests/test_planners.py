@@ -463,3 +463,38 @@ def test_grasp_contacts_straddle_the_tool_centre_and_grasps_are_distinct():
         np.testing.assert_allclose(g.contacts, [c - g.width / 2 * y, c + g.width / 2 * y])
         keys.add(tuple(np.round(np.r_[c / 0.01, y * 4, g.pose[:3, 2] * 4]).astype(int)))
     assert len(keys) == len(gs)
+
+
+def test_objects_other_than_the_target_are_checked_grown_by_the_padding(robot):
+    """``pad_objects`` grows every free object but the target by at least the padding (a thin
+    slab across its thin side too) and at most 1.13 times it; the environment is unchanged. The
+    checker sees the grown objects: a neighbour d away from the robot collides with a padding
+    above d and not with one well below it."""
+    from planners.world import pad_objects
+
+    x, y, z = robot.tcp_pose(robot.home)[:3, 3]
+    xml = f"""<mujoco><worldbody>
+      <body name="env_00"><geom type="box" size="0.1 0.1 0.01" pos="{x + 0.5} {y} {z}"/></body>
+      <body name="object_00" pos="{x + 0.3} {y} {z - 0.3}"><freejoint/>
+        <geom type="box" size="0.02 0.02 0.02"/></body>
+      <body name="object_01" pos="{x} {y} {z - 0.05}"><freejoint/>
+        <geom type="box" size="0.05 0.05 0.005"/></body>
+    </worldbody></mujoco>"""
+    s = scene_from_model(mujoco.MjModel.from_xml_string(xml))
+    p = pad_objects(s, 0.005, keep="object_00")
+    box = {g.body: g.world_vertices() for g in s.geoms}
+    grown = {g.body: g.world_vertices() for g in p.geoms}
+    np.testing.assert_array_equal(grown["env_00"], box["env_00"])
+    np.testing.assert_array_equal(grown["object_00"], box["object_00"])
+    lo, hi = box["object_01"].min(0), box["object_01"].max(0)
+    growth = np.r_[grown["object_01"].max(0) - hi, lo - grown["object_01"].min(0)]
+    assert np.all(growth >= 0.005 - 1e-9) and np.all(growth <= 0.00565)  # 5 mm across the slab
+    assert pad_objects(s, 0.0) is s
+    d = CollisionChecker(robot, [s], "object_00", CheckerConfig(object_padding=0.0)).clearance(
+        robot.home
+    )[0]
+    assert 0.005 < d < 0.1  # the slab is just below the fingers
+    for pad, collides in ((d / 1.2, False), (d + 0.001, True)):
+        ck = CollisionChecker(robot, [s], "object_00", CheckerConfig(object_padding=pad))
+        assert ck.sample_collisions(robot.home)[0] == collides
+        assert ck.state_valid(robot.home) != collides
