@@ -466,8 +466,8 @@ def test_grasp_contacts_straddle_the_tool_centre_and_grasps_are_distinct():
 
 
 def test_objects_other_than_the_target_are_checked_grown_by_the_padding(robot):
-    """``pad_objects`` grows every free object but the target by at least the padding (a thin
-    slab across its thin side too) and at most 1.13 times it; the environment is unchanged. The
+    """``pad_objects`` grows every free object but the target by the padding (a box, a thin
+    slab across its thin side too, exactly); the environment is unchanged. The
     checker sees the grown objects: a neighbour d away from the robot collides with a padding
     above d and not with one well below it."""
     from planners.world import pad_objects
@@ -488,13 +488,13 @@ def test_objects_other_than_the_target_are_checked_grown_by_the_padding(robot):
     np.testing.assert_array_equal(grown["object_00"], box["object_00"])
     lo, hi = box["object_01"].min(0), box["object_01"].max(0)
     growth = np.r_[grown["object_01"].max(0) - hi, lo - grown["object_01"].min(0)]
-    assert np.all(growth >= 0.005 - 1e-9) and np.all(growth <= 0.00565)  # 5 mm across the slab
+    np.testing.assert_allclose(growth, 0.005, atol=1e-9)  # 5 mm across the slab too
     assert pad_objects(s, 0.0) is s
     d = CollisionChecker(robot, [s], "object_00", CheckerConfig(object_padding=0.0)).clearance(
         robot.home
     )[0]
     assert 0.005 < d < 0.1  # the slab is just below the fingers
-    for pad, collides in ((d / 1.2, False), (d + 0.001, True)):
+    for pad, collides in ((d - 0.001, False), (d + 0.001, True)):
         ck = CollisionChecker(robot, [s], "object_00", CheckerConfig(object_padding=pad))
         assert ck.sample_collisions(robot.home)[0] == collides
         assert ck.state_valid(robot.home) != collides
