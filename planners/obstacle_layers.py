@@ -35,6 +35,16 @@ class ObstacleLayers:
         self._union_cache: dict[tuple, list] = {}
         self._obstacle_sets: dict[tuple, Obstacles] = {}
         self._aabbs: dict[tuple, tuple] = {}
+        self._keys: dict[int, tuple] = {}  # id(geom) -> (geom, its geom_key)
+
+    def key_of(self, g: SceneGeom) -> tuple:
+        """``fcl_util.geom_key`` of a geom, computed once per geom object (it rounds the
+        geom's vertices: tens of microseconds, and layers and held targets ask for it
+        thousands of times per plan). The geom is kept with its key, so its id is not reused."""
+        hit = self._keys.get(id(g))
+        if hit is None:
+            hit = self._keys[id(g)] = (g, geom_key(g))
+        return hit[1]
 
     def set_touch(self, touch: list[set]) -> None:
         """Per sample, the geom names the held target touched at the grasp (``attach``)."""
@@ -44,7 +54,7 @@ class ObstacleLayers:
         """The (cached) ``fcl.CollisionObject`` of scene geom ``g`` at its pose."""
         import fcl
 
-        k = geom_key(g)
+        k = self.key_of(g)
         if k not in self._objs:
             self._objs[k] = fcl.CollisionObject(g.geometry, transform(g.pose))
         return self._objs[k]
@@ -72,7 +82,7 @@ class ObstacleLayers:
         key = self.key(mode)
         if key in self._layer_cache:
             return self._layer_cache[key]
-        sets = [{geom_key(g): g for g in self.obstacles(k, mode)} for k in range(self.K)]
+        sets = [{self.key_of(g): g for g in self.obstacles(k, mode)} for k in range(self.K)]
         common = set.intersection(*(set(s) for s in sets)) if sets else set()
         common_mgr = manager(self.obj(sets[0][c]) for c in sorted(common)) if common else None
         own_cache: dict[frozenset, object] = {}
@@ -105,7 +115,7 @@ class ObstacleLayers:
         key = (self.key(mode), k)
         if key not in self._obstacle_sets:
             ks = range(self.K) if k is None else (k,)
-            geoms = {geom_key(g): g for i in ks for g in self.obstacles(i, mode)}
+            geoms = {self.key_of(g): g for i in ks for g in self.obstacles(i, mode)}
             self._obstacle_sets[key] = Obstacles(
                 [(geoms[c], self.obj(geoms[c])) for c in sorted(geoms)]
             )
@@ -113,7 +123,7 @@ class ObstacleLayers:
 
     def aabb(self, g: SceneGeom) -> tuple[np.ndarray, np.ndarray]:
         """World AABB (lo (3,), hi (3,)) [m] of a scene geom (infinite for a plane)."""
-        k = geom_key(g)
+        k = self.key_of(g)
         box = self._aabbs.get(k)
         if box is None:
             v = g.world_vertices()
