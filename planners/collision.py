@@ -81,7 +81,7 @@ class CheckerConfig:
         object_padding: the free objects other than the target are checked grown by this much
             [m] (``world.pad_objects``), by the robot and by the held target alike: a
             reconstruction puts their seen surfaces only to a few millimetres (5 mm voxels),
-            and on the hidden-family benchmark plans that passed a neighbour 0.3-3 mm away in
+            and on the hidden-family benchmark plans that passed a neighbour 0.3-4.5 mm away in
             every sample hit it in the ground truth. Clearances are to the grown objects.
     """
 

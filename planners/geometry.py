@@ -30,7 +30,7 @@ def _cached_hull(data: bytes, n: int):
 
 def _hull(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The convex hull of (N, 3) points: its (H, 3) vertices and (F, 3) int triangles wound
-    outward. Qhull directly (a tenth of trimesh's time, which repairs and caches a mesh
+    outward. Qhull directly (a fifth of trimesh's time, which repairs and caches a mesh
     around the same call); trimesh for input Qhull rejects as flat."""
     from scipy.spatial import ConvexHull, QhullError
 

@@ -45,11 +45,11 @@ def join_fragments(
     [m]}; None: no riders), gap ``cfg.rider_gap``: what stands on no support of its own leans
     on or sits on its host, whose completion leaves room where the piece's pixels were cut
     out. An object's volume is its mesh's where watertight, else its bounding box's."""
-    volume, vol = cfg.volume, _volume
+    vol = _volume
 
     def piece_gap(o) -> float | None:
         v = vol(o)
-        if v < volume:
+        if v < cfg.volume:
             return cfg.gap
         if support_z is None or v >= cfg.rider_volume or o.name not in support_z:
             return None
