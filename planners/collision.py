@@ -166,8 +166,10 @@ class CollisionChecker:
         return self.obstacle_layers.union_layers(mode)
 
     # ------------------------------------------------------------------ attach / detach
-    def attach(self, q_grasp: np.ndarray) -> None:
-        """Attach each sample's target rigidly to the tool frame at grasp configuration q_grasp."""
+    def attach(self, q_grasp: np.ndarray, hidden: tuple | None = None) -> None:
+        """Attach each sample's target rigidly to the tool frame at grasp configuration q_grasp;
+        ``hidden`` = (pull axis (3,), max_hidden [m], inset [m]) also attaches each target's
+        hidden extent, checked in "attached" mode (``planners.held_target``)."""
         if self.target is None:
             raise PlanningError("No target to attach: the checker was built without one.")
         c = self.config
@@ -178,6 +180,7 @@ class CollisionChecker:
             c.attached_padding,
             c.touch_margin,
             self.obstacle_layers,
+            hidden,
         )
         self.obstacle_layers.set_touch(self.held.touch)
         log.debug("attached %s; touching at grasp: %s", self.target, self.held.touch)
@@ -207,7 +210,9 @@ class CollisionChecker:
         """True if any SRDF-enabled link pair collides (at q, or at the last updated state)."""
         if q is not None:
             self._update(q)
-        held = self.held.parts if self.mode != "free" and self.held is not None else None
+        held = None
+        if self.mode != "free" and self.held is not None:
+            held = self.held.arm_parts(self.mode)
         return self.body.self_collides(self._geom_poses, held)
 
     def sample_collisions(self, q: np.ndarray, stop_after: int | None = None) -> np.ndarray:

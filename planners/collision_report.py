@@ -30,7 +30,7 @@ def list_collisions(ck, q: np.ndarray) -> list[dict]:
         if hit(body.objs[a], body.objs[b]):
             found.setdefault((links[a], links[b], None), []).extend(every)
     if ck.mode != "free":
-        for k, items in enumerate(held.parts):
+        for k, items in enumerate(held.arm_parts(ck.mode)):
             for o, _, _ in items:
                 for i in body.nonhand:
                     if hit(o, body.objs[i]):
@@ -52,16 +52,19 @@ def list_collisions(ck, q: np.ndarray) -> list[dict]:
             continue
         # the padded target against what it did not touch at the grasp; in "attached"
         # mode the exact target against what it touched
-        against = [(held.parts[k], layers.obstacles(k, "lift"))]
+        against = [(held.parts[k], layers.obstacles(k, "lift"), held_name)]
         if ck.mode == "attached":
             touched = [g for g in ck.samples[k].other_geoms(ck.target) if g.name in held.touch[k]]
-            against.append(([(o, T, 0.0) for o, T in held.exact[k]], touched))
-        for items, geoms in against:
+            against.append(([(o, T, 0.0) for o, T in held.exact[k]], touched, held_name))
+            # the hidden extent (what the pull-out allows for) against everything but the target
+            ghost = (held.ghost[k], layers.obstacles(k, "attached"), f"{held_name} (hidden extent)")
+            against.append(ghost)
+        for items, geoms, name in against:
             for o, _, rad in items:
                 c = np.asarray(o.getTranslation())
                 for g in geoms:
                     if (rad == 0.0 or near(c, rad, g)) and hit(o, layers.obj(g)):
-                        found.setdefault((held_name, g.body, g.name), []).append(k)
+                        found.setdefault((name, g.body, g.name), []).append(k)
     return [
         {
             "robot": r,

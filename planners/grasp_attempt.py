@@ -56,6 +56,18 @@ def sample_retreat_distance(problem: RetrievalProblem, a_h: np.ndarray) -> float
     return best
 
 
+def attach_target(problem: RetrievalProblem, q_g: np.ndarray, g: Grasp) -> None:
+    """Attach the target at the grasp configuration ``q_g`` of grasp ``g``: with
+    ``config.carry_hidden``, each sample's target with its hidden extent along the pull axis
+    (``planners.pull_out.hidden_extent``, as deep as ``config.hidden_depth`` lets the pull-out
+    assume)."""
+    cfg = problem.config
+    hidden = None
+    if cfg.carry_hidden and cfg.hidden_depth > 0:
+        hidden = (pull_axis(g.pose[:3, 2]), cfg.hidden_depth, cfg.hidden_inset)
+    problem.checker.attach(q_g, hidden)
+
+
 def valid_prefix(valid, path: np.ndarray, resolution: float) -> np.ndarray:
     """The longest prefix of a (M, n) polyline whose states and edges are valid (>= 1 state)."""
     for i in range(1, len(path)):
@@ -191,7 +203,7 @@ def try_grasp(
         )
     # attached: lift (as high as allowed, up to lift_height), then pull out as far as possible
     clock.enter("lift_retreat")
-    ck.attach(q_g)
+    attach_target(problem, q_g, g)
     ck.set_mode("lift")
     T_lift = g.pose.copy()
     T_lift[:3, 3] += [0, 0, cfg.lift_height]

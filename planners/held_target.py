@@ -7,6 +7,13 @@ pushed out from the centre: margin for its unseen shape and for slip in the gras
 padded part touches at the grasp (``touch``: closer than ``touch_margin``). Against those the
 grasp cannot give the target a margin it does not have, so they are checked with the exact
 part (in "attached" mode; in "lift" mode not at all).
+
+With ``hidden=(a, max_hidden, inset)`` each sample's target also carries its hidden extent
+(``ghost``: ``planners.pull_out.hidden_extent``, the space behind its believed back that the
+pull-out allows for, along the pull axis ``a``), checked in "attached" mode only, against
+everything but the target, touched geoms included (it is built clear of them). A sample whose
+extent already collides at the grasp (a ragged neighbour, a sample whose back wall leans in)
+carries none.
 """
 
 from __future__ import annotations
@@ -14,8 +21,10 @@ from __future__ import annotations
 import numpy as np
 
 from planners.fcl_util import inflated, manager, managers_collide, set_pose, transform
+from planners.geometry import convex_from_vertices
 from planners.obstacle_layers import ObstacleLayers
 from planners.prefilter import Obstacles
+from planners.pull_out import hidden_extent
 from planners.world import SceneSample
 
 
@@ -30,6 +39,9 @@ class HeldTarget:
         exact: [(unpadded fcl.CollisionObject, T_tcp_part), ...]; exact_mgrs their manager.
         touch: names of the scene geoms the padded target touches at the grasp;
         touch_geoms: those geoms; touch_mgrs: their manager (None when nothing is touched).
+        ghost: [(fcl.CollisionObject, T_tcp_part (4, 4), radius [m]), ...] the hidden extent
+            (empty without ``hidden`` or where none fits); ghost_spheres: [(centre (3,) part
+            frame, radius [m])]; ghost_mgrs: their manager (None when empty).
     """
 
     def __init__(
@@ -40,9 +52,12 @@ class HeldTarget:
         padding: float,
         touch_margin: float,
         layers: ObstacleLayers,
+        hidden: tuple | None = None,
     ):
         """T_w_tcp: (4, 4) tool pose at the grasp, world; padding, touch_margin [m]; layers:
-        the checker's obstacles (their FCL objects are shared)."""
+        the checker's obstacles (their FCL objects are shared); hidden: None, or (pull axis
+        (3,) world unit vector, max_hidden [m], inset [m]) of the hidden extent (module
+        docstring)."""
         import fcl
 
         inv = np.linalg.inv(T_w_tcp)
@@ -82,6 +97,39 @@ class HeldTarget:
             self.touch.append(touch)
             self.touch_geoms.append(touched_geoms)
             self.touch_mgrs.append(manager(touched) if touched else None)
+        self.ghost, self.ghost_spheres, self.ghost_mgrs = [], [], []
+        for k, s in enumerate(samples):
+            g = self._ghost(s, target, k, inv, layers, hidden) if hidden is not None else None
+            self.ghost.append([g[:3]] if g is not None else [])
+            self.ghost_spheres.append([g[3]] if g is not None else [])
+            self.ghost_mgrs.append(manager([g[0]]) if g is not None else None)
+
+    @staticmethod
+    def _ghost(s: SceneSample, target: str, k: int, inv: np.ndarray, layers, hidden):
+        """The hidden extent of sample ``s``'s target at the grasp: (fcl object, T_tcp_part,
+        radius, (centre, radius)), or None (none fits, or it collides already)."""
+        import fcl
+
+        a, max_hidden, inset = hidden
+        tv = np.vstack([g.world_vertices() for g in s.object_geoms(target)])
+        others = [g.world_vertices() for g in s.other_geoms(target)]
+        pts = hidden_extent(tv, others, np.asarray(a, np.float64), max_hidden, inset)
+        if pts is None:
+            return None
+        geom, hv = convex_from_vertices(pts)
+        o = fcl.CollisionObject(geom, transform(np.eye(4)))
+        if any(managers_collide(manager([o]), m) for m in layers.layers("attached")[k]):
+            return None
+        c = (hv.min(0) + hv.max(0)) / 2
+        r = float(np.linalg.norm(hv - c, axis=1).max()) + 1e-6
+        return o, inv.copy(), float(np.linalg.norm(hv, axis=1).max()), (c, r)
+
+    def arm_parts(self, mode: str) -> list[list]:
+        """Per sample, the held parts checked against the arm's non-hand links in ``mode``:
+        the padded parts, and in "attached" mode the hidden extent too."""
+        if mode != "attached":
+            return self.parts
+        return [p + g for p, g in zip(self.parts, self.ghost)]
 
     def place(self, T_tcp: np.ndarray, exact: bool) -> None:
         """Move every sample's padded parts (and, with ``exact``, the unpadded parts of the
@@ -93,6 +141,11 @@ class HeldTarget:
             mgr.update()
         if not exact:
             return
+        for items, mgr in zip(self.ghost, self.ghost_mgrs):
+            for o, T_rel, _ in items:
+                set_pose(o, T_tcp @ T_rel)
+            if mgr is not None:
+                mgr.update()
         for items, mgr, touch in zip(self.exact, self.exact_mgrs, self.touch_mgrs):
             if touch is None:
                 continue
@@ -103,12 +156,18 @@ class HeldTarget:
     def collides(self, k: int, layers_k: list, mode: str) -> bool:
         """The held target of sample k (placed by ``place``) against that sample's obstacles:
         padded against the managers ``layers_k``, exact (in "attached" mode) against what it
-        touched at the grasp."""
+        touched at the grasp, and the hidden extent (in "attached" mode) against both."""
         if any(managers_collide(self.mgrs[k], m) for m in layers_k):
             return True
-        if mode == "attached" and self.touch_mgrs[k] is not None:
-            return managers_collide(self.exact_mgrs[k], self.touch_mgrs[k])
-        return False
+        if mode != "attached":
+            return False
+        ghost, touch = self.ghost_mgrs[k], self.touch_mgrs[k]
+        if ghost is not None:
+            if any(managers_collide(ghost, m) for m in layers_k):
+                return True
+            if touch is not None and managers_collide(ghost, touch):
+                return True
+        return touch is not None and managers_collide(self.exact_mgrs[k], touch)
 
     def arrays(self, mode: str, layers: ObstacleLayers) -> dict:
         """The parts of all samples stacked for the pairwise prefilter (cached per mode):
@@ -116,7 +175,9 @@ class HeldTarget:
         frames, r_pad / r (S,) padded / exact radii [m], ``sample`` (S,) the sample of each
         part, the FCL objects (``objs`` padded,
         ``exact``), and per part the obstacles it is checked against as masks over the union
-        sets (``world``: what it did not touch at the grasp; ``touched``: what it touched)."""
+        sets (``world``: what it did not touch at the grasp; ``touched``: what it touched). In
+        "attached" mode the hidden extents follow the parts, each as its own padded and exact
+        object."""
         if mode in self._arrays:
             return self._arrays[mode]
         parts = [
@@ -124,6 +185,12 @@ class HeldTarget:
             for k in range(self.K)
             for it, sp, ex in zip(self.parts[k], self.spheres[k], self.exact[k])
         ]
+        if mode == "attached":  # the hidden extent: padded and exact alike, against both sets
+            parts += [
+                (k, it, (c, r, r), (it[0], it[1]))
+                for k in range(self.K)
+                for it, (c, r) in zip(self.ghost[k], self.ghost_spheres[k])
+            ]
         target_mode = "lift" if mode == "attached" else mode
         world = layers.obstacle_set(target_mode, None)
         own = [set(map(id, layers.obstacle_set(target_mode, k).objs)) for k in range(self.K)]

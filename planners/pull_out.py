@@ -86,3 +86,38 @@ def retreat_distance(
         if front < far:
             best = max(best, far - front + margin)
     return best
+
+
+def hidden_extent(
+    target: np.ndarray,
+    others: list[np.ndarray],
+    a: np.ndarray,
+    max_hidden: float,
+    inset: float = 0.005,
+) -> np.ndarray | None:
+    """(M, 3) points whose convex hull is the target's hidden extent: the target swept along
+    ``a`` from its believed back to ``hidden_back`` less ``inset`` [m] (what the pull-out
+    allows for), shrunk by ``inset`` across ``a`` on every side, so that at the grasp it
+    touches neither what the target stands on or beside nor what stands behind it; None when
+    the sweep would be shorter than ``inset`` (a back against a wall, or ``max_hidden`` 0).
+
+    A planner that carries the target with this extent attached keeps the transfer clear for
+    a target as deep as the pull-out assumed (``RetrievalConfig.carry_hidden``): the samples
+    of a reconstruction can all put the back short of the truth, and a transfer planned for
+    them swings the true back into the board or wall it is still under."""
+    far = float((target @ a).max())
+    ext = hidden_back(target, others, a, max_hidden) - inset - far
+    if ext < inset:
+        return None
+    pts = np.vstack([target, target + ext * a])
+    # shrink across a: clip the coordinates along two axes orthogonal to a
+    u = np.cross(a, [0.0, 0.0, 1.0] if abs(a[2]) < 0.9 else [1.0, 0.0, 0.0])
+    u /= np.linalg.norm(u)
+    w = np.cross(a, u)
+    basis = np.stack([a, u, w])
+    c = pts @ basis.T
+    lo, hi = c[:, 1:].min(0) + inset, c[:, 1:].max(0) - inset
+    if np.any(hi <= lo):
+        return None
+    c[:, 1:] = np.clip(c[:, 1:], lo, hi)
+    return c @ basis

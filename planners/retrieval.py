@@ -34,7 +34,7 @@ import numpy as np
 from planners.collision import CollisionChecker
 from planners.diagnose import Diagnostics, no_grasp
 from planners.errors import NoPlanError, PlanningError, UnreachableError
-from planners.grasp_attempt import try_grasp
+from planners.grasp_attempt import attach_target, try_grasp
 from planners.reasons import StageFailure, Unreachable, describe_collisions
 from planners.retrieval_types import Phase, RetrievalConfig, RetrievalPlan, RetrievalProblem
 from planners.robot import Robot
@@ -186,7 +186,7 @@ def solve_retrieval(problem: RetrievalProblem) -> RetrievalPlan:
         with clock("timing"):
             times, Q, grip, modes, spans = timed_phases(problem, phases)
         with clock("dense_check"):
-            ck.attach(phases[2].path[0])
+            attach_target(problem, phases[2].path[0], g)
             hit, clear = dense_check(problem, Q, modes)
             ck.detach()
         if hit.sum() > ck.allowed:

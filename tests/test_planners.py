@@ -391,6 +391,68 @@ def test_held_target_margin_only_from_what_it_does_not_touch_at_the_grasp(robot)
     assert ck.sample_collisions(q)[0]
 
 
+def _hidden_scene(neighbour: str) -> str:
+    """A 4 cm box target (object_00) on a board, a wall 8 cm behind it, and a neighbour:
+    "beside" the free space behind the target, 1.5 cm off the line of its side; or "diagonal",
+    turned 45 degrees, starting beside the target (so not behind it) and reaching into that
+    space. 3 m from the robot, so only the held target can collide."""
+    x0 = 3.0
+    side = {
+        "beside": f'<body name="object_01" pos="{x0 + 0.06} 0.05 0.02"><freejoint/>'
+        '<geom name="object_01_c00" type="box" size="0.02 0.015 0.015"/></body>',
+        "diagonal": f'<body name="object_01" pos="{x0 + 0.045} 0.035 0.02" euler="0 0 45">'
+        '<freejoint/><geom name="object_01_c00" type="box" size="0.02 0.02 0.015"/></body>',
+    }[neighbour]
+    return f"""<mujoco><worldbody>
+      <body name="env_00"><geom name="env_00_c00" type="box" size="0.2 0.2 0.01" pos="{x0} 0 -0.01"/></body>
+      <body name="env_01"><geom name="env_01_c00" type="box" size="0.01 0.2 0.2"
+        pos="{x0 + 0.02 + 0.08 + 0.01} 0 0.2"/></body>
+      <body name="object_00" pos="{x0} 0 0.0205"><freejoint/>
+        <geom name="object_00_c00" type="box" size="0.02 0.02 0.02"/></body>{side}
+    </worldbody></mujoco>"""
+
+
+def test_held_target_carries_its_hidden_extent_in_attached_mode(robot):
+    """With ``attach(q, hidden=...)`` the held target is checked, in "attached" mode only,
+    together with the space behind its believed back up to what stands behind it (the wall, 8 cm
+    back): a turn that swings that space into a neighbour collides, though the believed target
+    stays clear of it; the same turn is free in "lift" mode and without the hidden extent."""
+    from planners.pull_out import hidden_extent
+
+    scene = scene_from_model(mujoco.MjModel.from_xml_string(_hidden_scene("beside")))
+    a = np.array([1.0, 0.0, 0.0])
+    tv = np.vstack([g.world_vertices() for g in scene.object_geoms("object_00")])
+    others = [g.world_vertices() for g in scene.other_geoms("object_00")]
+    pts = hidden_extent(tv, others, a, 0.10, 0.005)
+    np.testing.assert_allclose(pts.max(0), [3.095, 0.015, 0.0355], atol=1e-6)
+    np.testing.assert_allclose(pts.min(0), [2.98, -0.015, 0.0055], atol=1e-6)
+    assert hidden_extent(tv, others, a, 0.0, 0.005) is None  # no hidden depth allowed
+    q = robot.home.copy()
+    turned = q.copy()
+    turned[0] += 0.012  # the target, 3 m out, moves ~36 mm to +y
+    cfg = CheckerConfig(attached_padding=0.005, object_padding=0.0)
+    for hidden, expect in ((None, False), ((a, 0.10, 0.005), True)):
+        ck = CollisionChecker(robot, [scene], "object_00", cfg)
+        ck.attach(q, hidden)
+        assert len(ck.held.ghost[0]) == (hidden is not None)  # built clear of board and wall
+        ck.set_mode("attached")
+        assert not ck.sample_collisions(q)[0] and ck.state_valid(q)
+        assert ck.sample_collisions(turned)[0] == expect
+        assert ck.state_valid(turned) == (not expect)  # the pairwise prefilter agrees
+        if expect:
+            hits = ck.collisions(turned)
+            assert {h["robot"] for h in hits} == {"held object_00 (hidden extent)"}, hits
+        ck.set_mode("lift")
+        assert not ck.sample_collisions(turned)[0] and ck.state_valid(turned)
+    # a hidden extent that would collide at the grasp is not carried
+    diagonal = scene_from_model(mujoco.MjModel.from_xml_string(_hidden_scene("diagonal")))
+    ck = CollisionChecker(robot, [diagonal], "object_00", cfg)
+    ck.attach(q, (a, 0.10, 0.005))
+    assert ck.held.ghost[0] == []
+    ck.set_mode("attached")
+    assert ck.state_valid(q)
+
+
 def test_robust_union_check_agrees_with_per_sample_checks(robot, shelf):
     """Robust mode checks the robot once against the union of the samples' obstacles; that must
     give exactly what checking each sample does, free and with a held target."""
