@@ -58,13 +58,12 @@ def sample_retreat_distance(problem: RetrievalProblem, a_h: np.ndarray) -> float
 
 def attach_target(problem: RetrievalProblem, q_g: np.ndarray, g: Grasp) -> None:
     """Attach the target at the grasp configuration ``q_g`` of grasp ``g``: with
-    ``config.carry_hidden``, each sample's target with its hidden extent along the pull axis
-    (``planners.pull_out.hidden_extent``, as deep as ``config.hidden_depth`` lets the pull-out
-    assume)."""
+    ``config.carry_hidden`` > 0, each sample's target with its hidden extent along the pull
+    axis (``planners.pull_out.hidden_extent``, ``carry_hidden`` deep at most)."""
     cfg = problem.config
-    hidden = None
-    if cfg.carry_hidden and cfg.hidden_depth > 0:
-        hidden = (pull_axis(g.pose[:3, 2]), cfg.hidden_depth, cfg.hidden_inset)
+    hidden, depth = None, min(cfg.carry_hidden, cfg.hidden_depth)
+    if depth > 0:
+        hidden = (pull_axis(g.pose[:3, 2]), depth, cfg.hidden_inset)
     problem.checker.attach(q_g, hidden)
 
 

@@ -102,9 +102,9 @@ def hidden_extent(
     the sweep would be shorter than ``inset`` (a back against a wall, or ``max_hidden`` 0).
 
     A planner that carries the target with this extent attached keeps the transfer clear for
-    a target as deep as the pull-out assumed (``RetrievalConfig.carry_hidden``): the samples
-    of a reconstruction can all put the back short of the truth, and a transfer planned for
-    them swings the true back into the board or wall it is still under."""
+    a target up to ``max_hidden`` deeper than believed (``RetrievalConfig.carry_hidden``): the
+    samples of a reconstruction can all put the back short of the truth, and a transfer
+    planned for them swings the true back into the board or wall it is still under."""
     far = float((target @ a).max())
     ext = hidden_back(target, others, a, max_hidden) - inset - far
     if ext < inset:

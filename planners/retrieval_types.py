@@ -40,13 +40,15 @@ class RetrievalConfig:
         hidden_depth: unseen depth the pull-out allows for [m]: the target's back is taken as
             far as the free space behind its believed back reaches, at most this much further
             (``planners.pull_out.hidden_back``); 0 = the believed back.
-        carry_hidden: the held target is checked in "attached" mode (pull-out, transfer,
-            place) together with its hidden extent: itself swept from its believed back as far
-            as the pull-out allows for (``hidden_depth``; ``planners.pull_out.hidden_extent``),
-            so that the transfer stays clear for a target as deep as that. On the hidden-family
-            benchmark most ground-truth collisions of K = 8 plans were the carried target's
-            true back, deeper than every sample, meeting a board or wall after a pull-out cut
-            short.
+        carry_hidden: depth of the hidden extent the held target is checked with in
+            "attached" mode (pull-out, transfer, place) [m]: itself swept from its believed back
+            by up to this much (at most ``hidden_depth``, and never past what stands behind it;
+            ``planners.pull_out.hidden_extent``), so that the transfer stays clear for a target
+            that much deeper than each sample says; 0 = none. On the hidden-family benchmark
+            most ground-truth collisions of K = 8 plans were the carried target's true back,
+            2-4 cm deeper than every sample, meeting a board or wall after a pull-out cut
+            short. Carrying the full ``hidden_depth`` (10 cm) made transfers so long that 4 of
+            41 tasks ran out of time (seed 0: 66 % -> 56 %).
         hidden_inset: the hidden extent is shrunk by this much across the pull axis and kept
             this far from what stands behind [m], so that at the grasp it touches nothing.
         min_retreat: smallest pull-out distance [m].
@@ -85,7 +87,7 @@ class RetrievalConfig:
     min_approach: float = 0.05
     retreat_margin: float = 0.03
     hidden_depth: float = 0.10
-    carry_hidden: bool = True
+    carry_hidden: float = 0.04
     hidden_inset: float = 0.005
     min_retreat: float = 0.10
     cartesian_step: float = 0.005
