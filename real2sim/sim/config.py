@@ -174,6 +174,10 @@ class SimConfig:
     separate_overlaps: push free bodies out of initial overlaps with each other deeper than
         2 mm (convex parts bulging into a neighbour's) by translation before the scene is
         written; see ``real2sim.sim.depenetrate``.
+    split_parts: split each object's convex parts that reach into a neighbouring object or
+        the environment (a concave piece's hull spanning the air a neighbour stands in) into
+        the hulls of its own surface there, before the separation step; see
+        ``real2sim.sim.trim``.
     base_feet: an object whose convex parts, on a flat support, do not carry its centre of
         mass (a rounded completed bottom, CoACD's slices ending in slivers) gets one more
         convex part, the smallest flat foot that does
@@ -190,6 +194,7 @@ class SimConfig:
     contact: ContactConfig = field(default_factory=ContactConfig)
     workers: int | None = None
     separate_overlaps: bool = True
+    split_parts: bool = True
     base_feet: bool = True
     anchor: AnchorConfig = field(default_factory=AnchorConfig)
 

@@ -31,6 +31,7 @@ from real2sim.sim.decompose import decompose_all
 from real2sim.sim.depenetrate import separation
 from real2sim.sim.mass import MassProperties, mass_properties
 from real2sim.sim.repair import repair_mesh
+from real2sim.sim.trim import split_parts
 
 log = logging.getLogger(__name__)
 
@@ -133,6 +134,13 @@ def _convert_bodies(recon: Reconstruction, cfg: SimConfig, timings: dict):
         for b in objs:
             free = [p for o in objs if o is not b for p in o.parts]
             _add_foot(b, supports, fixed, free)
+    if cfg.split_parts and objs:  # after the feet: a foot can reach into a neighbour too
+        fixed = [p for b in env for p in b.parts]
+        split, n_split = split_parts([o.parts for o in objs], [o.full for o in objs], fixed)
+        for o, p in zip(objs, split):
+            o.parts = p
+        if n_split:
+            log.info("split %d convex parts that reached into a neighbour", n_split)
     timings["decompose"] = time.perf_counter() - t0
     return env, objs
 
