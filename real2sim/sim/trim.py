@@ -50,19 +50,29 @@ def inside_solid(tree: cKDTree, pts: np.ndarray, normals: np.ndarray, q: np.ndar
 
 
 def fixed_points(
-    fixed: list[trimesh.Trimesh], lo: np.ndarray, hi: np.ndarray, spacing: float
+    fixed: list[trimesh.Trimesh], boxes: np.ndarray, spacing: float, cap: int = 500_000
 ) -> np.ndarray:
-    """(N, 3) points on the surfaces of the environment's convex parts ``fixed`` inside the box
-    [lo, hi] [m], about one per ``spacing``^2 of surface (seeded: the same every call)."""
-    out = [np.zeros((0, 3))]
-    for part in fixed:
-        plo, phi = np.asarray(part.bounds)
-        if not _boxes_meet(lo, hi, np.stack([plo, phi])):
-            continue
-        n = int(min(200_000, max(100, part.area / spacing**2)))
-        q = np.asarray(trimesh.sample.sample_surface(part, n, seed=0)[0])
-        out.append(q[np.all((q >= lo) & (q <= hi), axis=1)])
-    return np.vstack(out)
+    """(N, 3) points on the surfaces of the environment's convex parts ``fixed`` that meet one of
+    ``boxes`` ((B, 2, 3) bounds [m]), about one per ``spacing``^2 of surface, every triangle at
+    least one (seeded: the same every call)."""
+    fb = np.array([np.asarray(part.bounds) for part in fixed]).reshape(-1, 2, 3)
+    bx = np.asarray(boxes, np.float64).reshape(-1, 2, 3)
+    meet = np.all(
+        (fb[:, None, 0] <= bx[None, :, 1]) & (bx[None, :, 0] <= fb[:, None, 1]), axis=2
+    ).any(axis=1)
+    tris = [np.asarray(part.triangles) for part, m in zip(fixed, meet) if m]
+    if not tris:
+        return np.zeros((0, 3))
+    t = np.concatenate(tris)
+    area = 0.5 * np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1)
+    n = np.maximum(1, np.ceil(area / spacing**2)).astype(np.int64)
+    if n.sum() > cap:
+        n = np.maximum(1, (n * cap / n.sum()).astype(np.int64))
+    k = np.repeat(np.arange(len(t)), n)
+    r = np.random.default_rng(0).random((len(k), 2))
+    a, b = np.sqrt(r[:, 0:1]), r[:, 1:2]
+    tk = t[k]
+    return (1 - a) * tk[:, 0] + a * (1 - b) * tk[:, 1] + a * b * tk[:, 2]
 
 
 def _depth_inside(eq: np.ndarray, pts: np.ndarray) -> np.ndarray:
@@ -84,7 +94,8 @@ def _split(own: np.ndarray, near: np.ndarray, tolerance: float, band: float, dep
     hull = _hull(own)
     if hull is None:
         return []
-    inside = _depth_inside(hull.equations, near) > tolerance if len(near) else np.zeros(0, bool)
+    dn = _depth_inside(hull.equations, near) if len(near) else np.zeros(0)
+    inside = dn > tolerance
     if depth == 0 or not inside.any() or len(own) < 16:
         return [hull]
     centred = own - own.mean(0)
@@ -97,7 +108,7 @@ def _split(own: np.ndarray, near: np.ndarray, tolerance: float, band: float, dep
     a, b = own[s <= cut + band / 2], own[s >= cut - band / 2]
     if len(a) < 4 or len(b) < 4 or len(a) == len(own) or len(b) == len(own):
         return [hull]
-    keep = near[_depth_inside(hull.equations, near) > -band] if len(near) else near
+    keep = near[dn > -band]
     return _split(a, keep, tolerance, band, depth - 1) + _split(b, keep, tolerance, band, depth - 1)
 
 
@@ -136,29 +147,37 @@ def split_parts(
     bounds = [np.asarray(m.bounds) for m in meshes]
     env = np.zeros((0, 3))
     if fixed and any(parts):
-        allp = np.vstack([np.asarray(p.bounds) for ps in parts for p in ps])
-        env = fixed_points(fixed, allp.min(0) - band, allp.max(0) + band, spacing)
+        boxes = np.array([np.asarray(p.bounds) + [[-band] * 3, [band] * 3] for ps in parts for p in ps])
+        env = fixed_points(fixed, boxes, spacing)
     out, n_split = [], 0
     for i, own_parts in enumerate(parts):
         new = []
+        if not own_parts:
+            out.append(new)
+            continue
+        # what can reach into this object's parts: the points in their bounding box
+        pb = np.vstack([np.asarray(p.bounds) for p in own_parts])
+        olo, ohi = pb.min(0) - band, pb.max(0) + band
+        around = [pts[j] for j in range(len(meshes)) if j != i and _boxes_meet(olo, ohi, bounds[j])]
+        around = _within(np.vstack([env, *around]), olo, ohi)
         for p in own_parts:
             lo, hi = np.asarray(p.bounds)
-            near = [pts[j] for j in range(len(meshes)) if j != i and _boxes_meet(lo, hi, bounds[j])]
-            near.append(env)
-            q = np.vstack(near) if near else np.zeros((0, 3))
-            q = q[np.all((q >= lo - band) & (q <= hi + band), axis=1)]
-            eq = _hull(np.asarray(p.vertices))
-            if eq is not None and len(q):
-                deep = _depth_inside(eq.equations, q) > tolerance
+            q = _within(around, lo - band, hi + band)
+            eq = _hull(np.asarray(p.vertices)) if len(q) else None
+            d = _depth_inside(eq.equations, q) if eq is not None else np.zeros(0)
+            deep = d > tolerance
+            if deep.any():
                 # what lies inside the object's own solid no split can leave out (the meshes
                 # overlap: the separation step's job)
-                deep[deep] = ~inside_solid(trees[i], pts[i], normals[i], q[deep])
-                q = q[deep | (_depth_inside(eq.equations, q) <= tolerance)]
-            if eq is None or not len(q) or not (_depth_inside(eq.equations, q) > tolerance).any():
+                keep = ~deep
+                keep[deep] = ~inside_solid(trees[i], pts[i], normals[i], q[deep])
+                q, d = q[keep], d[keep]
+            if not (d > tolerance).any():
                 new.append(p)
                 continue
-            d0 = float(_depth_inside(eq.equations, q).max())
-            own = pts[i][_depth_inside(eq.equations, pts[i]) > -band]
+            d0 = float(d.max())
+            own = _within(pts[i], lo - band, hi + band)
+            own = own[_depth_inside(eq.equations, own) > -band]
             pieces = _split(own, q, tolerance, band, max_depth) if len(own) >= 4 else []
             d1 = max((float(_depth_inside(h.equations, q).max()) for h in pieces), default=d0)
             left = len(own_parts) - len(new) - 1  # parts of this object still to come
@@ -168,11 +187,28 @@ def split_parts(
                 new.append(p)
                 continue
             n_split += 1
-            for h in pieces:
-                v = h.points[h.vertices]
-                new.append(trimesh.Trimesh(v, process=False).convex_hull)
+            new.extend(_hull_mesh(h) for h in pieces)
         out.append(new)
     return out, n_split
+
+
+def _within(pts: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """The rows of (N, 3) ``pts`` inside the box [lo, hi]."""
+    return pts[np.all((pts >= lo) & (pts <= hi), axis=1)]
+
+
+def _hull_mesh(h) -> trimesh.Trimesh:
+    """A scipy ConvexHull as a closed trimesh, triangles wound outward (Qhull's own facets:
+    no second hull computation)."""
+    tri = h.simplices.copy()
+    p = h.points
+    n = np.cross(p[tri[:, 1]] - p[tri[:, 0]], p[tri[:, 2]] - p[tri[:, 0]])
+    flip = np.einsum("ij,ij->i", n, h.equations[:, :3]) < 0
+    tri[flip] = tri[flip][:, ::-1]
+    used = np.unique(tri)
+    remap = np.full(len(p), -1, np.int64)
+    remap[used] = np.arange(len(used))
+    return trimesh.Trimesh(p[used], remap[tri], process=False)
 
 
 def _boxes_meet(lo: np.ndarray, hi: np.ndarray, bounds: np.ndarray) -> bool:
