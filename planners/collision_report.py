@@ -56,7 +56,7 @@ def list_collisions(ck, q: np.ndarray) -> list[dict]:
         if ck.mode == "attached":
             touched = [g for g in ck.samples[k].other_geoms(ck.target) if g.name in held.touch[k]]
             against.append(([(o, T, 0.0) for o, T in held.exact[k]], touched, held_name))
-            # the hidden extent (what the pull-out allows for) against everything but the target
+            # the hidden extent (behind the believed back) against everything but the target
             ghost = (held.ghost[k], layers.obstacles(k, "attached"), f"{held_name} (hidden extent)")
             against.append(ghost)
         for items, geoms, name in against:

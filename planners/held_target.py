@@ -9,8 +9,8 @@ grasp cannot give the target a margin it does not have, so they are checked with
 part (in "attached" mode; in "lift" mode not at all).
 
 With ``hidden=(a, max_hidden, inset)`` each sample's target also carries its hidden extent
-(``ghost``: ``planners.pull_out.hidden_extent``, the space behind its believed back that the
-pull-out allows for, along the pull axis ``a``), checked in "attached" mode only, against
+(``ghost``: ``planners.pull_out.hidden_extent``, itself swept from its believed back by up to
+``max_hidden`` along the pull axis ``a``), checked in "attached" mode only, against
 everything but the target, touched geoms included (it is built clear of them). A sample whose
 extent already collides at the grasp (a ragged neighbour, a sample whose back wall leans in)
 carries none.
@@ -116,13 +116,14 @@ class HeldTarget:
         pts = hidden_extent(tv, others, np.asarray(a, np.float64), max_hidden, inset)
         if pts is None:
             return None
-        geom, hv = convex_from_vertices(pts)
-        o = fcl.CollisionObject(geom, transform(np.eye(4)))
+        T = np.eye(4)
+        T[:3, 3] = (pts.min(0) + pts.max(0)) / 2  # the extent's own frame: at its centre
+        geom, hv = convex_from_vertices(pts - T[:3, 3])
+        o = fcl.CollisionObject(geom, transform(T))
         if any(managers_collide(manager([o]), m) for m in layers.layers("attached")[k]):
             return None
-        c = (hv.min(0) + hv.max(0)) / 2
-        r = float(np.linalg.norm(hv - c, axis=1).max()) + 1e-6
-        return o, inv.copy(), float(np.linalg.norm(hv, axis=1).max()), (c, r)
+        r = float(np.linalg.norm(hv, axis=1).max()) + 1e-6
+        return o, inv @ T, r, (np.zeros(3), r)
 
     def arm_parts(self, mode: str) -> list[list]:
         """Per sample, the held parts checked against the arm's non-hand links in ``mode``:

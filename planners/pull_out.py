@@ -96,8 +96,8 @@ def hidden_extent(
     inset: float = 0.005,
 ) -> np.ndarray | None:
     """(M, 3) points whose convex hull is the target's hidden extent: the target swept along
-    ``a`` from its believed back to ``hidden_back`` less ``inset`` [m] (what the pull-out
-    allows for), shrunk by ``inset`` across ``a`` on every side, so that at the grasp it
+    ``a`` from its believed back to ``hidden_back(target, others, a, max_hidden)`` less
+    ``inset`` [m], shrunk by ``inset`` across ``a`` on every side, so that at the grasp it
     touches neither what the target stands on or beside nor what stands behind it; None when
     the sweep would be shorter than ``inset`` (a back against a wall, or ``max_hidden`` 0).
 

@@ -46,8 +46,9 @@ class RetrievalConfig:
             ``planners.pull_out.hidden_extent``), so that the transfer stays clear for a target
             that much deeper than each sample says; 0 = none. On the hidden-family benchmark
             most ground-truth collisions of K = 8 plans were the carried target's true back,
-            2-4 cm deeper than every sample, meeting a board or wall after a pull-out cut
-            short. Carrying the full ``hidden_depth`` (10 cm) made transfers so long that 4 of
+            deeper than every sample (3 cm in hidden_034), meeting a board or wall after a
+            pull-out cut short; with 4 cm they fell from 8 to 3 in 85 tasks, success the same
+            (54). Carrying the full ``hidden_depth`` (10 cm) made transfers so long that 4 of
             41 tasks ran out of time (seed 0: 66 % -> 56 %).
         hidden_inset: the hidden extent is shrunk by this much across the pull axis and kept
             this far from what stands behind [m], so that at the grasp it touches nothing.

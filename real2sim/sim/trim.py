@@ -147,7 +147,9 @@ def split_parts(
     bounds = [np.asarray(m.bounds) for m in meshes]
     env = np.zeros((0, 3))
     if fixed and any(parts):
-        boxes = np.array([np.asarray(p.bounds) + [[-band] * 3, [band] * 3] for ps in parts for p in ps])
+        boxes = np.array(
+            [np.asarray(p.bounds) + [[-band] * 3, [band] * 3] for ps in parts for p in ps]
+        )
         env = fixed_points(fixed, boxes, spacing)
     out, n_split = [], 0
     for i, own_parts in enumerate(parts):
