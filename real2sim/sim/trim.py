@@ -142,8 +142,7 @@ def split_parts(
         (the parts, split where intruded; the number of parts split). The inputs are unchanged.
     """
     pts = [surface_points(m) for m in meshes]
-    normals = [surface_normals(m) for m in meshes]
-    trees = [cKDTree(p) for p in pts]
+    solid: dict[int, tuple] = {}  # object -> (KD-tree, normals), built where first needed
     bounds = [np.asarray(m.bounds) for m in meshes]
     env = np.zeros((0, 3))
     if fixed and any(parts):
@@ -172,7 +171,10 @@ def split_parts(
                 # what lies inside the object's own solid no split can leave out (the meshes
                 # overlap: the separation step's job)
                 keep = ~deep
-                keep[deep] = ~inside_solid(trees[i], pts[i], normals[i], q[deep])
+                if i not in solid:
+                    solid[i] = (cKDTree(pts[i]), surface_normals(meshes[i]))
+                tree, nrm = solid[i]
+                keep[deep] = ~inside_solid(tree, pts[i], nrm, q[deep])
                 q, d = q[keep], d[keep]
             if not (d > tolerance).any():
                 new.append(p)
