@@ -42,6 +42,7 @@ from coda_model.observe import (
     resize_labels,
 )
 from coda_model.representation import blocks_of, coarse_any, make_codebook, observed_occupancy
+from coda_model.solidity import fill_behind_surface
 from coda_model.support import rest_on_support
 from coda_model.tasks import pad_sites
 
@@ -101,6 +102,9 @@ class CodaPipeline:
             rests on (``coda_model/support.py``: the gravity prior the geometric backend's
             completion has), so undersides do not rock in simulation; False keeps the solids
             as decomposed.
+        solid: with a lifted identity, fill every object's hidden interior between its seen
+            surface and its completed back (``coda_model/solidity.py``: a sampled Omega with
+            a gap leaves objects hollow); False keeps the solids as decomposed.
     """
 
     def __init__(
@@ -113,6 +117,7 @@ class CodaPipeline:
         fuse: bool = True,
         observed_cells: bool = True,
         rest: bool = True,
+        solid: bool = True,
     ):
         missing = [s for s in STAGES if s not in models]
         if missing:
@@ -120,7 +125,7 @@ class CodaPipeline:
         self.cfg, self.models, self.device = cfg, models, device
         self.steps, self.solver, self.fuse = steps, solver, fuse
         self.observed_cells = observed_cells
-        self.rest = rest
+        self.rest, self.solid = rest, solid
         self.path = FlowPath()
         self.codebook = make_codebook(cfg.codebook.size, cfg.codebook.dim)
 
@@ -173,6 +178,7 @@ class CodaPipeline:
             self.fuse,
             self.observed_cells,
             self.rest,
+            self.solid,
         )
 
     # -- the method ---------------------------------------------------------------------------
@@ -261,6 +267,8 @@ class CodaPipeline:
             a_k = a[k, :n].cpu().numpy() if stage3 else np.zeros((n, 0), np.float32)
             if pixel_labels is not None:  # identity lifted from the image's instance labels
                 lab = lifted_identity(field, obs, pixel_labels, owners=owners)
+                if self.solid:
+                    field, lab, _ = fill_behind_surface(field, lab, obs, self.cfg.grid.truncation)
                 if self.rest:
                     field, lab, _ = rest_on_support(field, lab, obs, self.cfg.grid.truncation)
                 split = split_solids(field, lab, obs.workspace)

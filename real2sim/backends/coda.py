@@ -7,7 +7,8 @@
 scene, the observed surface is fused into every sample, and the completed solid is decomposed
 by lifting the image's mask-free instance segmentation into it (``identity="lifted"``, the
 default; a hidden cell goes to the instance whose geometric completion holds it) or by stage
-3's identity codes (``identity="stage3"``); each object's hidden underside then reaches what it
+3's identity codes (``identity="stage3"``); each object is then solid between its seen surface
+and its completed back (``coda_model/solidity.py``), its hidden underside reaches what it
 rests on (``coda_model/support.py``), and a segmented instance the lift lost (thinner than the
 grid's cells) comes back as its geometric completion (:func:`keep_lost_instances`).
 ``--masks FILE`` switches it to the object-first variant
@@ -263,6 +264,8 @@ class CodaBackend:
             seen instance (the ``coda-nearest`` evaluation variant).
         rest: fill the hidden gap under each object down to what it rests on
             (``coda_model/support.py``); False: the ``coda-no-rest`` evaluation variant.
+        solid: fill each object's hidden interior between its seen surface and its completed
+            back (``coda_model/solidity.py``); False: the ``coda-hollow`` evaluation variant.
     """
 
     name = "coda"
@@ -278,6 +281,7 @@ class CodaBackend:
         environment: str = "planes",
         hidden: str = "completion",
         rest: bool = True,
+        solid: bool = True,
     ):
         if identity not in ("lifted", "stage3"):
             raise InputError(f"identity={identity!r}: choose 'lifted' or 'stage3'.")
@@ -287,7 +291,7 @@ class CodaBackend:
             raise InputError(f"hidden={hidden!r}: choose 'completion' or 'nearest'.")
         steps = DEFAULT_STEPS if steps is None else steps
         self.pipeline, self.run_dir = _load_pipeline(run_dir, steps, ablation, fuse)
-        self.pipeline.rest = rest
+        self.pipeline.rest, self.pipeline.solid = rest, solid
         self.identity, self.environment, self.hidden = identity, environment, hidden
         self._segmented: tuple | None = None  # (observation, its segmentation): one per call
         self.masks_path = masks_path

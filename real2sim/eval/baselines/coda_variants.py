@@ -21,6 +21,8 @@
   not to the instance whose geometric completion holds it (``hidden="nearest"``).
 - ``coda-no-rest``: the objects' hidden undersides as decomposed, not filled down to what they
   rest on (``rest=False``, ``coda_model/support.py``).
+- ``coda-hollow``: the objects' interiors as decomposed, not filled between the seen surface and
+  the completed back (``solid=False``, ``coda_model/solidity.py``).
 """
 
 from __future__ import annotations
@@ -101,6 +103,16 @@ class CodaNoRestBackend(CodaBackend):
 
     def __init__(self, run_dir=None, steps: int | None = None, masks_path=None):
         super().__init__(run_dir, steps, masks_path, rest=False)
+
+
+@register_backend("coda-hollow")
+class CodaHollowBackend(CodaBackend):
+    """``coda-hollow``: interiors as decomposed, not filled behind the seen surface."""
+
+    name = "coda-hollow"
+
+    def __init__(self, run_dir=None, steps: int | None = None, masks_path=None):
+        super().__init__(run_dir, steps, masks_path, solid=False)
 
 
 def _register_ablation(variant: str) -> None:
