@@ -126,8 +126,8 @@ def fill_behind_surface(
     owner = np.concatenate(owner) if owner else np.zeros(0, np.int64)
     if len(cells):
         flat = (cells[:, 0] * r + cells[:, 1]) * r + cells[:, 2]
-        flat, first = np.unique(flat, return_index=True)
-        cells, owner = cells[first], owner[first]
+        _, once = np.unique(flat, return_index=True)
+        cells, owner = cells[once], owner[once]
         centres = obs.workspace.denormalize((cells + 0.5) / r - 0.5)
         sdf, valid = projective_tsdf_evidence(
             centres, obs.depth, obs.K, invert_rigid(obs.T_wc), voxel, truncation

@@ -2,27 +2,12 @@
 cells between its seen surface and its own back are filled, a gap between two objects and a
 gap the camera saw into stay open, and a cavity enclosed by one object is filled."""
 
-from types import SimpleNamespace
-
 import numpy as np
+from down_camera import down_camera
 
 from coda_model.solidity import fill_behind_surface
-from real2sim.camera import intrinsics_matrix
-from real2sim.observation import Workspace
 
 R = 32  # fine cells; the workspace is 0.32 m, so 1 cm per cell; cell k spans z = k cm - 16 cm
-
-
-def _obs(depth_m: float):
-    """A camera 1 m above the workspace centre looking straight down, measuring ``depth_m``
-    everywhere (0: no valid depth)."""
-    K = intrinsics_matrix(400.0, 400.0, 64.0, 64.0)
-    T_wc = np.eye(4)
-    T_wc[:3, :3] = np.diag([1.0, -1.0, -1.0])
-    T_wc[:3, 3] = [0.0, 0.0, 1.0]
-    depth = np.full((128, 128), depth_m, np.float32)
-    ws = Workspace(center=[0.0, 0.0, 0.0], size=[0.32, 0.32, 0.32])
-    return SimpleNamespace(depth=depth, K=K, T_wc=T_wc, workspace=ws)
 
 
 def _field(lab):
@@ -44,7 +29,7 @@ def _hollow_box():
 def test_the_hollow_interior_behind_a_seen_top_is_filled():
     lab = _hollow_box()
     field = _field(lab)
-    f2, l2, n = fill_behind_surface(field, lab, _obs(1.0 + 0.019), truncation=3.0)
+    f2, l2, n = fill_behind_surface(field, lab, down_camera(1.0 + 0.019), truncation=3.0)
     assert (l2[10:16, 10:16, 4:14] == 1).all()
     assert (f2[10:16, 10:16, 4:14] < 0).all()
     assert n == int((lab[10:16, 10:16, 4:14] == -1).sum())
@@ -58,7 +43,7 @@ def test_a_hidden_gap_between_two_objects_stays_open():
     lab[:, :, :4] = 0
     lab[10:16, 10:16, 4:8] = 2  # an object on the floor
     lab[10:16, 10:16, 10:14] = 1  # another one above it, 2 cells higher
-    _, l2, n = fill_behind_surface(_field(lab), lab, _obs(1.0 + 0.019), truncation=3.0)
+    _, l2, n = fill_behind_surface(_field(lab), lab, down_camera(1.0 + 0.019), truncation=3.0)
     assert n == 0 and np.array_equal(l2, lab)
 
 
@@ -67,7 +52,7 @@ def test_a_gap_the_camera_saw_into_stays_open():
     lab[10:16, 10:16, 12:14] = -1  # no top: the camera looks into the box onto its bottom
     lab[10:16, 10:16, 4:6] = 1
     # the measured surface is the bottom's top face (z = -0.10): everything above it was seen
-    _, l2, n = fill_behind_surface(_field(lab), lab, _obs(1.0 + 0.099), truncation=3.0)
+    _, l2, n = fill_behind_surface(_field(lab), lab, down_camera(1.0 + 0.099), truncation=3.0)
     assert n == 0 and np.array_equal(l2, lab)
 
 
@@ -75,6 +60,6 @@ def test_a_cavity_enclosed_by_one_object_is_filled_without_depth():
     lab = np.full((R,) * 3, -1, np.int16)
     lab[10:16, 10:16, 6:14] = 1
     lab[11:15, 11:15, 7:13] = -1  # a closed shell one cell thick
-    f2, l2, n = fill_behind_surface(_field(lab), lab, _obs(0.0), truncation=3.0)
+    f2, l2, n = fill_behind_surface(_field(lab), lab, down_camera(0.0), truncation=3.0)
     assert n == 4 * 4 * 6
     assert (l2[10:16, 10:16, 6:14] == 1).all() and (f2[10:16, 10:16, 6:14] < 0).all()

@@ -2,27 +2,12 @@
 object is filled down to what it rests on, never where the camera saw through the gap, never
 farther than ``reach``, and never into another object."""
 
-from types import SimpleNamespace
-
 import numpy as np
+from down_camera import down_camera
 
 from coda_model.support import rest_on_support, support_gaps
-from real2sim.camera import intrinsics_matrix
-from real2sim.observation import Workspace
 
 R = 32  # fine cells; the workspace is 0.32 m, so 1 cm per cell
-
-
-def _obs(depth_m: float):
-    """A camera 1 m above the workspace centre looking straight down, measuring ``depth_m``
-    everywhere (0: no valid depth)."""
-    K = intrinsics_matrix(400.0, 400.0, 64.0, 64.0)
-    T_wc = np.eye(4)
-    T_wc[:3, :3] = np.diag([1.0, -1.0, -1.0])
-    T_wc[:3, 3] = [0.0, 0.0, 1.0]
-    depth = np.full((128, 128), depth_m, np.float32)
-    ws = Workspace(center=[0.0, 0.0, 0.0], size=[0.32, 0.32, 0.32])
-    return SimpleNamespace(depth=depth, K=K, T_wc=T_wc, workspace=ws)
 
 
 def _scene(gap: int):
@@ -38,7 +23,7 @@ def _scene(gap: int):
 
 def test_the_gap_under_a_hovering_object_is_filled_down_to_the_floor():
     field, lab = _scene(gap=2)
-    obs = _obs(1.0 + 0.02)  # the camera measured the box's top, z = -0.02 (cell 14)
+    obs = down_camera(1.0 + 0.02)  # the camera measured the box's top, z = -0.02 (cell 14)
     f2, l2, n = rest_on_support(field, lab, obs, truncation=3.0, reach=0.03, sink=0.0)
     assert n == 6 * 6 * 2
     assert (l2[10:16, 10:16, 4:6] == 1).all()
@@ -49,14 +34,16 @@ def test_the_gap_under_a_hovering_object_is_filled_down_to_the_floor():
 
 def test_a_gap_wider_than_reach_stays_open():
     field, lab = _scene(gap=5)
-    _, l2, n = rest_on_support(field, lab, _obs(0.0), truncation=3.0, reach=0.03, sink=0.0)
+    _, l2, n = rest_on_support(field, lab, down_camera(0.0), truncation=3.0, reach=0.03, sink=0.0)
     assert n == 0 and np.array_equal(l2, lab)
 
 
 def test_a_gap_the_camera_saw_through_stays_open():
     field, lab = _scene(gap=2)
     # the camera measured the floor (z = -0.12) through the box's columns: the gap is seen free
-    _, l2, n = rest_on_support(field, lab, _obs(1.0 + 0.12), truncation=3.0, reach=0.03, sink=0.0)
+    _, l2, n = rest_on_support(
+        field, lab, down_camera(1.0 + 0.12), truncation=3.0, reach=0.03, sink=0.0
+    )
     assert n == 0 and np.array_equal(l2, lab)
 
 
@@ -80,6 +67,6 @@ def test_an_object_on_the_environment_takes_the_top_of_it_and_one_on_an_object_d
     assert len(cells) == 10 * 10 * 2 and set(cells[:, 2].tolist()) == {2, 3}
     cells = support_gaps(lab, 1, reach=3, sink=2)  # stops at object 2: the gap only
     assert set(cells[:, 2].tolist()) == {8, 9}
-    _, l2, n = rest_on_support(np.where(lab >= 0, -1.0, 1.0), lab, _obs(0.0), 3.0, sink=0.02)
+    _, l2, n = rest_on_support(np.where(lab >= 0, -1.0, 1.0), lab, down_camera(0.0), 3.0, sink=0.02)
     assert n == 6 * 6 * 2 + 10 * 10 * 2
     assert (l2[8:18, 8:18, 2:4] == 2).all() and (l2[:8, :, :4] == 0).all()
