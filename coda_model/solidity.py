@@ -29,8 +29,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
-from coda_model.representation import projective_tsdf_evidence
-from coda_model.support import FILL_VALUE
+from coda_model.support import FILL_VALUE, seen_empty
 from real2sim.camera import backproject_pixels, invert_rigid, transform_points
 
 
@@ -128,11 +127,7 @@ def fill_behind_surface(
         flat = (cells[:, 0] * r + cells[:, 1]) * r + cells[:, 2]
         _, once = np.unique(flat, return_index=True)
         cells, owner = cells[once], owner[once]
-        centres = obs.workspace.denormalize((cells + 0.5) / r - 0.5)
-        sdf, valid = projective_tsdf_evidence(
-            centres, obs.depth, obs.K, invert_rigid(obs.T_wc), voxel, truncation
-        )
-        keep = ~(valid & (sdf > seen_free))
+        keep = ~seen_empty(cells, obs, r, truncation, seen_free)
         cells, owner = cells[keep], owner[keep]
         labels[cells[:, 0], cells[:, 1], cells[:, 2]] = owner.astype(labels.dtype)
     filled = len(cells)

@@ -33,6 +33,17 @@ FILL_VALUE = -1.0
 """TSDF value [truncation units] given to a filled cell (deep inside)."""
 
 
+def seen_empty(cells: np.ndarray, obs, r: int, truncation: float, seen_free: float) -> np.ndarray:
+    """(M,) bool: which of the fine cells ``cells`` ((M, 3) int indices of an R = ``r`` grid
+    over ``obs.workspace``) the camera saw empty, their projective TSDF above ``seen_free``
+    [truncation units] (their centre that far in front of the depth their pixel measured)."""
+    voxel = float(obs.workspace.size.max()) / r
+    centres = obs.workspace.denormalize((cells + 0.5) / r - 0.5)
+    T_cw = invert_rigid(obs.T_wc)
+    sdf, valid = projective_tsdf_evidence(centres, obs.depth, obs.K, T_cw, voxel, truncation)
+    return valid & (sdf > seen_free)
+
+
 def support_gaps(labels: np.ndarray, j: int, reach: int, sink: int = 0) -> np.ndarray:
     """(M, 3) int64 fine-cell indices of the gaps under object ``j`` (module docstring), before
     the visibility test.
@@ -112,15 +123,12 @@ def rest_on_support(
     voxel = float(obs.workspace.size.max()) / r
     reach_cells, sink_cells = round(reach / voxel), round(sink / voxel)
     field, labels = field.copy(), labels.copy()
-    T_cw = invert_rigid(obs.T_wc)
     filled = 0
     for j in np.unique(labels[labels > 0]).tolist():
         cells = support_gaps(labels, j, reach_cells, sink_cells)
         if not len(cells):
             continue
-        centres = obs.workspace.denormalize((cells + 0.5) / r - 0.5)
-        sdf, valid = projective_tsdf_evidence(centres, obs.depth, obs.K, T_cw, voxel, truncation)
-        seen = valid & (sdf > seen_free)
+        seen = seen_empty(cells, obs, r, truncation, seen_free)
         # a column the camera saw into anywhere stays open as a whole
         col = cells[:, 0] * r + cells[:, 1]
         open_cols = np.unique(col[seen])
