@@ -64,6 +64,25 @@ def test_a_push_never_drives_a_body_into_the_environment():
     assert separation(m_free)  # still resolved
 
 
+def test_a_body_standing_on_the_table_is_never_lifted_off_it():
+    # a tall box standing beside a low one, both on the table, reaches 6 mm over the low one's
+    # top with a ledge: the shortest way out lifts the tall box (the low one cannot go down),
+    # and it would drop as soon as the scene runs; the overlap is left to MuJoCo instead.
+    m = mujoco.MjModel.from_xml_string("""<mujoco><worldbody>
+      <body name="env_00"><geom type="box" size="0.2 0.2 0.02" pos="0 0 -0.02"/></body>
+      <body name="object_00" pos="0 0 0.03"><freejoint/>
+        <geom type="box" size="0.03 0.03 0.03" mass="0.2"/></body>
+      <body name="object_01" pos="0.061 0 0.075"><freejoint/>
+        <geom type="box" size="0.03 0.03 0.075" mass="0.2"/>
+        <geom type="box" size="0.03 0.02 0.006" pos="-0.03 0 -0.015" mass="0.01"/></body>
+    </worldbody></mujoco>""")
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    assert min(c.dist for c in d.contact[: d.ncon]) < -0.005  # the ledge sits in the low box
+    moved = separation(m)
+    assert all(abs(dx[2]) < 1e-9 for dx in moved.values())  # nobody lifted, nobody pushed down
+
+
 def test_overlaps_deeper_than_max_move_are_not_moved():
     other = (
         '<body name="object_01" pos="0.05 0 0.03"><freejoint/>'

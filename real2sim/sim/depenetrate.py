@@ -20,6 +20,14 @@ component into the environment removed). Without this, a small object overlappin
 bin (a free body) was pushed 3-5 cm down into the table and fell through it (5 of the 8 container
 scenes that failed the soak).
 
+A push never lifts a body off the support it stands on either: a body touching a fixed part from
+above (the part's normal within 45 degrees of +z) moves only along that support's plane. A lift
+leaves the body hanging, and it drops as soon as the scene runs: measured on a coda
+reconstruction of a fixed-set table (table scene 2, view 0), the push lifted 10 solid bodies by
+0.4-1.3 cm out of their neighbours' convex parts, and they fell 4-7 mm in the first 0.03 s. What a
+lift would have resolved (one neighbour's part reaching over another's top) is left to MuJoCo,
+whose soft contact holds the weight at a few millimetres' overlap.
+
 ``separation(model)`` iterates: compute the contacts (``mj_forward``), and for every free-free
 contact deeper than ``tolerance`` move both bodies apart along the contact normal by the
 penetration depth, shared by inverse mass among the bodies free to move that way (a body takes,
@@ -52,7 +60,8 @@ def separation(
         max_iter: rounds at most.
         max_move: no body moves farther than this in total [m]; deeper overlaps are a
             reconstruction error that moving cannot repair (left as they are, and logged).
-        touch: a body within this distance of a fixed part [m] is not pushed towards it.
+        touch: a body within this distance of a fixed part [m] is not pushed towards it, nor,
+            when the part supports it from below, away from it.
 
     Returns:
         {body name: (3,) float64 translation [m], world frame} for every body that moved.
@@ -103,12 +112,13 @@ def separation(
                 step = d * depth * w[b] / total
                 if project:
                     step = _free_part(step, walls.get(b, ()))
+                step = _along_supports(step, walls.get(b, ()))
                 cur = push.setdefault(b, np.zeros(3))
                 # per axis the largest push asked for (several contacts on one face agree)
                 bigger = np.abs(step) > np.abs(cur)
                 cur[bigger] = step[bigger]
-        if not push:
-            break
+        if not any(np.any(dx != 0.0) for dx in push.values()):
+            break  # nothing deeper than the tolerance, or nothing free to move
         for b, dx in push.items():
             p = data.qpos[qadr[b] : qadr[b] + 3]
             total = p + dx - start[b]
@@ -127,6 +137,17 @@ def _blocked(normals, direction: np.ndarray, cos: float = 0.2) -> bool:
     """Whether moving along ``direction`` (unit) goes into a touched fixed part (``normals``:
     unit, pointing out of the part)."""
     return any(float(direction @ m) < -cos for m in normals)
+
+
+def _along_supports(step: np.ndarray, normals, cos: float = np.cos(np.pi / 4)) -> np.ndarray:
+    """``step`` without its components along the normals of the touched parts that support the
+    body from below (``normals``: unit, pointing out of the part; a support's is within 45 degrees
+    of +z): the body slides on its supports, never lifts off them."""
+    out = step.copy()
+    for m in normals:
+        if m[2] >= cos:
+            out -= float(out @ m) * m
+    return out
 
 
 def _free_part(step: np.ndarray, normals) -> np.ndarray:
