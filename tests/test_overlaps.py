@@ -32,11 +32,12 @@ def test_resting_and_slightly_overlapping_bodies_are_left_alone():
 
 
 def test_two_overlapping_free_bodies_share_the_push_by_mass_and_stop_overlapping():
+    # 1 cm overlap along x, both 2 cm above the table (on nothing fixed: free to move)
     other = (
-        '<body name="object_01" pos="0.05 0 0.03"><freejoint/>'
+        '<body name="object_01" pos="0.05 0 0.05"><freejoint/>'
         '<geom name="object_01_c00" type="box" size="0.03 0.03 0.03" mass="0.6"/></body>'
     )
-    m = _model(0.03, other)  # 1 cm overlap along x
+    m = _model(0.05, other)
     moved = separation(m)
     a, b = moved["object_00"][0], moved["object_01"][0]
     assert a < 0 < b and abs(a) > 2 * abs(b)  # the lighter body moves more
@@ -64,6 +65,16 @@ def test_a_push_never_drives_a_body_into_the_environment():
     assert separation(m_free)  # still resolved
 
 
+def test_two_bodies_standing_on_the_table_are_left_to_mujoco():
+    # the same 1 cm overlap between two boxes standing on the table: pushing them apart slid
+    # real scenes' objects centimetres from where the camera saw them
+    other = (
+        '<body name="object_01" pos="0.05 0 0.03"><freejoint/>'
+        '<geom name="object_01_c00" type="box" size="0.03 0.03 0.03" mass="0.6"/></body>'
+    )
+    assert separation(_model(0.03, other)) == {}
+
+
 def test_a_body_standing_on_the_table_is_never_lifted_off_it():
     # a tall box standing beside a low one, both on the table, reaches 6 mm over the low one's
     # top with a ledge: the shortest way out lifts the tall box (the low one cannot go down),
@@ -81,14 +92,16 @@ def test_a_body_standing_on_the_table_is_never_lifted_off_it():
     assert min(c.dist for c in d.contact[: d.ncon]) < -0.005  # the ledge sits in the low box
     moved = separation(m)
     assert all(abs(dx[2]) < 1e-9 for dx in moved.values())  # nobody lifted, nobody pushed down
+    assert all(np.linalg.norm(dx) < 1e-3 for dx in moved.values())  # nor slid away sideways
 
 
 def test_overlaps_deeper_than_max_move_are_not_moved():
     other = (
-        '<body name="object_01" pos="0.05 0 0.03"><freejoint/>'
+        '<body name="object_01" pos="0.05 0 0.05"><freejoint/>'
         '<geom name="object_01_c00" type="box" size="0.03 0.03 0.03" mass="0.6"/></body>'
     )
-    assert separation(_model(0.03, other), max_move=0.002) == {}
+    assert separation(_model(0.05, other))  # clear of the table: pushed apart
+    assert separation(_model(0.05, other), max_move=0.002) == {}
 
 
 def test_grid_boxes_cover_exactly_the_cells():

@@ -20,13 +20,15 @@ component into the environment removed). Without this, a small object overlappin
 bin (a free body) was pushed 3-5 cm down into the table and fell through it (5 of the 8 container
 scenes that failed the soak).
 
-A push never lifts a body off the support it stands on either: a body touching a fixed part from
-above (the part's normal within 45 degrees of +z) moves only along that support's plane. A lift
-leaves the body hanging, and it drops as soon as the scene runs: measured on a coda
-reconstruction of a fixed-set table (table scene 2, view 0), the push lifted 10 solid bodies by
-0.4-1.3 cm out of their neighbours' convex parts, and they fell 4-7 mm in the first 0.03 s. What a
-lift would have resolved (one neighbour's part reaching over another's top) is left to MuJoCo,
-whose soft contact holds the weight at a few millimetres' overlap.
+A body standing on a fixed part (touching it, the part's normal within 45 degrees of +z) is
+never moved: an overlap with a body that does not stand takes the other's push; one between
+two standing bodies is left to MuJoCo. Pushing standing bodies apart made them either hang or
+drift: measured on a coda reconstruction of a fixed-set table (table scene 2, view 0), the push
+lifted 10 solid bodies by 0.4-1.3 cm out of their neighbours' convex parts, and they fell 4-7 mm
+in the first 0.03 s (fixed-set retention 0.762, 0.803 without the step); pushed only along the
+support instead, bodies on the real UCN frames slid up to 4 cm from where the camera saw them
+(scene input-view F@5 0.889 -> 0.875). MuJoCo's soft contact resolves an overlap between two
+standing bodies without either leaving its place by much.
 
 ``separation(model)`` iterates: compute the contacts (``mj_forward``), and for every free-free
 contact deeper than ``tolerance`` move both bodies apart along the contact normal by the
@@ -60,8 +62,8 @@ def separation(
         max_iter: rounds at most.
         max_move: no body moves farther than this in total [m]; deeper overlaps are a
             reconstruction error that moving cannot repair (left as they are, and logged).
-        touch: a body within this distance of a fixed part [m] is not pushed towards it, nor,
-            when the part supports it from below, away from it.
+        touch: a body within this distance of a fixed part [m] is not pushed towards it, nor
+            at all when the part supports it from below.
 
     Returns:
         {body name: (3,) float64 translation [m], world frame} for every body that moved.
@@ -101,10 +103,16 @@ def separation(
                 continue  # only free-free overlaps (see the module docstring)
             n = np.asarray(c.frame[:3], np.float64)
             dirs = {b1: -n, b2: n}
-            w = {b: 0.0 if _blocked(walls.get(b, ()), dirs[b]) else inv_mass[b] for b in dirs}
+            stands = {b: _standing(walls.get(b, ())) for b in dirs}
+            if all(stands.values()):
+                continue  # two standing bodies: left to MuJoCo (see the module docstring)
+            w = {
+                b: 0.0 if stands[b] or _blocked(walls.get(b, ()), dirs[b]) else inv_mass[b]
+                for b in dirs
+            }
             project = sum(w.values()) == 0.0
             if project:  # both blocked: each moves along its free directions only
-                w = {b: inv_mass[b] for b in dirs}
+                w = {b: 0.0 if stands[b] else inv_mass[b] for b in dirs}
             total = sum(w.values())
             for b, d in dirs.items():
                 if w[b] == 0.0:
@@ -112,7 +120,6 @@ def separation(
                 step = d * depth * w[b] / total
                 if project:
                     step = _free_part(step, walls.get(b, ()))
-                step = _along_supports(step, walls.get(b, ()))
                 cur = push.setdefault(b, np.zeros(3))
                 # per axis the largest push asked for (several contacts on one face agree)
                 bigger = np.abs(step) > np.abs(cur)
@@ -139,15 +146,10 @@ def _blocked(normals, direction: np.ndarray, cos: float = 0.2) -> bool:
     return any(float(direction @ m) < -cos for m in normals)
 
 
-def _along_supports(step: np.ndarray, normals, cos: float = np.cos(np.pi / 4)) -> np.ndarray:
-    """``step`` without its components along the normals of the touched parts that support the
-    body from below (``normals``: unit, pointing out of the part; a support's is within 45 degrees
-    of +z): the body slides on its supports, never lifts off them."""
-    out = step.copy()
-    for m in normals:
-        if m[2] >= cos:
-            out -= float(out @ m) * m
-    return out
+def _standing(normals, cos: float = np.cos(np.pi / 4)) -> bool:
+    """Whether a body stands on a fixed part it touches (``normals``: unit, pointing out of the
+    touched parts; a support's is within 45 degrees of +z)."""
+    return any(m[2] >= cos for m in normals)
 
 
 def _free_part(step: np.ndarray, normals) -> np.ndarray:
