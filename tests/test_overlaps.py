@@ -29,6 +29,8 @@ def test_resting_and_slightly_overlapping_bodies_are_left_alone():
     )
     assert separation(_model(0.03)) == {}
     assert separation(_model(0.03, other)) == {}  # 1 mm: MuJoCo resolves it gently
+    lifted = other.replace('pos="0.059 0 0.03"', 'pos="0.059 0 0.05"')
+    assert separation(_model(0.05, lifted)) == {}  # also clear of the table
 
 
 def test_two_overlapping_free_bodies_share_the_push_by_mass_and_stop_overlapping():

@@ -173,7 +173,8 @@ class SimConfig:
     workers: processes for decomposition (None = all cores).
     separate_overlaps: push free bodies out of initial overlaps with each other deeper than
         2 mm (convex parts bulging into a neighbour's) by translation before the scene is
-        written; see ``real2sim.sim.depenetrate``.
+        written; a body standing on a support is never moved (overlaps between two standing
+        bodies are left to MuJoCo); see ``real2sim.sim.depenetrate``.
     split_parts: split each object's convex parts that reach into a neighbouring object or
         the environment (a concave piece's hull spanning the air a neighbour stands in) into
         the hulls of its own surface there, before the separation step; see

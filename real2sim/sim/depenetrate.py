@@ -26,9 +26,10 @@ two standing bodies is left to MuJoCo. Pushing standing bodies apart made them e
 drift: measured on a coda reconstruction of a fixed-set table (table scene 2, view 0), the push
 lifted 10 solid bodies by 0.4-1.3 cm out of their neighbours' convex parts, and they fell 4-7 mm
 in the first 0.03 s (fixed-set retention 0.762, 0.803 without the step); pushed only along the
-support instead, bodies on the real UCN frames slid up to 4 cm from where the camera saw them
-(scene input-view F@5 0.889 -> 0.875). MuJoCo's soft contact resolves an overlap between two
-standing bodies without either leaving its place by much.
+support instead, bodies on the real UCN frames slid up to 4.6 cm from where the camera saw them
+(scene input-view F@5 0.875, against 0.932 with standing bodies left in place). MuJoCo's soft
+contact resolves an overlap between two standing bodies without either leaving its place by
+much (fixed-set retention 0.789 this way; docs/RESULTS.md, fifteenth session).
 
 ``separation(model)`` iterates: compute the contacts (``mj_forward``), and for every free-free
 contact deeper than ``tolerance`` move both bodies apart along the contact normal by the
@@ -62,8 +63,8 @@ def separation(
         max_iter: rounds at most.
         max_move: no body moves farther than this in total [m]; deeper overlaps are a
             reconstruction error that moving cannot repair (left as they are, and logged).
-        touch: a body within this distance of a fixed part [m] is not pushed towards it, nor
-            at all when the part supports it from below.
+        touch: a body within this distance of a fixed part [m] is not pushed towards it, and
+            not moved at all when the part supports it from below.
 
     Returns:
         {body name: (3,) float64 translation [m], world frame} for every body that moved.
