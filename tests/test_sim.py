@@ -178,40 +178,69 @@ def test_bundles_of_killed_processes_are_swept(tmp_path, monkeypatch):
     assert not sim.bundle_dir.exists()
 
 
-def test_overlapping_objects_are_pushed_apart_before_writing():
-    """Two boxes whose convex parts overlap by 1.5 cm would be thrown apart by MuJoCo: the
-    conversion separates them, records the moves, and the written scene holds still."""
-    import mujoco
-
+def _two_overlapping_boxes(z: float, tray: bool = False) -> Reconstruction:
+    """Two 5 x 5 x 8 cm boxes overlapping by 1.5 cm along x, their bottoms at ``z`` [m] over a
+    table; with ``tray``, standing on a free 1 cm tray on the table (``z`` = 0.01)."""
     T = trimesh.transformations.translation_matrix
     table = trimesh.creation.box((0.6, 0.6, 0.04), transform=T([0, 0, -0.02]))
-    a = trimesh.creation.box((0.05, 0.05, 0.08), transform=T([0, 0, 0.04]))
-    b = trimesh.creation.box((0.05, 0.05, 0.08), transform=T([0.035, 0, 0.04]))
-    rec = Reconstruction(
-        [EnvironmentPart("env_00", table, "support")],
-        [ReconstructedObject("object_00", a), ReconstructedObject("object_01", b)],
-        "test",
-        0,
-    )
-    sim = build_sim_scene(rec, SimConfig(workers=1))
+    objs = [
+        ReconstructedObject(
+            f"object_0{k}", trimesh.creation.box((0.05, 0.05, 0.08), transform=T([x, 0, z + 0.04]))
+        )
+        for k, x in enumerate((0.0, 0.035))
+    ]
+    if tray:
+        objs.append(
+            ReconstructedObject(
+                "object_02", trimesh.creation.box((0.3, 0.2, 0.01), transform=T([0, 0, 0.005]))
+            )
+        )
+    return Reconstruction([EnvironmentPart("env_00", table, "support")], objs, "test", 0)
+
+
+def _settle_motion(sim, names, steps=500) -> float:
+    """Largest centre-of-mass motion [m] of bodies ``names`` over ``steps`` steps of the written
+    scene."""
+    import mujoco
+
+    model = mujoco.MjModel.from_xml_path(str(sim.xml_path))
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    ids = [model.body(n).id for n in names]
+    p0 = data.xipos[ids].copy()
+    for _ in range(steps):
+        mujoco.mj_step(model, data)
+    return float(np.linalg.norm(data.xipos[ids] - p0, axis=1).max())
+
+
+def test_overlapping_objects_are_pushed_apart_before_writing():
+    """Two boxes whose convex parts overlap by 1.5 cm on a free tray: the conversion separates
+    them, records the moves, and the written scene holds still."""
+    sim = build_sim_scene(_two_overlapping_boxes(0.01, tray=True), SimConfig(workers=1))
     try:
         dx = sim.separated["object_01"][0] - sim.separated["object_00"][0]
         assert 0.012 < dx < 0.016
-        model = mujoco.MjModel.from_xml_path(str(sim.xml_path))
-        data = mujoco.MjData(model)
-        mujoco.mj_forward(model, data)
-        ids = [model.body(n).id for n in ("object_00", "object_01")]
-        p0 = data.xipos[ids].copy()
-        for _ in range(500):
-            mujoco.mj_step(model, data)
-        assert np.linalg.norm(data.xipos[ids] - p0, axis=1).max() < 0.005
+        assert _settle_motion(sim, ("object_00", "object_01")) < 0.005
         gap = sim.objects[1].mesh.bounds[0, 0] - sim.objects[0].mesh.bounds[1, 0]
         assert gap > -0.0025  # the written meshes moved with the bodies
     finally:
         sim.cleanup()
-    sim = build_sim_scene(rec, SimConfig(workers=1, separate_overlaps=False))
+    sim = build_sim_scene(
+        _two_overlapping_boxes(0.01, tray=True), SimConfig(workers=1, separate_overlaps=False)
+    )
     try:
         assert sim.separated == {}
+    finally:
+        sim.cleanup()
+
+
+def test_overlapping_objects_standing_on_the_table_stay_where_they_were_seen():
+    """The same two boxes standing on the (fixed) table are written where they were seen, and
+    MuJoCo's soft contact parts them in place: each moves under the 1 cm retention limit."""
+    sim = build_sim_scene(_two_overlapping_boxes(0.0), SimConfig(workers=1))
+    try:
+        assert sim.separated == {}
+        assert _settle_motion(sim, ("object_00", "object_01"), steps=1000) < 0.01
     finally:
         sim.cleanup()
 
