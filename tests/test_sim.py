@@ -178,9 +178,10 @@ def test_bundles_of_killed_processes_are_swept(tmp_path, monkeypatch):
     assert not sim.bundle_dir.exists()
 
 
-def _two_overlapping_boxes(z: float, tray: bool = False) -> Reconstruction:
-    """Two 5 x 5 x 8 cm boxes overlapping by 1.5 cm along x, their bottoms at ``z`` [m] over a
-    table; with ``tray``, standing on a free 1 cm tray on the table (``z`` = 0.01)."""
+def _two_overlapping_boxes(tray: bool) -> Reconstruction:
+    """Two 5 x 5 x 8 cm boxes overlapping by 1.5 cm along x, standing on a table, or with
+    ``tray`` on a free 1 cm tray on the table."""
+    z = 0.01 if tray else 0.0  # the boxes' bottoms [m]
     T = trimesh.transformations.translation_matrix
     table = trimesh.creation.box((0.6, 0.6, 0.04), transform=T([0, 0, -0.02]))
     objs = [
@@ -216,7 +217,7 @@ def _settle_motion(sim, names, steps=500) -> float:
 def test_overlapping_objects_are_pushed_apart_before_writing():
     """Two boxes whose convex parts overlap by 1.5 cm on a free tray: the conversion separates
     them, records the moves, and the written scene holds still."""
-    sim = build_sim_scene(_two_overlapping_boxes(0.01, tray=True), SimConfig(workers=1))
+    sim = build_sim_scene(_two_overlapping_boxes(tray=True), SimConfig(workers=1))
     try:
         dx = sim.separated["object_01"][0] - sim.separated["object_00"][0]
         assert 0.012 < dx < 0.016
@@ -226,7 +227,7 @@ def test_overlapping_objects_are_pushed_apart_before_writing():
     finally:
         sim.cleanup()
     sim = build_sim_scene(
-        _two_overlapping_boxes(0.01, tray=True), SimConfig(workers=1, separate_overlaps=False)
+        _two_overlapping_boxes(tray=True), SimConfig(workers=1, separate_overlaps=False)
     )
     try:
         assert sim.separated == {}
@@ -237,7 +238,7 @@ def test_overlapping_objects_are_pushed_apart_before_writing():
 def test_overlapping_objects_standing_on_the_table_stay_where_they_were_seen():
     """The same two boxes standing on the (fixed) table are written where they were seen, and
     MuJoCo's soft contact parts them in place: each moves under the 1 cm retention limit."""
-    sim = build_sim_scene(_two_overlapping_boxes(0.0), SimConfig(workers=1))
+    sim = build_sim_scene(_two_overlapping_boxes(tray=False), SimConfig(workers=1))
     try:
         assert sim.separated == {}
         assert _settle_motion(sim, ("object_00", "object_01"), steps=1000) < 0.01
