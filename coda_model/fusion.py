@@ -86,6 +86,7 @@ def lifted_identity(
     pixel_labels: np.ndarray,
     min_cells: int = 150,
     owners: np.ndarray | None = None,
+    reach: float | None = None,
 ) -> np.ndarray:
     """Identity of every fine cell inside ``field`` from an instance labelling of the image.
 
@@ -95,6 +96,16 @@ def lifted_identity(
     under ``min_cells`` fine cells become environment, as in
     :func:`coda_model.decode.label_solids`.
 
+    With ``owners`` and ``reach``, the completions also bound the objects: a hidden cell that no
+    completion claims and that lies farther than ``reach`` [m] from every cell an object's
+    observed point or completion marks is given to no object (outside). The sampled solid
+    there is the model's guess at space the segmentation did not see an object reach into
+    (the hidden back of an occluder's neighbour, a gap filled between objects), and giving it
+    to the nearest seen object made that object's surface wrong: on 12 fixed-set views
+    (75 targets, the shipped weights) its complete F@5 rose 0.589 -> 0.608 at ``reach`` 0
+    (precision 0.570 -> 0.619, recall 0.648 -> 0.637), 0.604 at one fine cell, 0.598 at two,
+    0.591 at four.
+
     Args:
         field: (R, R, R) float32 fused field, < 0 inside.
         obs: the real2sim Observation (depth, points, workspace).
@@ -102,6 +113,8 @@ def lifted_identity(
             gives no evidence).
         owners: optional (R, R, R) int, k >= 1 where instance k's completion claims the cell
             (:func:`owner_grid`), 0 where none does.
+        reach: with ``owners``, how far [m] an object may extend beyond its instance's seen
+            cells and the completions' cells into hidden space; None: without bound.
 
     Returns:
         (R, R, R) int16: 0 environment, j >= 1 objects, -1 outside; the labels of
@@ -130,4 +143,10 @@ def lifted_identity(
         claimed = ~known & (owners > 0)
         lab = np.where(claimed, owners, lab)
     out = np.where(inside, lab, -1).astype(np.int16)
+    if owners is not None and reach is not None:
+        anchor = (owners > 0) | (known & (grid > 0))
+        if anchor.any():
+            voxel = float(obs.workspace.size.max()) / r
+            far = ndimage.distance_transform_edt(~anchor) > reach / voxel
+            out[far & (out > 0)] = -1
     return drop_small_pieces(out, min_cells)

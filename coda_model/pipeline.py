@@ -105,6 +105,9 @@ class CodaPipeline:
         solid: with a lifted identity, fill every object's hidden interior between its seen
             surface and its completed back (``coda_model/solidity.py``: a sampled Omega with
             a gap leaves objects hollow); False keeps the solids as decomposed.
+        hidden_reach: with a lifted identity and ``owners``, how far [m] an object may reach
+            into hidden space beyond its seen cells and the completions' cells
+            (``fusion.lifted_identity``'s ``reach``); None: without bound.
     """
 
     def __init__(
@@ -118,6 +121,7 @@ class CodaPipeline:
         observed_cells: bool = True,
         rest: bool = True,
         solid: bool = True,
+        hidden_reach: float | None = 0.0,
     ):
         missing = [s for s in STAGES if s not in models]
         if missing:
@@ -126,6 +130,7 @@ class CodaPipeline:
         self.steps, self.solver, self.fuse = steps, solver, fuse
         self.observed_cells = observed_cells
         self.rest, self.solid = rest, solid
+        self.hidden_reach = hidden_reach
         self.path = FlowPath()
         self.codebook = make_codebook(cfg.codebook.size, cfg.codebook.dim)
 
@@ -179,6 +184,7 @@ class CodaPipeline:
             self.observed_cells,
             self.rest,
             self.solid,
+            self.hidden_reach,
         )
 
     # -- the method ---------------------------------------------------------------------------
@@ -266,7 +272,9 @@ class CodaPipeline:
             mesh = extract_mesh(field, obs.workspace)
             a_k = a[k, :n].cpu().numpy() if stage3 else np.zeros((n, 0), np.float32)
             if pixel_labels is not None:  # identity lifted from the image's instance labels
-                lab = lifted_identity(field, obs, pixel_labels, owners=owners)
+                lab = lifted_identity(
+                    field, obs, pixel_labels, owners=owners, reach=self.hidden_reach
+                )
                 if self.solid:
                     field, lab, _ = fill_behind_surface(field, lab, obs, self.cfg.grid.truncation)
                 if self.rest:

@@ -260,8 +260,11 @@ class CodaBackend:
             ``"completion"`` (default): the instance whose geometric completion (the
             segmentation's per-object prism down to the support, reflected through its
             footprint's centre, Voronoi-split between neighbours) contains the cell, else the
-            nearest seen instance (``fusion.owner_grid``); ``"nearest"``: always the nearest
-            seen instance (the ``coda-nearest`` evaluation variant).
+            nearest seen instance (``fusion.owner_grid``), and a cell no completion claims and
+            no seen cell of an object touches belongs to no object (the completions bound the
+            objects: ``fusion.lifted_identity``'s ``reach`` 0); ``"unbounded"``: the same
+            without the bound (the ``coda-unbounded`` evaluation variant); ``"nearest"``:
+            always the nearest seen instance (the ``coda-nearest`` evaluation variant).
         rest: fill the hidden gap under each object down to what it rests on
             (``coda_model/support.py``); False: the ``coda-no-rest`` evaluation variant.
         solid: fill each object's hidden interior between its seen surface and its completed
@@ -287,11 +290,12 @@ class CodaBackend:
             raise InputError(f"identity={identity!r}: choose 'lifted' or 'stage3'.")
         if environment not in ("planes", "solid"):
             raise InputError(f"environment={environment!r}: choose 'planes' or 'solid'.")
-        if hidden not in ("completion", "nearest"):
-            raise InputError(f"hidden={hidden!r}: choose 'completion' or 'nearest'.")
+        if hidden not in ("completion", "unbounded", "nearest"):
+            raise InputError(f"hidden={hidden!r}: choose 'completion', 'unbounded' or 'nearest'.")
         steps = DEFAULT_STEPS if steps is None else steps
         self.pipeline, self.run_dir = _load_pipeline(run_dir, steps, ablation, fuse)
         self.pipeline.rest, self.pipeline.solid = rest, solid
+        self.pipeline.hidden_reach = 0.0 if hidden == "completion" else None
         self.identity, self.environment, self.hidden = identity, environment, hidden
         self._segmented: tuple | None = None  # (observation, its segmentation): one per call
         self.masks_path = masks_path

@@ -19,6 +19,9 @@
   boxes: what the learned environment costs in retention.
 - ``coda-nearest``: every hidden cell of the lifted identity goes to the nearest seen instance,
   not to the instance whose geometric completion holds it (``hidden="nearest"``).
+- ``coda-unbounded``: hidden cells to the instance whose geometric completion holds them, else to
+  the nearest seen instance however far (``hidden="unbounded"``): no cell is left out of the
+  objects for lying outside every completion.
 - ``coda-no-rest``: the objects' hidden undersides as decomposed, not filled down to what they
   rest on (``rest=False``, ``coda_model/support.py``).
 - ``coda-hollow``: the objects' interiors as decomposed, not filled between the seen surface and
@@ -93,6 +96,16 @@ class CodaNearestBackend(CodaBackend):
 
     def __init__(self, run_dir=None, steps: int | None = None, masks_path=None):
         super().__init__(run_dir, steps, masks_path, hidden="nearest")
+
+
+@register_backend("coda-unbounded")
+class CodaUnboundedBackend(CodaBackend):
+    """``coda-unbounded``: hidden cells not bounded by the instances' completions."""
+
+    name = "coda-unbounded"
+
+    def __init__(self, run_dir=None, steps: int | None = None, masks_path=None):
+        super().__init__(run_dir, steps, masks_path, hidden="unbounded")
 
 
 @register_backend("coda-no-rest")
