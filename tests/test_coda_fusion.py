@@ -138,3 +138,44 @@ def test_hidden_cells_go_to_the_instance_whose_completion_holds_them():
     assert (out[deep_left] == 2).all()
     top_left = box & (xs < -0.05) & (zs > -0.01)  # unclaimed: the nearest seen label
     assert (out[top_left] == 1).all()
+
+
+def test_completions_bound_the_objects_in_hidden_space():
+    """A solid seen on its top (labels 1 | 2) reaching 10 cm down, and completions that claim
+    only its upper 4 cm: with ``reach`` the hidden cells below no completion go to no object
+    (outside), the claimed ones keep their instance; ``reach`` None keeps the old rule (every
+    hidden cell to the nearest seen instance), and a larger reach keeps the cells within it."""
+    import trimesh
+
+    from coda_model.fusion import lifted_identity, owner_grid
+    from real2sim.observation import Observation
+
+    r = 64
+    ws = Workspace(center=[0.0, 0.0, 0.0], size=[0.64, 0.64, 0.64])
+    K, T_wc, depth = _looking_down(1.0, 1.0, size=(128, 128))
+    obs = Observation(np.zeros((128, 128, 3), np.uint8), depth, K, T_wc, "given", ws)
+    labels = np.zeros((128, 128), np.int32)
+    labels[40:88, 24:64] = 1
+    labels[40:88, 64:104] = 2
+    field = np.ones((r, r, r), np.float32)
+    x = (np.arange(r) + 0.5) / r * 0.64 - 0.32
+    xs, ys, zs = np.meshgrid(x, x, x, indexing="ij")
+    box = (np.abs(xs) < 0.12) & (np.abs(ys) < 0.07) & (zs < 0) & (zs > -0.1)
+    field[box] = -1.0
+    meshes = [
+        trimesh.creation.box(bounds=[[-0.12, -0.07, -0.04], [0.0, 0.07, 0.0]]),
+        trimesh.creation.box(bounds=[[0.0, -0.07, -0.04], [0.12, 0.07, 0.0]]),
+    ]
+    owners = owner_grid(meshes, ws, r)
+    claimed = box & (zs > -0.035)
+    deep = box & (zs < -0.06)  # 2+ cm below every completion
+    old = lifted_identity(field, obs, labels, min_cells=10, owners=owners)
+    assert (old[deep] > 0).all()  # unbounded: the nearest seen instance
+    out = lifted_identity(field, obs, labels, min_cells=10, owners=owners, reach=0.0)
+    assert (out[deep] == -1).all()
+    assert (out[claimed & (xs < -0.02)] == 1).all() and (out[claimed & (xs > 0.02)] == 2).all()
+    assert (out[~box] == -1).all()
+    # 3 cm of reach keeps the cells within 3 cm of the completions, not those beyond
+    wide = lifted_identity(field, obs, labels, min_cells=10, owners=owners, reach=0.03)
+    assert (wide[box & (zs > -0.06) & (zs < -0.045)] > 0).all()
+    assert (wide[box & (zs < -0.085)] == -1).all()

@@ -80,3 +80,63 @@ def test_horizontal_cut_through_a_vertical_panel_is_no_board():
     pts, cam = _edge_scene(0.6)  # a 0.6 m tall front panel: every height band is a line
     planes = detect_planes(pts, cam, EnvironmentConfig(min_plane_points=300))
     assert not [p for p in planes if p.edge_only and 0.05 < p.height < 0.55]
+
+
+def _bin_scene(floor_z: float, walls: bool = True):
+    """A table at z = 0 (1.0 x 0.8 m), on it a bin's floor at ``floor_z`` (0.30 x 0.40 m) seen
+    only between six 8 cm objects standing on it, and three of the bin's walls, 15 cm tall
+    (the near one is not seen from the camera, above and in front)."""
+    s = 0.005
+    table = np.array(
+        [
+            [x, y, 0.0]
+            for x in _grid(-0.5, 0.5, s)
+            for y in _grid(-0.4, 0.4, s)
+            if not (abs(x) < 0.16 and abs(y) < 0.21)
+        ]
+    )
+
+    def covered(x, y):  # under one of the objects
+        return any(
+            abs(x - cx) < 0.04 and abs(y - cy) < 0.04
+            for cx in (-0.08, 0.08)
+            for cy in (-0.12, 0.0, 0.12)
+        )
+
+    floor = np.array(
+        [
+            [x, y, floor_z]
+            for x in _grid(-0.15, 0.15, s)
+            for y in _grid(-0.2, 0.2, s)
+            if not covered(x, y)
+        ]
+    )
+    parts = [table, floor]
+    if walls:
+        z = _grid(floor_z + 0.03, 0.15, s)  # their feet hidden by the objects
+        parts += [
+            np.array([[x, y, h] for y in _grid(-0.2, 0.2, s) for h in z]) for x in (-0.155, 0.155)
+        ]
+        parts += [np.array([[x, y, h] for x in _grid(-0.15, 0.15, s) for h in z]) for y in (0.205,)]
+    return np.concatenate(parts), np.array([-0.6, 0.0, 0.7])
+
+
+def test_a_bin_floor_raised_above_the_table_is_a_support_of_its_own():
+    """A floor 1.6 cm above the table (a bin's, seen between the objects on it) is no peak of
+    the height histogram beside the table and lies within the planes' minimum separation;
+    found once the walls are, it is a support at its own height, over the bin."""
+    from real2sim.backends.geometric.config import EnvironmentConfig
+    from real2sim.backends.geometric.planes import detect_planes
+
+    cfg = EnvironmentConfig(min_plane_points=300)
+    pts, cam = _bin_scene(0.016)
+    low = lambda planes: sorted(p.height for p in planes if p.kind == "support" and p.height < 0.05)
+    sup = low(detect_planes(pts, cam, cfg))
+    assert len(sup) == 2 and abs(sup[0]) < 0.003 and abs(sup[1] - 0.016) < 0.003
+    floor = next(p for p in detect_planes(pts, cam, cfg) if abs(p.height - 0.016) < 0.003)
+    assert np.ptp(floor.corners[:, 0]) > 0.25 and np.ptp(floor.corners[:, 1]) > 0.35
+    # without the rule (or without walls: no bin) the floor stays part of the table's band
+    off = EnvironmentConfig(min_plane_points=300, raised_floor_max=0.0)
+    assert low(detect_planes(pts, cam, off)) == sup[:1]
+    pts, cam = _bin_scene(0.016, walls=False)
+    assert len(low(detect_planes(pts, cam, cfg))) == 1

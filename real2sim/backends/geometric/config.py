@@ -108,6 +108,11 @@ class EnvironmentConfig:
     surface_clearance: float = 0.008
     free_space_margin: float = 0.02
     residual_band: float = 0.05
+    raised_floor_min: float = 0.008
+    raised_floor_max: float = 0.03
+    rim_height: float = 0.03
+    rim_band: float = 0.03
+    rim_points: int = 30
     lowest_margin: float = 0.1
     patch_margin: float = 0.02
     parallel_cos: float = 0.985

@@ -65,7 +65,7 @@ def _height_peaks(points: np.ndarray, min_count: int, bin_size: float = 0.005) -
         return []
     edges = np.arange(z.min() - bin_size, z.max() + 2 * bin_size, bin_size)
     hist, _ = np.histogram(z, edges)
-    win = np.convolve(hist, np.ones(5, int), mode="same")  # counts within +-1 cm
+    win = np.convolve(np.pad(hist, 2), np.ones(5, int), mode="valid")  # counts within +-1 cm
     peaks = [
         i
         for i in range(len(win))
@@ -187,6 +187,7 @@ def detect_planes(
     min_pts = max(int(cfg.min_plane_points * scale), int(cfg.min_plane_fraction * n_total))
     remaining = np.arange(n_total)
     out: list[EnvPlane] = []
+    too_close: list[np.ndarray] = []  # horizontal hypotheses rejected as too near a plane
     filters = [
         ("h", lambda n: abs(n[2]) > cfg.horizontal_cos),
         ("v", lambda n: abs(n[2]) < cfg.vertical_sin),
@@ -302,6 +303,8 @@ def detect_planes(
             if patch is None and tag == "h" and _try_edge(idx):
                 continue
             if patch is None or patch.sum() < min_pts or parallel_near:
+                if tag == "h" and parallel_near:  # maybe a floor raised above a support
+                    too_close.append(idx)
                 failures += 1
                 # exclude these points from further hypotheses of this orientation
                 remaining = np.setdiff1d(remaining, idx, assume_unique=True)
@@ -317,7 +320,119 @@ def detect_planes(
                 kind = "wall"
             out.append(EnvPlane(pl, kind, corners, idx[patch]))
             remaining = np.setdiff1d(remaining, idx[patch], assume_unique=True)
+    free = np.union1d(remaining, np.concatenate(too_close)) if too_close else remaining
+    _raised_floors(points, free, out, cfg, min_pts, seen_through)
     return out
+
+
+def _raised_floors(
+    points, free: np.ndarray, out, cfg: EnvironmentConfig, min_pts: int, seen_through
+) -> None:
+    """Append the floors raised a little above an accepted support: a bin's or tray's floor
+    standing on a table (in place).
+
+    The height histogram's peaks are found once, over all points, and a floor 1-3 cm above a
+    table is rarely a peak beside it (the table's points outnumber it); where it is, a plane
+    within ``cfg.min_separation`` of an accepted one is rejected (that band is sensor noise and
+    object bases). Its pieces, seen between the objects standing on it, then became free
+    bodies, and the objects on it were completed down to the table through it. So, once the
+    other planes are found, for each support: the strongest height peak of the points
+    ``free`` (those no plane explains, with the horizontal hypotheses rejected as too near an
+    accepted plane), ``cfg.raised_floor_min`` to ``cfg.raised_floor_max`` [m] above it, is a
+    floor when its largest cluster (:func:`_largest_cluster`) spans ``cfg.min_extent`` both
+    ways, fills ``cfg.min_fill_wall`` of its rectangle in ``cfg.cell`` cells (the clutter on a
+    floor hides more of it than of a table: a support's fill and its opening of thin strips do
+    not apply), is centred over the support's patch (within ``cfg.lowest_margin``; the bin
+    hides the table under it), the camera did not see through its rectangle, and walls rise
+    along at least two of the rectangle's sides (:func:`_rim_sides`: a bin's; a book or a
+    board lying on the table has none). Its height is the mode of its points' z (:func:`_mode`)."""
+    lo, hi = cfg.raised_floor_min, cfg.raised_floor_max
+    if hi <= 0:
+        return
+    for base in [q for q in out if q.kind == "support" and not q.edge_only]:
+        if len(out) >= cfg.max_planes:
+            break
+        z = points[free, 2]
+        near = free[
+            (z > base.height + 0.5 * cfg.plane_threshold) & (z < base.height + hi + cfg.height_band)
+        ]
+        for z0 in _height_peaks(points[near], min_pts):
+            # the peak is a window's centre (5 mm bins, +-1 cm): re-centre on the mode near it
+            wide = near[np.abs(points[near, 2] - z0) < cfg.height_band]
+            if len(wide) < min_pts:
+                continue
+            zm = _mode(points[wide, 2])
+            band = near[np.abs(points[near, 2] - zm) < cfg.plane_threshold]
+            if len(band) < min_pts:
+                continue
+            band = _largest_cluster(points[band, :2], cfg.cell, band)
+            zb = _mode(points[band, 2])
+            xy = points[band, :2]
+            rect = cv2.minAreaRect(xy.astype(np.float32))
+            cells = np.unique(np.floor(xy / cfg.cell).astype(np.int64), axis=0)
+            fill = len(cells) * cfg.cell**2 / max(rect[1][0] * rect[1][1], 1e-9)
+            corners = np.c_[cv2.boxPoints(rect).astype(np.float64), np.full(4, zb)]
+            if (
+                len(band) < min_pts
+                or not (lo <= zb - base.height <= hi)
+                or min(rect[1]) < cfg.min_extent
+                or fill < cfg.min_fill_wall
+                or not base.contains_xy(np.array([rect[0]]), margin=cfg.lowest_margin)[0]
+                or seen_through_fraction(corners, seen_through) > cfg.max_seen_through
+                or _rim_sides(points, rect, zb, cfg) < 2
+            ):
+                continue
+            out.append(
+                EnvPlane(Plane(np.array([0.0, 0.0, 1.0]), zb, None), "support", corners, band)
+            )
+            free = np.setdiff1d(free, band, assume_unique=True)
+            break
+
+
+def _mode(z: np.ndarray) -> float:
+    """The most populated height of (N,) ``z`` [m]: the median of the points in the densest 5 mm
+    window (1 mm bins). A median leans up where a support's inlier band cuts
+    off the noise below a floor 1 cm above it; the mode does not."""
+    hist, edges = np.histogram(z, np.arange(z.min(), z.max() + 0.002, 0.001))
+    k = int(np.convolve(np.pad(hist, 2), np.ones(5), mode="valid").argmax())
+    c = edges[k] + 0.0005
+    near = z[np.abs(z - c) <= 0.0025]
+    return float(np.median(near)) if len(near) else float(c)
+
+
+def _largest_cluster(xy: np.ndarray, cell: float, idx: np.ndarray, gap: int = 3) -> np.ndarray:
+    """The entries of ``idx`` whose (N, 2) points ``xy`` [m] form the largest cluster on a
+    ``cell`` raster, cells up to ``gap`` cells apart joined (a floor seen in pieces between
+    the objects standing on it is one cluster; stray points at its height elsewhere are not)."""
+    ij = np.floor((xy - xy.min(axis=0)) / cell).astype(np.int64)
+    grid = np.zeros(ij.max(axis=0) + 1 + 2 * gap, bool)
+    grid[ij[:, 0] + gap, ij[:, 1] + gap] = True
+    joined = ndimage.binary_closing(grid, iterations=gap)
+    lab, n = ndimage.label(joined | grid, structure=np.ones((3, 3)))
+    point_lab = lab[ij[:, 0] + gap, ij[:, 1] + gap]
+    if n <= 1:
+        return idx
+    return idx[point_lab == np.bincount(point_lab, minlength=n + 1)[1:].argmax() + 1]
+
+
+def _rim_sides(points: np.ndarray, rect, zb: float, cfg: EnvironmentConfig) -> int:
+    """How many sides of a floor's rectangle (a cv2 rotated rectangle in world xy, the floor at
+    height ``zb`` [m]) have a rim: at least ``cfg.rim_points`` points within ``cfg.rim_band``
+    [m] of the side, along it, and ``cfg.rim_height`` [m] or more above the floor (a bin's
+    wall; a book or a board lying on the table has none)."""
+    (cx, cy), (w, h), angle = rect
+    a = np.deg2rad(angle)
+    d = points[:, :2] - [cx, cy]
+    u = d @ [np.cos(a), np.sin(a)]
+    v = d @ [-np.sin(a), np.cos(a)]
+    high = points[:, 2] > zb + cfg.rim_height
+    b = cfg.rim_band
+    sides = 0
+    for along, across, half, length in ((u, v, w / 2, h / 2), (v, u, h / 2, w / 2)):
+        for sgn in (-1.0, 1.0):
+            rim = high & (np.abs(along - sgn * half) < b) & (np.abs(across) < length)
+            sides += int(rim.sum() >= cfg.rim_points)
+    return sides
 
 
 def surface_residual(
