@@ -83,6 +83,11 @@ class EnvironmentConfig:
         lowest_margin: the lowest support explains the pixels within this margin of its patch
             (the table continues behind the clutter, to its edge) [m] ...
         patch_margin: ... every other plane within this margin of its patch rectangle [m].
+        raised_floor_min, raised_floor_max: a floor this far above a support [m] (a bin's or
+            tray's on a table; ``planes._raised_floors``) is a support of its own when ...
+        rim_height, rim_band, rim_points: ... at least two sides of its rectangle have a rim:
+            ``rim_points`` points within ``rim_band`` [m] of the side rising ``rim_height``
+            [m] or more above the floor (``raised_floor_max`` 0 turns the rule off).
     """
 
     plane_threshold: float = 0.008

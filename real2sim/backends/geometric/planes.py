@@ -3,7 +3,9 @@
 Horizontal surfaces are hypotheses at the peaks of the height histogram, walls random RANSAC
 hypotheses; a plane counts only if its patch is large, fills its rectangle and does not cover
 space the camera saw through (``visibility.py``). A board seen edge-on is inferred from its
-front edge (``edge_boards.py``). Pure functions on numpy arrays, metres, world frame (+z up).
+front edge (``edge_boards.py``), a bin's floor raised a little above the table from the height
+left once the other planes are found (:func:`_raised_floors`). Pure functions on numpy arrays,
+metres, world frame (+z up).
 """
 
 from __future__ import annotations
