@@ -140,3 +140,8 @@ def test_a_bin_floor_raised_above_the_table_is_a_support_of_its_own():
     assert low(detect_planes(pts, cam, off)) == sup[:1]
     pts, cam = _bin_scene(0.016, walls=False)
     assert len(low(detect_planes(pts, cam, cfg))) == 1
+    # points spread over the band, as the bottom centimetre of objects' walls is, are no floor
+    pts, cam = _bin_scene(0.016)
+    at = np.abs(pts[:, 2] - 0.016) < 1e-9
+    pts[at, 2] = np.random.default_rng(0).uniform(0.006, 0.026, at.sum())
+    assert len(low(detect_planes(pts, cam, cfg))) == 1

@@ -87,7 +87,9 @@ class EnvironmentConfig:
             tray's on a table; ``planes._raised_floors``) is a support of its own when ...
         rim_height, rim_band, rim_points: ... at least two sides of its rectangle have a rim:
             ``rim_points`` points within ``rim_band`` [m] of the side rising ``rim_height``
-            [m] or more above the floor (``raised_floor_max`` 0 turns the rule off).
+            [m] or more above the floor (``raised_floor_max`` 0 turns the rule off) ...
+        floor_flat_band, floor_flat_share: ... and this share of its points lie within this
+            band [m] of its height (a surface, not a band of the objects' walls).
     """
 
     plane_threshold: float = 0.008
@@ -118,6 +120,8 @@ class EnvironmentConfig:
     rim_height: float = 0.03
     rim_band: float = 0.03
     rim_points: int = 30
+    floor_flat_band: float = 0.003
+    floor_flat_share: float = 0.7
     lowest_margin: float = 0.1
     patch_margin: float = 0.02
     parallel_cos: float = 0.985
@@ -137,6 +141,7 @@ class EnvironmentConfig:
                 "trim_seen_through",
                 "vertical_sin",
                 "parallel_cos",
+                "floor_flat_share",
             ),
             integers=("min_plane_points", "max_planes", "min_edge_points", "max_wall_failures"),
             skip=("seed",),

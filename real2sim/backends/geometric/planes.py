@@ -341,7 +341,13 @@ def _raised_floors(
     other planes are found, for each support: the strongest height peak of the points
     ``free`` (those no plane explains, with the horizontal hypotheses rejected as too near an
     accepted plane), ``cfg.raised_floor_min`` to ``cfg.raised_floor_max`` [m] above it, is a
-    floor when its largest cluster (:func:`_largest_cluster`) spans ``cfg.min_extent`` both
+    floor when it lies that high above the support's fitted surface too
+    (:func:`surface_residual`: not the far part of a bent table), ``cfg.floor_flat_share`` of
+    its points lie within ``cfg.floor_flat_band`` of its height (a surface: the bottom
+    centimetre of the objects standing on a table, a band of their walls, spreads over the
+    whole band; measured 0.48-0.55 on real captures against 0.85-0.99 on bin floors), its
+    largest cluster
+    (:func:`_largest_cluster`) spans ``cfg.min_extent`` both
     ways, fills ``cfg.min_fill_wall`` of its rectangle in ``cfg.cell`` cells (the clutter on a
     floor hides more of it than of a table: a support's fill and its opening of thin strips do
     not apply), is centred over the support's patch (within ``cfg.lowest_margin``; the bin
@@ -374,9 +380,15 @@ def _raised_floors(
             cells = np.unique(np.floor(xy / cfg.cell).astype(np.int64), axis=0)
             fill = len(cells) * cfg.cell**2 / max(rect[1][0] * rect[1][1], 1e-9)
             corners = np.c_[cv2.boxPoints(rect).astype(np.float64), np.full(4, zb)]
+            # its height above the support's own fitted surface (a real table bends by a
+            # centimetre: its far part is no floor)
+            rise = _mode(surface_residual(base, points[base.point_idx], points[band]))
             if (
                 len(band) < min_pts
                 or not (lo <= zb - base.height <= hi)
+                or not (lo <= rise <= hi)
+                or (np.abs(points[band, 2] - zb) < cfg.floor_flat_band).mean()
+                < cfg.floor_flat_share
                 or min(rect[1]) < cfg.min_extent
                 or fill < cfg.min_fill_wall
                 or not base.contains_xy(np.array([rect[0]]), margin=cfg.lowest_margin)[0]
