@@ -106,16 +106,12 @@ def test_lifted_identity_separates_touching_objects_by_their_pixels():
     assert (out[left] == 1).all() and (out[right] == 2).all()
 
 
-def test_hidden_cells_go_to_the_instance_whose_completion_holds_them():
-    """A solid seen only on its top, labelled 1 on the left and 2 on the right: the hidden cells
-    below follow the nearest seen label without a prior, and the owner grid of two completions
-    (a box under the right label reaching under the left one) where it claims them."""
-    import trimesh
-
-    from coda_model.fusion import lifted_identity, owner_grid
+def _box_seen_on_top(r: int = 64):
+    """A 24 x 14 x 10 cm solid under z = 0 in an (r, r, r) field over a 0.64 m workspace, seen
+    from above only on its top, its pixels labelled 1 on the left and 2 on the right. Returns
+    (workspace, observation, labels, field, (xs, ys, zs) cell centres [m], box mask)."""
     from real2sim.observation import Observation
 
-    r = 64
     ws = Workspace(center=[0.0, 0.0, 0.0], size=[0.64, 0.64, 0.64])
     K, T_wc, depth = _looking_down(1.0, 1.0, size=(128, 128))
     obs = Observation(np.zeros((128, 128, 3), np.uint8), depth, K, T_wc, "given", ws)
@@ -127,6 +123,19 @@ def test_hidden_cells_go_to_the_instance_whose_completion_holds_them():
     xs, ys, zs = np.meshgrid(x, x, x, indexing="ij")
     box = (np.abs(xs) < 0.12) & (np.abs(ys) < 0.07) & (zs < 0) & (zs > -0.1)
     field[box] = -1.0
+    return ws, obs, labels, field, (xs, ys, zs), box
+
+
+def test_hidden_cells_go_to_the_instance_whose_completion_holds_them():
+    """A solid seen only on its top, labelled 1 on the left and 2 on the right: the hidden cells
+    below follow the nearest seen label without a prior, and the owner grid of two completions
+    (a box under the right label reaching under the left one) where it claims them."""
+    import trimesh
+
+    from coda_model.fusion import lifted_identity, owner_grid
+
+    r = 64
+    ws, obs, labels, field, (xs, _, zs), box = _box_seen_on_top(r)
     deep_left = box & (xs < -0.05) & (zs < -0.06)  # hidden, under the left label
     near = lifted_identity(field, obs, labels, min_cells=10)
     assert (near[deep_left] == 1).all()
@@ -148,20 +157,9 @@ def test_completions_bound_the_objects_in_hidden_space():
     import trimesh
 
     from coda_model.fusion import lifted_identity, owner_grid
-    from real2sim.observation import Observation
 
     r = 64
-    ws = Workspace(center=[0.0, 0.0, 0.0], size=[0.64, 0.64, 0.64])
-    K, T_wc, depth = _looking_down(1.0, 1.0, size=(128, 128))
-    obs = Observation(np.zeros((128, 128, 3), np.uint8), depth, K, T_wc, "given", ws)
-    labels = np.zeros((128, 128), np.int32)
-    labels[40:88, 24:64] = 1
-    labels[40:88, 64:104] = 2
-    field = np.ones((r, r, r), np.float32)
-    x = (np.arange(r) + 0.5) / r * 0.64 - 0.32
-    xs, ys, zs = np.meshgrid(x, x, x, indexing="ij")
-    box = (np.abs(xs) < 0.12) & (np.abs(ys) < 0.07) & (zs < 0) & (zs > -0.1)
-    field[box] = -1.0
+    ws, obs, labels, field, (xs, _, zs), box = _box_seen_on_top(r)
     meshes = [
         trimesh.creation.box(bounds=[[-0.12, -0.07, -0.04], [0.0, 0.07, 0.0]]),
         trimesh.creation.box(bounds=[[0.0, -0.07, -0.04], [0.12, 0.07, 0.0]]),
