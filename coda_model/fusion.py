@@ -101,10 +101,10 @@ def lifted_identity(
     observed point or completion marks is given to no object (outside). The sampled solid
     there is the model's guess at space the segmentation did not see an object reach into
     (the hidden back of an occluder's neighbour, a gap filled between objects), and giving it
-    to the nearest seen object made that object's surface wrong: on 12 fixed-set views
-    (75 targets, the shipped weights) its complete F@5 rose 0.589 -> 0.608 at ``reach`` 0
-    (precision 0.570 -> 0.619, recall 0.648 -> 0.637), 0.604 at one fine cell, 0.598 at two,
-    0.591 at four.
+    to the nearest seen object made that object's surface wrong. With the shipped weights,
+    ``reach`` 0 moved the fixed set's complete F@5 0.594 -> 0.612; on 12 of its views (75
+    targets) a sweep gave 0.589 unbounded, 0.591 at four fine cells, 0.598 at two, 0.604 at
+    one, 0.608 at 0 (precision 0.570 -> 0.619, recall 0.648 -> 0.637; docs/RESULTS.md).
 
     Args:
         field: (R, R, R) float32 fused field, < 0 inside.

@@ -346,14 +346,13 @@ def _raised_floors(
     its points lie within ``cfg.floor_flat_band`` of its height (a surface: the bottom
     centimetre of the objects standing on a table, a band of their walls, spreads over the
     whole band; measured 0.48-0.55 on real captures against 0.85-0.99 on bin floors), its
-    largest cluster
-    (:func:`_largest_cluster`) spans ``cfg.min_extent`` both
-    ways, fills ``cfg.min_fill_wall`` of its rectangle in ``cfg.cell`` cells (the clutter on a
-    floor hides more of it than of a table: a support's fill and its opening of thin strips do
-    not apply), is centred over the support's patch (within ``cfg.lowest_margin``; the bin
-    hides the table under it), the camera did not see through its rectangle, and walls rise
-    along at least two of the rectangle's sides (:func:`_rim_sides`: a bin's; a book or a
-    board lying on the table has none). Its height is the mode of its points' z (:func:`_mode`)."""
+    largest cluster (:func:`_largest_cluster`) spans ``cfg.min_extent`` both ways, fills
+    ``cfg.min_fill_wall`` of its rectangle in ``cfg.cell`` cells (the clutter on a floor hides
+    more of it than of a table: a support's fill and its opening of thin strips do not apply),
+    is centred over the support's patch (within ``cfg.lowest_margin``; the bin hides the table
+    under it), the camera did not see through its rectangle, and walls rise along at least two
+    of the rectangle's sides (:func:`_rim_sides`: a bin's; a book or a board lying on the table
+    has none). Its height is the mode of its points' z (:func:`_mode`)."""
     lo, hi = cfg.raised_floor_min, cfg.raised_floor_max
     if hi <= 0:
         return
@@ -404,9 +403,9 @@ def _raised_floors(
 
 
 def _mode(z: np.ndarray) -> float:
-    """The most populated height of (N,) ``z`` [m]: the median of the points in the densest 5 mm
-    window (1 mm bins). A median leans up where a support's inlier band cuts
-    off the noise below a floor 1 cm above it; the mode does not."""
+    """The most populated height of (N,) ``z`` [m]: the median of the points in the densest
+    5 mm window (1 mm bins). A median leans up where a support's inlier band cuts off the
+    noise below a floor 1 cm above it; the mode does not."""
     hist, edges = np.histogram(z, np.arange(z.min(), z.max() + 0.002, 0.001))
     k = int(np.convolve(np.pad(hist, 2), np.ones(5), mode="valid").argmax())
     c = edges[k] + 0.0005
