@@ -144,7 +144,7 @@ def lifted_identity(
         lab = np.where(claimed, owners, lab)
     out = np.where(inside, lab, -1).astype(np.int16)
     if owners is not None and reach is not None:
-        anchor = (owners > 0) | (known & (grid > 0))
+        anchor = (owners > 0) | (grid > 0)  # completions' cells, objects' seen cells
         if anchor.any():
             voxel = float(obs.workspace.size.max()) / r
             far = ndimage.distance_transform_edt(~anchor) > reach / voxel

@@ -21,9 +21,9 @@ bin (a free body) was pushed 3-5 cm down into the table and fell through it (5 o
 scenes that failed the soak).
 
 A body standing on a fixed part (touching it, the part's normal within 45 degrees of +z) is
-never moved: where it overlaps a body that does not stand, that body takes the whole push;
-an overlap between two standing bodies is left to MuJoCo. Pushing standing bodies apart made them either hang or
-drift: measured on a coda reconstruction of a fixed-set table (table scene 2, view 0), the push
+never moved: where it overlaps a body that does not stand, that body takes the whole push; an
+overlap between two standing bodies is left to MuJoCo. Pushing standing bodies apart made them
+either hang or drift: measured on a coda reconstruction of a fixed-set table (table scene 2, view 0), the push
 lifted 10 solid bodies by 0.4-1.3 cm out of their neighbours' convex parts, and they fell 4-7 mm
 in the first 0.03 s (fixed-set retention 0.762, 0.803 without the step); pushed only along the
 support instead, bodies on the real UCN frames slid up to 4.6 cm from where the camera saw them
