@@ -278,3 +278,52 @@ def test_a_degenerate_coacd_part_is_skipped_not_a_crash(monkeypatch):
     ring = trimesh.creation.annulus(0.03, 0.06, 0.05)  # far from convex: CoACD runs
     parts = _decompose_one((ring.vertices, ring.faces, CoacdConfig()))
     assert len(parts) == 1 and np.allclose(np.ptp(parts[0][0], axis=0), 0.05)
+
+
+def test_box_parts_are_written_as_box_primitives_without_files():
+    """A concave fixed part's voxel boxes become ``type="box"`` geoms of the same bounds (no
+    mesh file each); an object standing in the U stays put."""
+    import mujoco
+
+    from real2sim.geometry.boxes import box_bounds, mesh_boxes
+
+    move = trimesh.transformations.translation_matrix
+    walls = [
+        trimesh.creation.box(e, transform=move(t))
+        for e, t in (
+            ((0.3, 0.02, 0.1), (0, -0.14, 0.05)),
+            ((0.3, 0.02, 0.1), (0, 0.14, 0.05)),
+            ((0.02, 0.3, 0.1), (-0.14, 0, 0.05)),
+        )
+    ]
+    u = trimesh.boolean.union(walls, engine="manifold")
+    boxes = mesh_boxes(u, pitch=0.01)
+    recon = _table_and_box()
+    recon.environment.append(EnvironmentPart("env_01", u, "mesh", collision=boxes))
+    sim = build_sim_scene(recon)
+    try:
+        m = sim.model
+        body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "env_01")
+        geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] == body and m.geom_group[g] == 3]
+        assert len(geoms) == len(boxes)
+        assert all(m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX for g in geoms)
+        want = sorted(map(tuple, np.round([box_bounds(b).mean(axis=0) for b in boxes], 6)))
+        got = sorted(map(tuple, np.round([m.geom_pos[g] for g in geoms], 6)))
+        assert got == want
+        assert not list((sim.bundle_dir / "assets").glob("env_01_c*"))
+        res = settle(m, 2.0)
+        assert res.retention == 1.0 and res.max_translation < 0.003
+    finally:
+        sim.cleanup()
+
+
+def test_box_bounds_only_of_axis_aligned_boxes():
+    from real2sim.geometry.boxes import box_bounds
+
+    b = trimesh.creation.box(bounds=[[0.0, 0.1, 0.2], [0.3, 0.5, 0.4]])
+    np.testing.assert_allclose(box_bounds(b), [[0.0, 0.1, 0.2], [0.3, 0.5, 0.4]])
+    turned = b.copy().apply_transform(trimesh.transformations.rotation_matrix(0.3, [0, 0, 1]))
+    assert box_bounds(turned) is None
+    assert box_bounds(trimesh.creation.icosphere(1)) is None
+    wedge = trimesh.convex.convex_hull(np.asarray(b.vertices)[:7])  # a corner cut off
+    assert box_bounds(wedge) is None

@@ -80,3 +80,24 @@ def mesh_boxes(
         )
         for a, b in cells
     ]
+
+
+def box_bounds(mesh: trimesh.Trimesh, tol: float = 1e-9) -> np.ndarray | None:
+    """The (2, 3) [min corner, max corner] of ``mesh`` [m] if it is an axis-aligned box (eight
+    vertices, each at a corner of its bounds to ``tol`` [m], the bounds' volume), else None.
+
+    Such a part is written as a MuJoCo box primitive instead of a mesh file
+    (``real2sim.sim.convert.write_bodies``): the same solid, no file, and MuJoCo needs neither
+    a convex hull nor a mesh inertia for it.
+    """
+    v = np.asarray(mesh.vertices, np.float64)
+    if len(v) != 8 or len(mesh.faces) != 12:
+        return None
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    if not (hi - lo > tol).all():
+        return None
+    at_corner = (np.abs(v - lo) <= tol) | (np.abs(v - hi) <= tol)
+    corners = {tuple((np.abs(x - hi) <= tol).astype(int)) for x in v}
+    if not at_corner.all() or len(corners) != 8:
+        return None
+    return np.stack([lo, hi])

@@ -22,6 +22,7 @@ import trimesh
 
 from real2sim.errors import ConversionError
 from real2sim.fsutil import dead_entries
+from real2sim.geometry.boxes import box_bounds
 from real2sim.geometry.stability import foot_part, parts_supported
 from real2sim.reconstruction import Reconstruction
 from real2sim.sim import mjcf
@@ -353,41 +354,58 @@ def _translate(o: SimObject, d: np.ndarray) -> None:
 
 
 def write_bodies(root, env: list[SimObject], objs: list[SimObject], assets: Path):
-    """Add environment and object bodies (and their mesh files under ``assets``) to an MJCF."""
+    """Add environment and object bodies to an MJCF: a mesh file under ``assets`` per convex
+    part, a box primitive geom (no file) per part that is an axis-aligned box (the voxel boxes
+    of concave fixed parts, ``real2sim.geometry.boxes``), and the visual mesh."""
     for b in env:
-        names = []
-        for k, part in enumerate(b.parts):
-            n = f"{b.name}_c{k:02d}"
-            part.export(assets / f"{n}.obj")
+        meshes, boxes = _write_parts(b.name, b.parts, np.zeros(3), assets)
+        for n in meshes:
             mjcf.add_mesh_asset(root, n, f"{n}.obj")
-            names.append(n)
         vis = f"{b.name}_visual"
         b.mesh.export(assets / f"{vis}.obj")
         mjcf.add_mesh_asset(root, vis, f"{vis}.obj")
-        mjcf.add_body(root, b.name, np.zeros(3), names, vis, b.rgba, free=False)
+        mjcf.add_body(
+            root, b.name, np.zeros(3), meshes, vis, b.rgba, free=False, collision_boxes=boxes
+        )
     for b in objs:
-        com = b.mass.com
-        names = []
-        for k, part in enumerate(b.parts):
-            n = f"{b.name}_c{k:02d}"
-            _shifted(part, -com).export(assets / f"{n}.obj")
-            mjcf.add_mesh_asset(root, n, f"{n}.obj")
-            names.append(n)
+        com = np.asarray(b.mass.com, np.float64)
+        meshes, boxes = _write_parts(b.name, b.parts, com, assets)
         vis = f"{b.name}_visual"
         _shifted(b.mesh, -com).export(assets / f"{vis}.obj")
+        for n in meshes:
+            mjcf.add_mesh_asset(root, n, f"{n}.obj")
         mjcf.add_mesh_asset(root, vis, f"{vis}.obj")
         mjcf.add_body(
             root,
             b.name,
             com,
-            names,
+            meshes,
             vis,
             b.rgba,
             free=True,
             mass=b.mass.mass,
             inertia=b.mass.inertia,
+            collision_boxes=boxes,
         )
     return root
+
+
+def _write_parts(
+    name: str, parts: list[trimesh.Trimesh], origin: np.ndarray, assets: Path
+) -> tuple[list[str], list[tuple[str, np.ndarray]]]:
+    """Geom names ``{name}_cNN`` of a body's convex ``parts`` (world frame [m]) in the frame of
+    a body at (3,) ``origin``: the mesh parts (their files exported under ``assets``) and the
+    axis-aligned boxes as (name, (2, 3) bounds) for box primitives."""
+    meshes, boxes = [], []
+    for k, part in enumerate(parts):
+        n = f"{name}_c{k:02d}"
+        bounds = box_bounds(part)
+        if bounds is not None:
+            boxes.append((n, bounds - origin))
+            continue
+        _shifted(part, -origin).export(assets / f"{n}.obj")
+        meshes.append(n)
+    return meshes, boxes
 
 
 def _shifted(mesh: trimesh.Trimesh, offset: np.ndarray) -> trimesh.Trimesh:

@@ -2,7 +2,8 @@
 
 Naming (docs/CONTRACTS.md): bodies ``env_NN`` (no joint) and ``object_NN`` (free joint
 ``object_NN_joint``); collision geoms ``<body>_cMM`` (group 3), visual geom ``<body>_visual``
-(group 2, no contacts); mesh files ``assets/<geom>.obj``.
+(group 2, no contacts); mesh files ``assets/<geom>.obj``, except for collision parts that are
+axis-aligned boxes, written as ``type="box"`` geoms with no file.
 """
 
 from __future__ import annotations
@@ -90,12 +91,15 @@ def add_body(
     free: bool,
     mass: float | None = None,
     inertia: np.ndarray | None = None,
+    collision_boxes: list[tuple[str, np.ndarray]] = (),
 ) -> ET.Element:
     """Add a body under worldbody.
 
     Args:
         pos: (3,) body origin [m], world frame (objects: their centre of mass).
         collision_meshes: mesh asset names, one collision geom each (vertices in body frame).
+        collision_boxes: (geom name, (2, 3) [min corner, max corner] [m], body frame) per
+            box primitive collision geom, written after the meshes.
         free: add a free joint (objects) or not (environment).
         mass, inertia: explicit inertial [kg], (3, 3) [kg m^2] about the body origin.
     """
@@ -112,6 +116,19 @@ def add_body(
         )
     for m in collision_meshes:
         ET.SubElement(body, "geom", {"name": m, "class": "collision", "type": "mesh", "mesh": m})
+    for n, b in collision_boxes:
+        lo, hi = np.asarray(b, np.float64)
+        ET.SubElement(
+            body,
+            "geom",
+            {
+                "name": n,
+                "class": "collision",
+                "type": "box",
+                "pos": _fmt((lo + hi) / 2),
+                "size": _fmt((hi - lo) / 2),
+            },
+        )
     if visual_mesh is not None:
         ET.SubElement(
             body,

@@ -186,7 +186,7 @@ def objects_from_masks(
                 mesh=mesh,
                 kind=kind,
                 rgba=rgba,
-                collision=mesh_boxes(mesh),
+                collision=mesh_boxes(mesh, cfg.structure.box_pitch, cfg.structure.max_boxes),
             )
         )
     clear_of_environment(out, env.parts, cfg.clearance)

@@ -394,6 +394,9 @@ class StructureConfig:
         panel_max_angle: ... its plane parallel to that edge up to this angle [degrees].
         sheet_min_span: or (a bin's wall) it spans at least this along its plane ... [m]
         sheet_span_ratio: ... and this many times its height [dimensionless].
+        box_pitch: the fixed pieces' collision geometry is boxes covering their voxels at
+            this pitch [m] (``real2sim.geometry.boxes.mesh_boxes``) ...
+        max_boxes: ... coarsened (1.5x pitch) until at most this many boxes remain [boxes].
     """
 
     sheet_min_points: int = 20
@@ -405,13 +408,16 @@ class StructureConfig:
     panel_max_angle: float = 25.0
     sheet_min_span: float = 0.15
     sheet_span_ratio: float = 1.5
+    box_pitch: float = 0.005
+    max_boxes: int = 400
 
     def __post_init__(self):
         _validate(
             self,
             shares=("sheet_max_tilt",),
             angles=("panel_max_angle",),
-            integers=("sheet_min_points",),
+            positive=("box_pitch", "max_boxes"),
+            integers=("sheet_min_points", "max_boxes"),
         )
 
 
