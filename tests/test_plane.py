@@ -145,3 +145,30 @@ def test_a_bin_floor_raised_above_the_table_is_a_support_of_its_own():
     at = np.abs(pts[:, 2] - 0.016) < 1e-9
     pts[at, 2] = np.random.default_rng(0).uniform(0.006, 0.026, at.sum())
     assert len(low(detect_planes(pts, cam, cfg))) == 1
+
+
+def test_a_bin_floor_over_a_table_seen_only_by_its_front_edge():
+    """A bin hides the table but for its front face, so the table is a support inferred from
+    its edge (``edge_only``: vertical points, no surface to fit a height field to); the bin's
+    floor above it is still a support of its own, at its height above the table's."""
+    from real2sim.backends.geometric.config import EnvironmentConfig
+    from real2sim.backends.geometric.planes import EnvPlane, Plane, _raised_floors
+
+    pts, _ = _bin_scene(0.016)
+    pts = pts[np.abs(pts[:, 2]) > 1e-9]  # the table's top is hidden
+    face = np.array(
+        [[-0.5, y, z] for y in _grid(-0.4, 0.4, 0.005) for z in _grid(-0.027, 0, 0.004)]
+    )
+    face[:, 0] += np.random.default_rng(1).normal(0, 0.002, len(face))  # sensor noise
+    pts = np.concatenate([face, pts])
+    corners = np.array([[-0.5, -0.4, 0], [0.5, -0.4, 0], [0.5, 0.4, 0], [-0.5, 0.4, 0.0]])
+    table = EnvPlane(
+        Plane(np.array([0, 0, 1.0]), 0.0, None),
+        "support",
+        corners,
+        np.arange(len(face)),
+        edge_only=True,
+    )
+    out = [table]
+    _raised_floors(pts, np.arange(len(face), len(pts)), out, EnvironmentConfig(), 300, None)
+    assert len(out) == 2 and out[1].kind == "support" and abs(out[1].height - 0.016) < 0.003

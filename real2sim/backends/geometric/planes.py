@@ -356,7 +356,7 @@ def _raised_floors(
     lo, hi = cfg.raised_floor_min, cfg.raised_floor_max
     if hi <= 0:
         return
-    for base in [q for q in out if q.kind == "support" and not q.edge_only]:
+    for base in [q for q in out if q.kind == "support"]:
         if len(out) >= cfg.max_planes:
             break
         z = points[free, 2]
@@ -380,8 +380,13 @@ def _raised_floors(
             fill = len(cells) * cfg.cell**2 / max(rect[1][0] * rect[1][1], 1e-9)
             corners = np.c_[cv2.boxPoints(rect).astype(np.float64), np.full(4, zb)]
             # its height above the support's own fitted surface (a real table bends by a
-            # centimetre: its far part is no floor)
-            rise = _mode(surface_residual(base, points[base.point_idx], points[band]))
+            # centimetre: its far part is no floor); a support inferred from its front edge (a
+            # table the bin hides but for a strip) has a strip of points, no surface to fit
+            rise = (
+                zb - base.height
+                if base.edge_only
+                else _mode(surface_residual(base, points[base.point_idx], points[band]))
+            )
             if (
                 len(band) < min_pts
                 or not (lo <= zb - base.height <= hi)
