@@ -195,9 +195,10 @@ class HeldTarget:
         target_mode = "lift" if mode == "attached" else mode
         world = layers.obstacle_set(target_mode, None)
         own = [set(map(id, layers.obstacle_set(target_mode, k).objs)) for k in range(self.K)]
-        touched = Obstacles(
-            [(g, layers.obj(g)) for k in range(self.K) for g in self.touch_geoms[k]]
-        )
+        # each touched geom once (a support shared by the K samples is one FCL object; the
+        # masks below say which samples' parts are checked against it)
+        once = {id(layers.obj(g)): (g, layers.obj(g)) for gs in self.touch_geoms for g in gs}
+        touched = Obstacles(list(once.values()))
         t_own = [{id(layers.obj(g)) for g in self.touch_geoms[k]} for k in range(self.K)]
         self._arrays[mode] = {
             "T_rel": np.array([it[1] for _, it, _, _ in parts]).reshape(-1, 4, 4),
