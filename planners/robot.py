@@ -220,6 +220,7 @@ class Robot:
             spec.urdf, package_dirs=list(spec.package_dirs)
         )
         self.data = self.model.createData()
+        self._q_neutral = pin.neutral(self.model)  # (nq,) copied by full_q
         names = list(self.model.names)
         missing = [j for j in spec.arm_joints + spec.gripper_joints if j not in names]
         if missing:
@@ -243,6 +244,7 @@ class Robot:
         self.geoms = self._load_geoms()
         self._geom_joints = sorted({g.joint_id for g in self.geoms})
         self._geom_joint_index = np.array([self._geom_joints.index(g.joint_id) for g in self.geoms])
+        self._geom_joint_ids = np.array([g.joint_id for g in self.geoms], dtype=int)  # (G,)
         self._placements = np.stack([g.placement for g in self.geoms])
         self.self_pairs = self._self_collision_pairs(parse_srdf_disabled(spec.srdf))
         self.home = np.array(spec.home if spec.home is not None else (self.lower + self.upper) / 2)
@@ -334,7 +336,7 @@ class Robot:
     # ----------------------------------------------------------------- kinematics
     def full_q(self, q: np.ndarray, finger: float | None = None) -> np.ndarray:
         """Arm configuration (n_arm,) -> pinocchio configuration (nq,)."""
-        qf = self._pin.neutral(self.model)
+        qf = self._q_neutral.copy()
         qf[self.arm_idx] = q
         qf[self.finger_idx] = self.finger if finger is None else finger
         return qf
@@ -367,9 +369,9 @@ class Robot:
         """(G, 4, 4) world poses of every collision geometry at arm configuration q."""
         pin = self._pin
         pin.forwardKinematics(self.model, self.data, self.full_q(q, finger))
-        oMi = self.data.oMi
-        H = np.stack([oMi[j].homogeneous for j in self._geom_joints])  # (J, 4, 4), robot base frame
-        return self.base @ H[self._geom_joint_index] @ self._placements  # (G, 4, 4)
+        # every joint's placement at once (indexing ``oMi`` copies an SE3 per call: slower)
+        H = np.array([m.homogeneous for m in self.data.oMi.tolist()])  # (njoints, 4, 4), base frame
+        return self.base @ H[self._geom_joint_ids] @ self._placements  # (G, 4, 4)
 
     def tcp_pose_of_geom_poses(self) -> np.ndarray:
         """(4, 4) tool-frame pose in the world frame at the configuration of the last
