@@ -33,6 +33,7 @@ class Obstacles:
         v = [g.world_vertices() for g, _ in boxed]
         self.lo = np.array([x.min(0) for x in v]).reshape(-1, 3)
         self.hi = np.array([x.max(0) for x in v]).reshape(-1, 3)
+        self._loT, self._hiT = np.ascontiguousarray(self.lo.T), np.ascontiguousarray(self.hi.T)
         self.plane_objs = [o for _, o in planes]
         self.normals = np.array([g.geometry.n for g, _ in planes], np.float64).reshape(-1, 3)
         self.offsets = np.array([g.geometry.d for g, _ in planes], np.float64).reshape(-1)
@@ -66,8 +67,9 @@ class Obstacles:
             lo = centres.min(axis=0) - radii[:, None]  # (S, 3) swept boxes
             hi = centres.max(axis=0) + radii[:, None]
             cand = np.ones((len(radii), len(self.objs)), dtype=bool)  # (S, M) boxes overlap
+            loT, hiT = self._loT, self._hiT
             for a in range(3):  # per axis (``all`` over a trailing axis of 3 is slow)
-                cand &= (lo[:, a, None] <= self.hi[:, a]) & (hi[:, a, None] >= self.lo[:, a])
+                cand &= (lo[:, a, None] <= hiT[a]) & (hi[:, a, None] >= loT[a])
             if mask is not None:
                 cand &= mask
             si, mi = np.nonzero(cand)
