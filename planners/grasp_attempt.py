@@ -28,7 +28,12 @@ from planners.diagnose import (
 from planners.errors import NoPlanError
 from planners.grasps import Grasp
 from planners.ik import build_ik, solve_ik
-from planners.ompl_plan import MotionConfig, build_motion_problem, motion_valid, solve_motion
+from planners.ompl_plan import (
+    MotionConfig,
+    build_motion_problem,
+    first_invalid_edge,
+    solve_motion,
+)
 from planners.pull_out import pull_axis, retreat_distance
 from planners.reasons import StageFailure
 from planners.retrieval_types import Phase, RetrievalProblem
@@ -68,11 +73,10 @@ def attach_target(problem: RetrievalProblem, q_g: np.ndarray, g: Grasp) -> None:
 
 
 def valid_prefix(valid, path: np.ndarray, resolution: float) -> np.ndarray:
-    """The longest prefix of a (M, n) polyline whose states and edges are valid (>= 1 state)."""
-    for i in range(1, len(path)):
-        if not motion_valid(valid, path[i - 1], path[i], resolution, check_ends=True):
-            return path[:i]
-    return path
+    """The longest prefix of a (M, n) polyline whose states and edges are valid (>= 1 state):
+    every edge's states (ends included) checked in one query (``first_invalid_edge``)."""
+    i = first_invalid_edge(valid, path, resolution, check_ends=True)
+    return path if i < 0 else path[: i + 1]
 
 
 def slide_clear(problem: RetrievalProblem, lift: np.ndarray, a: np.ndarray) -> np.ndarray:

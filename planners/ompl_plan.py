@@ -129,6 +129,26 @@ def motion_valid(
     return first_invalid(valid, segment_states(a, b, n, (0, n) if check_ends else ())) < 0
 
 
+def first_invalid_edge(valid, path: np.ndarray, resolution: float, check_ends: bool = False) -> int:
+    """Index i of the first edge path[i] -> path[i + 1] of a (M, n) polyline that
+    ``motion_valid`` rejects (-1 when none does): the states of every edge, each edge's in
+    ``motion_valid``'s order, handed to ``first_invalid`` at once (one query for the polyline
+    instead of one per edge; the first invalid state lies on the first invalid edge)."""
+    if len(path) < 2:
+        return -1
+    states, edge = [], []
+    for i in range(len(path) - 1):
+        a, b = path[i], path[i + 1]
+        n = max(1, int(np.ceil(np.abs(b - a).max() / resolution)))
+        states.append(segment_states(a, b, n, (0, n) if check_ends else ()))
+        edge.append(np.full(len(states[-1]), i))
+    S, edge = np.vstack(states), np.concatenate(edge)
+    if len(S) == 0:
+        return -1
+    j = first_invalid(valid, S)
+    return -1 if j < 0 else int(edge[j])
+
+
 def _bisection_order(n: int) -> list[int]:
     """Interior indices 1..n-1 in coarse-to-fine order."""
     out, seen = [], set()
@@ -147,9 +167,7 @@ def _bisection_order(n: int) -> list[int]:
 
 def path_valid(valid, path: np.ndarray, resolution: float) -> bool:
     """All states of a (M, n) polyline valid at ``resolution`` (ends included)."""
-    return first_invalid(valid, path) < 0 and all(
-        motion_valid(valid, path[i], path[i + 1], resolution) for i in range(len(path) - 1)
-    )
+    return first_invalid(valid, path) < 0 and first_invalid_edge(valid, path, resolution) < 0
 
 
 def _motion_validator(ob, si, valid, resolution: float, n: int):
