@@ -43,7 +43,7 @@ import numpy as np
 from planners.batch_fk import BatchFK
 from planners.collision_report import list_collisions
 from planners.errors import PlanningError
-from planners.fcl_util import managers_collide, set_pose
+from planners.fcl_util import managers_collide
 from planners.held_target import HeldTarget
 from planners.obstacle_layers import ObstacleLayers
 from planners.robot import Robot
@@ -53,6 +53,8 @@ from planners.world import SceneSample, pad_objects
 log = logging.getLogger(__name__)
 
 MODES = ("free", "attached", "lift")
+#: the narrow phase's request (read only; FCL's defaults: is there a contact)
+_REQUEST = None
 #: most states whose geometry ``_free_states`` computes at once (memory: ~N x 17 x M floats)
 BATCH = 128
 
@@ -95,27 +97,48 @@ class CheckerConfig:
             raise PlanningError(f"delta must be in [0, 1), got {self.delta}.")
 
 
-def _narrow_phase(k: int, poses: dict, tests: list, bounds: list, sides: dict) -> bool:
+def _placement_arrays(P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The (N, G, 4, 4) poses ``P`` as FCL wants them: (N, G, 3, 3) the transposed rotations
+    (``[k, i].T`` is then a Fortran-ordered view, which FCL copies without a gather) and
+    (N, G, 3) contiguous translations [m]. The same values as ``P``'s blocks."""
+    return np.ascontiguousarray(P[..., :3, :3].swapaxes(-1, -2)), np.ascontiguousarray(
+        P[..., :3, 3]
+    )
+
+
+def _narrow_phase(k: int, poses: dict, tests: list, bounds: list, sides: list) -> bool:
     """True when a pair of state ``k`` that the bounding spheres could not separate collides in
     FCL's narrow phase (``CollisionChecker._free_states``: ``tests``, their per-state
-    ``bounds``, the objects and poses each index names in ``sides``); only the geometries
-    tested are placed, each once."""
+    ``bounds``, and per test the objects and poses its two indices name, ``sides``: ((objects,
+    whose poses or None), (objects, whose)); ``poses[whose]`` = (Rt (G, 3, 3) transposed
+    rotations, t (G, 3) translations) of state k, ``_placement_arrays``); only the geometries
+    tested are placed, each once. Any pair order gives the same answer (the first collision
+    found ends the search)."""
     import fcl
 
-    placed, req = set(), fcl.CollisionRequest()
-
-    def obj(side, i):
-        objs, whose = side
-        if whose is not None and (id(objs), i) not in placed:
-            set_pose(objs[i], poses[whose][i])
-            placed.add((id(objs), i))
-        return objs[i]
-
-    for (kind, _, xs, ys), bd in zip(tests, bounds):
+    global _REQUEST
+    if _REQUEST is None:
+        _REQUEST = fcl.CollisionRequest()
+    placed = set()
+    req, res, collide = _REQUEST, fcl.CollisionResult(), fcl.collide  # res: only hits add to it
+    for (_, _, xs, ys), bd, ((objs_a, wa), (objs_b, wb)) in zip(tests, bounds, sides):
         lo, hi = bd[k], bd[k + 1]
-        first, second = sides[kind]
+        if lo == hi:
+            continue
+        ida, idb = id(objs_a), id(objs_b)
         for x, y in zip(xs[lo:hi].tolist(), ys[lo:hi].tolist()):
-            if fcl.collide(obj(first, x), obj(second, y), req, fcl.CollisionResult()) > 0:
+            a, b = objs_a[x], objs_b[y]
+            if wa is not None and (ida, x) not in placed:
+                Rt, t = poses[wa]
+                a.setRotation(Rt[x].T)
+                a.setTranslation(t[x])
+                placed.add((ida, x))
+            if wb is not None and (idb, y) not in placed:
+                Rt, t = poses[wb]
+                b.setRotation(Rt[y].T)
+                b.setTranslation(t[y])
+                placed.add((idb, y))
+            if collide(a, b, req, res) > 0:
                 return True
     return False
 
@@ -148,6 +171,7 @@ class CollisionChecker:
         self.check_seconds = 0.0  # wall time inside state_valid / sample_collisions [s]
         self._geom_poses = None
         self._fk: BatchFK | None = None  # built on the first batched query
+        self._attached: tuple | None = None  # (attach arguments, HeldTarget) of the last attach
 
     @property
     def _touch(self) -> list[set]:
@@ -169,19 +193,27 @@ class CollisionChecker:
     def attach(self, q_grasp: np.ndarray, hidden: tuple | None = None) -> None:
         """Attach each sample's target rigidly to the tool frame at grasp configuration q_grasp;
         ``hidden`` = (pull axis (3,), max_hidden [m], inset [m]) also attaches each target's
-        hidden extent, checked in "attached" mode (``planners.held_target``)."""
+        hidden extent, checked in "attached" mode (``planners.held_target``). Attaching again
+        with the same arguments reuses the last ``HeldTarget`` (it depends on nothing else)."""
         if self.target is None:
             raise PlanningError("No target to attach: the checker was built without one.")
         c = self.config
-        self.held = HeldTarget(
-            self.samples,
-            self.target,
-            self.robot.tcp_pose(q_grasp),
-            c.attached_padding,
-            c.touch_margin,
-            self.obstacle_layers,
-            hidden,
-        )
+        q_grasp = np.asarray(q_grasp, np.float64)
+        key = (q_grasp.tobytes(), None if hidden is None else repr(tuple(np.ravel(hidden[0]))))
+        key += () if hidden is None else (float(hidden[1]), float(hidden[2]))
+        if self._attached is not None and self._attached[0] == key:
+            self.held = self._attached[1]  # the same grasp again (the dense re-check): reuse it
+        else:
+            self.held = HeldTarget(
+                self.samples,
+                self.target,
+                self.robot.tcp_pose(q_grasp),
+                c.attached_padding,
+                c.touch_margin,
+                self.obstacle_layers,
+                hidden,
+            )
+            self._attached = (key, self.held)
         self.obstacle_layers.set_touch(self.held.touch)
         log.debug("attached %s; touching at grasp: %s", self.target, self.held.touch)
         self.mode = "attached"
@@ -370,7 +402,7 @@ class CollisionChecker:
         state, only the pairs the spheres cannot separate go to FCL's narrow phase, with only
         those geometries' poses set; most states near a shelf leave 0-5 pairs."""
         N = len(Q)
-        self.n_checks += 0 if stop else N  # with stop: each state examined
+        self.n_checks += 0 if stop else N  # with stop: counted below, each state examined
         body, held = self.body, self.mode != "free"
         P, C, T, ctr, h = self._spheres(Q)
         d = C[:, body.pairs[:, 0]] - C[:, body.pairs[:, 1]]
@@ -390,8 +422,15 @@ class CollisionChecker:
             if self.mode == "attached":
                 tn, ts, to = h["touched"].near_many(ctr, h["r"], h["touched_mask"])
                 tests.append(("held_touched", tn, ts, to))
+        ok = np.ones(N, dtype=bool)
+        busy = np.zeros(N, dtype=bool)  # states with a pair the spheres cannot separate
+        for t in tests:
+            busy[t[1]] = True
+        todo = np.flatnonzero(busy)
+        if len(todo) == 0:
+            self.n_checks += N if stop else 0
+            return ok
         bounds = [np.searchsorted(t[1], np.arange(N + 1)) for t in tests]
-        busy = np.sum([np.diff(b) for b in bounds], axis=0) > 0
         # what each test's indices name: (objects, whose poses: robot "P", held parts "T")
         sides = {
             "self": ((body.objs, "P"), (body.objs, "P")),
@@ -401,13 +440,18 @@ class CollisionChecker:
             sides["held_arm"] = ((h["objs"], "T"), (body.objs, "P"))
             sides["held_world"] = ((h["objs"], "T"), (h["world"].all_objs, None))
             sides["held_touched"] = ((h["exact"], "T"), (h["touched"].all_objs, None))
-        ok = np.zeros(N, dtype=bool)
-        for k in range(N):
-            self.n_checks += stop
-            poses = {"P": P[k], "T": T[k] if held else None}
-            ok[k] = not busy[k] or not _narrow_phase(k, poses, tests, bounds, sides)
-            if stop and not ok[k]:
-                break
+        sides = [sides[t[0]] for t in tests]
+        PR, PT = _placement_arrays(P[todo])  # of the busy states only
+        TR, TT = _placement_arrays(T[todo]) if held else (None, None)
+        for j, k in enumerate(todo.tolist()):
+            poses = {"P": (PR[j], PT[j]), "T": (TR[j], TT[j]) if held else None}
+            if _narrow_phase(k, poses, tests, bounds, sides):
+                ok[k] = False
+                if stop:
+                    ok[k:] = False
+                    self.n_checks += k + 1  # with stop: each state examined
+                    return ok
+        self.n_checks += N if stop else 0
         return ok
 
     def state_valid_managers(self, q: np.ndarray) -> bool:
