@@ -287,3 +287,79 @@ def test_ik_prefers_the_given_seeds_and_cartesian_paths_keep_the_line(robot):
         for q in path[:: max(1, len(path) // 8)]:
             p = robot.tcp_pose(q)[:3, 3] - p0
             assert np.linalg.norm(p - (p @ u) * u) < 1e-3  # on the line
+
+
+def test_first_invalid_edge_matches_the_edges_one_by_one():
+    """``first_invalid_edge`` (every edge's states in one query) finds the edge that checking
+    the edges one by one (``motion_valid``) stops at, and ``valid_prefix`` the same prefix,
+    with and without the ends, for a validity region that cuts some edges between states."""
+    from planners.grasp_attempt import valid_prefix
+    from planners.ompl_plan import first_invalid_edge, motion_valid
+
+    centre = np.array([0.5, -0.2, 0.1])
+
+    def valid(q):  # a ball of invalid configurations (rad) in the first three joints
+        return bool(np.linalg.norm(q[:3] - centre) > 0.6)
+
+    rng = np.random.default_rng(4)
+    seen = {True: 0, False: 0}
+    for trial in range(60):
+        path = np.cumsum(rng.normal(0, 0.15, (8, 7)), axis=0) + rng.normal(0, 0.6, 7)
+        for ends in (False, True):
+            ref = next(
+                (
+                    i
+                    for i in range(len(path) - 1)
+                    if not motion_valid(valid, path[i], path[i + 1], 0.01, check_ends=ends)
+                ),
+                -1,
+            )
+            assert first_invalid_edge(valid, path, 0.01, check_ends=ends) == ref
+            seen[ref < 0] += 1
+        old = next(
+            (
+                path[:i]
+                for i in range(1, len(path))
+                if not motion_valid(valid, path[i - 1], path[i], 0.01, check_ends=True)
+            ),
+            path,
+        )
+        np.testing.assert_array_equal(valid_prefix(valid, path, 0.01), old)
+    assert first_invalid_edge(valid, np.zeros((1, 7)), 0.01) == -1
+    assert min(seen.values()) > 10, f"both answers should occur: {seen}"
+
+
+def test_touched_geoms_once_and_attach_again_reuses_the_held_target(robot, shelf):
+    """The held target's touched set holds each FCL object once (a support shared by the
+    samples was listed once per sample), and attaching at the same grasp again reuses the
+    held target while another grasp builds a new one; the answers stay the managers'."""
+    ck, q_grasp, rng = _two_samples_and_a_grasp(robot, shelf, 3)
+    ck.attach(q_grasp)
+    held = ck.held
+    touched = held.arrays("attached", ck.obstacle_layers)["touched"]
+    ids = [id(o) for o in touched.all_objs]
+    assert len(ids) == len(set(ids)) >= 1
+    assert set(ids) == {id(ck.obstacle_layers.obj(g)) for gs in held.touch_geoms for g in gs}
+    ck.detach()
+    ck.attach(q_grasp.copy())
+    assert ck.held is held and ck.mode == "attached"
+    ck.attach(q_grasp + 1e-3)
+    assert ck.held is not held
+    ck.attach(q_grasp)
+    for i in range(60):
+        q = np.clip(q_grasp + rng.normal(0, 0.2, 7), robot.lower, robot.upper)
+        assert ck.state_valid(q) == ck.state_valid_managers(q), q
+
+
+def test_geometry_poses_are_pinocchios_geometry_placements(robot):
+    """``Robot.geom_poses`` (all joint placements read out at once) is pinocchio's own
+    placement of every collision geometry, in the world frame."""
+    import pinocchio as pin
+
+    gdata = pin.GeometryData(robot.collision_model)
+    for i in range(20):
+        q = robot.random_q(np.random.default_rng([9, i]))
+        P = robot.geom_poses(q)
+        pin.updateGeometryPlacements(robot.model, robot.data, robot.collision_model, gdata)
+        for g, Pg in enumerate(P):
+            np.testing.assert_allclose(Pg, robot.base @ gdata.oMg[g].homogeneous, atol=1e-12)
