@@ -131,6 +131,107 @@ def _limit_margin(robot: Robot, q: np.ndarray) -> float:
     return float(np.min(np.minimum(q - robot.lower, robot.upper - q) / (robot.upper - robot.lower)))
 
 
+def _solve_one(
+    robot: Robot, target: np.ndarray, q: np.ndarray, cfg: IKConfig, start: int = 0
+) -> tuple[np.ndarray, float, float, int]:
+    """Damped least squares from ``q`` (n_arm,) [rad] toward ``target`` (4, 4, world), from
+    iteration ``start`` on: (q (n_arm,), pos_err [m], rot_err [rad], last iteration)."""
+    q = np.clip(q.copy(), robot.lower, robot.upper)
+    qf = robot.full_q(q)
+    damp = cfg.damping**2 * np.eye(6)
+    it = start
+    for it in range(start, cfg.max_iters):
+        qf[robot.arm_idx] = q
+        T, J = _tcp_pose_jacobian(robot, qf)
+        e = pose_error(T, target)
+        pe, re = _error_norms(e)
+        if pe < cfg.pos_tol and re < cfg.rot_tol:
+            return q, pe, re, it
+        Jp = J.T @ np.linalg.inv(J @ J.T + damp)
+        dq = Jp @ e
+        if cfg.posture_gain > 0:
+            dq += cfg.posture_gain * (robot.home - q - Jp @ (J @ (robot.home - q)))
+        n = max(map(abs, dq.tolist()))
+        if n > cfg.max_step:
+            dq *= cfg.max_step / n
+        q = np.minimum(np.maximum(q + dq, robot.lower), robot.upper)
+    pe, re = _error_norms(pose_error(robot.tcp_pose(q), target))  # at the last step's q
+    return q, pe, re, it
+
+
+#: with at most this many seeds still running, ``_solve_seeds`` goes on seed by seed (the array
+#: operations' overhead is then larger than what they save)
+SERIAL_BELOW = 3
+
+
+def _solve_seeds(robot: Robot, target: np.ndarray, seeds: np.ndarray, cfg: IKConfig) -> list:
+    """Damped least squares from each of ``seeds`` (S, n_arm) [rad] toward ``target`` (4, 4,
+    world), all seeds in lockstep: pinocchio's Jacobian per seed, the rest of each step for all
+    the seeds still running in array operations. Returns per seed (q (n_arm,), pos_err [m],
+    rot_err [rad], iterations): the same floats as solving each seed alone with
+    ``_tcp_pose_jacobian``, ``pose_error`` and ``_error_norms`` (each array operation is the
+    scalar code's operation, in the same order, on every seed's slice; tests check the results
+    bit for bit)."""
+    pin, model, data, tcp = robot._pin, robot.model, robot.data, robot.tcp_id
+    S, nv, aq = len(seeds), robot.model.nv, robot.arm_idx
+    Q = np.minimum(np.maximum(np.array(seeds, np.float64), robot.lower), robot.upper)
+    qf = [robot.full_q(q) for q in Q]
+    idx = list(range(S))  # the seeds still running, in the rows of Q
+    Jall, H = np.empty((S, 6, nv)), np.empty((S, 4, 4))
+    base3, tgt_p, tgt_R = robot.base[:3, :3], target[:3, 3], target[:3, :3]
+    damp = cfg.damping**2 * np.eye(6)
+    ms, out = cfg.max_step, [None] * S
+    for it in range(cfg.max_iters):
+        m = len(idx)
+        if m <= SERIAL_BELOW:  # the same floats seed by seed, from this iteration on
+            for j, si in enumerate(idx):
+                out[si] = _solve_one(robot, target, Q[j], cfg, it)
+            return out
+        for j in range(m):
+            f = qf[j]
+            f[aq] = Q[j]
+            Jall[j] = pin.computeFrameJacobian(model, data, f, tcp, pin.LOCAL_WORLD_ALIGNED)
+            H[j] = data.oMf[tcp].homogeneous
+        T = robot.base @ H[:m]
+        # pose_error, rows at once: [p_target - p; log(R_target R^T)]
+        R = tgt_R @ T[:, :3, :3].swapaxes(1, 2)
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = R.reshape(m, 9).T
+        th = np.arccos(np.minimum(np.maximum((r00 + r11 + r22 - 1) / 2, -1.0), 1.0))
+        w = np.stack((r21 - r12, r02 - r20, r10 - r01), axis=1)
+        s2 = 2 * np.array([math.sin(x) for x in th.tolist()])
+        with np.errstate(divide="ignore", invalid="ignore"):  # th = 0: that row is redone
+            e = np.concatenate((tgt_p - T[:, :3, 3], w * th[:, None] / s2[:, None]), axis=1)
+        odd = (th < 1e-9) | (np.pi - th < 1e-6)
+        if odd.any():  # an angle near 0 or pi: that row's log as _rot_log takes it
+            for j in np.flatnonzero(odd).tolist():
+                e[j, 3:] = _rot_log(R[j])
+        x0, x1, x2, w0, w1, w2 = (e * e).T
+        pe, re = np.sqrt(x0 + x1 + x2), np.sqrt(w0 + w1 + w2)
+        done = (pe < cfg.pos_tol) & (re < cfg.rot_tol)
+        J = (base3 @ Jall[:m].reshape(m, 2, 3, nv)).reshape(m, 6, nv)[:, :, robot.arm_vidx]
+        if done.any():
+            for j in np.flatnonzero(done).tolist():
+                out[idx[j]] = (Q[j].copy(), float(pe[j]), float(re[j]), it)
+            keep = np.flatnonzero(~done)
+            if not len(keep):
+                return out
+            idx, qf = [idx[j] for j in keep.tolist()], [qf[j] for j in keep.tolist()]
+            Q, J, e = Q[keep], J[keep], e[keep]
+        Jt = J.swapaxes(1, 2)
+        Jp = Jt @ np.linalg.inv(J @ Jt + damp)
+        dq = (Jp @ e[:, :, None])[:, :, 0]
+        if cfg.posture_gain > 0:
+            h = robot.home - Q
+            dq += cfg.posture_gain * (h - (Jp @ (J @ h[:, :, None]))[:, :, 0])
+        big = np.abs(dq).max(axis=1)
+        dq *= np.divide(ms, big, out=np.ones(len(big)), where=big > ms)[:, None]  # x 1: as is
+        Q = np.minimum(np.maximum(Q + dq, robot.lower), robot.upper)
+    for j, si in enumerate(idx):  # no convergence: the error at the last step's configuration
+        pe, re = _error_norms(pose_error(robot.tcp_pose(Q[j]), target))
+        out[si] = (Q[j].copy(), pe, re, cfg.max_iters - 1)
+    return out
+
+
 def solve_ik(
     robot: Robot,
     problem: IKProblem,
@@ -147,36 +248,27 @@ def solve_ik(
     target is returned (``success=False``). With ``preferred`` = P > 0 (and not ``first``), the
     choice is made among the first P seeds' results alone when one of them succeeds at least
     ``min_margin`` from the limits (the remaining seeds are not solved).
+
+    The seeds are solved in batches (``_solve_seeds``: the first seed, then the rest with
+    ``first``; else the first P, then the rest): the results are those of solving one seed
+    after another.
     """
     cfg = problem.config
     best: IKResult | None = None
     best_ok: IKResult | None = None
     near: IKResult | None = None
     ref = problem.seeds[0]
-    damp = cfg.damping**2 * np.eye(6)
-    for si, q0 in enumerate(problem.seeds):
+    S = len(problem.seeds)
+    cut = 1 if first else preferred if 0 < preferred < S else S
+    done: list = []
+    for si in range(S):
         if not first and preferred and si == preferred and near is not None:
             break  # a well-conditioned solution from the preferred seeds
-        q = np.clip(q0.copy(), robot.lower, robot.upper)
-        qf = robot.full_q(q)
-        it = 0
-        for it in range(cfg.max_iters):
-            qf[robot.arm_idx] = q
-            T, J = _tcp_pose_jacobian(robot, qf)
-            e = pose_error(T, problem.target)
-            pe, re = _error_norms(e)
-            if pe < cfg.pos_tol and re < cfg.rot_tol:
-                break
-            Jp = J.T @ np.linalg.inv(J @ J.T + damp)
-            dq = Jp @ e
-            if cfg.posture_gain > 0:
-                dq += cfg.posture_gain * (robot.home - q - Jp @ (J @ (robot.home - q)))
-            n = max(map(abs, dq.tolist()))
-            if n > cfg.max_step:
-                dq *= cfg.max_step / n
-            q = np.minimum(np.maximum(q + dq, robot.lower), robot.upper)
-        else:  # no break: the error at the last step's configuration
-            pe, re = _error_norms(pose_error(robot.tcp_pose(q), problem.target))
+        if si == len(done):  # the next batch of seeds
+            done += _solve_seeds(
+                robot, problem.target, problem.seeds[si : cut if si < cut else S], cfg
+            )
+        q, pe, re, it = done[si]
         res = IKResult(q, pe < cfg.pos_tol and re < cfg.rot_tol, pe, re, it, si)
         if res.success:
             if first:

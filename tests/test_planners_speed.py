@@ -363,3 +363,85 @@ def test_geometry_poses_are_pinocchios_geometry_placements(robot):
         pin.updateGeometryPlacements(robot.model, robot.data, robot.collision_model, gdata)
         for g, Pg in enumerate(P):
             np.testing.assert_allclose(Pg, robot.base @ gdata.oMg[g].homogeneous, atol=1e-12)
+
+
+def _ik_one_by_one(robot, problem, first, preferred, min_margin=0.03):
+    """``solve_ik`` as it was before the seeds were batched: each seed alone (``_solve_one``),
+    in order, the same choice among the results."""
+    from planners.ik import IKResult, _limit_margin, _solve_one
+
+    cfg, ref = problem.config, problem.seeds[0]
+    best = best_ok = near = None
+    for si, q0 in enumerate(problem.seeds):
+        if not first and preferred and si == preferred and near is not None:
+            break
+        q, pe, re, it = _solve_one(robot, problem.target, q0, cfg)
+        res = IKResult(q, pe < cfg.pos_tol and re < cfg.rot_tol, pe, re, it, si)
+        if res.success:
+            if first:
+                return res
+            if best_ok is None or _limit_margin(robot, q) > _limit_margin(robot, best_ok.q):
+                best_ok = res
+            if _limit_margin(robot, q) >= min_margin and (
+                near is None or np.abs(q - ref).sum() < np.abs(near.q - ref).sum()
+            ):
+                near = res
+        elif best is None or pe + 0.1 * re < best.pos_err + 0.1 * best.rot_err:
+            best = res
+    return near if near is not None else best_ok if best_ok is not None else best
+
+
+def _ik_targets(robot):
+    """Tool poses (4, 4) for the IK tests: reachable ones, one out of reach, one the seed's own
+    orientation (rotation error ~0) and one turned by pi about the tool's x axis."""
+    rng = np.random.default_rng(3)
+    out = []
+    for _ in range(3):
+        T = robot.tcp_pose(robot.random_q(rng))
+        T[:3, 3] += rng.normal(0, 0.05, 3)
+        out.append(T)
+    far = robot.tcp_pose(robot.home)
+    far[0, 3] += 0.9
+    same = robot.tcp_pose(robot.home)
+    same[:3, 3] += [0.05, 0.0, -0.03]
+    flip = robot.tcp_pose(robot.home)
+    flip[:3, :3] = flip[:3, :3] @ np.diag([1.0, -1.0, -1.0])
+    return [*out, far, same, flip]
+
+
+@pytest.mark.parametrize("serial_below", [0, 3])
+def test_batched_ik_seeds_give_the_one_by_one_floats(robot, monkeypatch, serial_below):
+    """``_solve_seeds`` (all seeds in lockstep; ``serial_below`` 0: in arrays to the last seed)
+    gives each seed's q, errors and iteration count bit for bit as solving it alone, with and
+    without the posture term, rotation errors near 0 and pi included."""
+    from planners import ik
+
+    monkeypatch.setattr(ik, "SERIAL_BELOW", serial_below)
+    for posture in (0.0, 0.2):
+        cfg = ik.IKConfig(posture_gain=posture, n_random_seeds=6)
+        for i, T in enumerate(_ik_targets(robot)):
+            seeds = build_ik(robot, T, [robot.home], cfg, np.random.default_rng(i)).seeds
+            got = ik._solve_seeds(robot, T, seeds, cfg)
+            for s, (q, pe, re, it) in zip(seeds, got):
+                q1, pe1, re1, it1 = ik._solve_one(robot, T, s, cfg)
+                assert q.tobytes() == q1.tobytes() and (pe, re, it) == (pe1, re1, it1)
+
+
+def test_solve_ik_batched_keeps_the_choice_among_seeds(robot):
+    """``solve_ik`` (seeds in batches) returns what solving the seeds one by one returns, for
+    ``first``, ``preferred`` and all seeds, success or not; the unreachable pose fails."""
+    for i, T in enumerate(_ik_targets(robot)):
+        ik = build_ik(robot, T, [robot.home, robot.home], rng=np.random.default_rng(i))
+        for first, preferred in ((True, 0), (False, 2), (False, 0)):
+            a = solve_ik(robot, ik, first=first, preferred=preferred)
+            b = _ik_one_by_one(robot, ik, first, preferred)
+            assert a.q.tobytes() == b.q.tobytes()
+            assert (a.success, a.pos_err, a.rot_err, a.iterations, a.seed_index) == (
+                b.success,
+                b.pos_err,
+                b.rot_err,
+                b.iterations,
+                b.seed_index,
+            )
+            if i == 3:
+                assert not a.success and a.pos_err > 0.1
