@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from planners.ik import IKConfig, IKProblem, solve_ik
+from planners.ompl_plan import first_invalid
 from planners.robot import Robot
 
 
@@ -31,7 +32,10 @@ def cartesian_path(
         max_joint_jump: largest allowed joint change between consecutive waypoints [rad]
             (larger means the IK switched branches or hit a singularity).
         ik: IK settings (random seeds are not used: continuity matters).
-        valid: optional state validity callable; a waypoint failing it ends the path.
+        valid: optional state validity callable; a waypoint failing it ends the path. One with
+            ``first_invalid`` (a ``CollisionChecker``) checks the waypoints a chunk at a time
+            (4, 8, 16, ... 64 of them; their IK is solved first), the same answer as waypoint
+            by waypoint.
         partial: return the longest feasible prefix instead of None.
 
     Returns:
@@ -47,19 +51,27 @@ def cartesian_path(
     slerp = Slerp([0, 1], Rotation.from_matrix(np.stack([T0[:3, :3], T_goal[:3, :3]])))
     R = slerp(np.arange(1, n + 1) / n).as_matrix() if ang > 1e-9 else None  # (n, 3, 3)
     out = [np.asarray(q_start, np.float64)]
-    q = out[0]
-    for k in range(1, n + 1):
-        s = k / n
-        T = np.eye(4)
-        T[:3, :3] = R[k - 1] if R is not None else T0[:3, :3]
-        T[:3, 3] = (1 - s) * T0[:3, 3] + s * T_goal[:3, 3]
-        res = solve_ik(robot, IKProblem(T, q[None], ik))
-        if (
-            not res.success
-            or np.abs(res.q - q).max() > max_joint_jump
-            or (valid is not None and not valid(res.q))
-        ):
+    q, k, size = out[0], 1, 4
+    while k <= n:  # the waypoints a chunk at a time: IK one by one, then validity at once
+        end = min(n, k + size - 1)
+        chunk, broken = [], False
+        for j in range(k, end + 1):
+            s = j / n
+            T = np.eye(4)
+            T[:3, :3] = R[j - 1] if R is not None else T0[:3, :3]
+            T[:3, 3] = (1 - s) * T0[:3, 3] + s * T_goal[:3, 3]
+            res = solve_ik(robot, IKProblem(T, q[None], ik))
+            if not res.success or np.abs(res.q - q).max() > max_joint_jump:
+                broken = True
+                break
+            q = res.q
+            chunk.append(q)
+        if valid is not None and chunk:
+            i = first_invalid(valid, np.array(chunk))
+            if i >= 0:
+                chunk, broken = chunk[:i], True
+        out += chunk
+        if broken:
             return np.array(out) if partial else None
-        q = res.q
-        out.append(q)
+        k, size = end + 1, min(2 * size, 64)
     return np.array(out)

@@ -95,7 +95,7 @@ def slide_clear(problem: RetrievalProblem, lift: np.ndarray, a: np.ndarray) -> n
     step = cfg.cartesian_step / 2
     slide = valid_prefix(
         ck,
-        cartesian_path(robot, lift[-1], T, step, valid=ck.state_valid, partial=True),
+        cartesian_path(robot, lift[-1], T, step, valid=ck, partial=True),
         cfg.motion.resolution,
     )
     ck.set_mode("attached")
@@ -175,7 +175,7 @@ def try_grasp(
     # approach: straight along the tool axis from outside the shelf if the arm can, else shorter
     along = max(abs(float(a @ g.pose[:3, 2])), 0.3)
     T_pre = g.pregrasp(max(cfg.grasp.pregrasp_distance, exit_d / along))
-    back = cartesian_path(robot, q_g, T_pre, step, valid=ck.state_valid, partial=True)
+    back = cartesian_path(robot, q_g, T_pre, step, valid=ck, partial=True)
     travel = float(np.linalg.norm(robot.tcp_pose(back[-1])[:3, 3] - g.pose[:3, 3]))
     if travel < cfg.min_approach - 1e-6:
         log.debug("grasp %.3f: straight approach only %.3f m long", g.score, travel)
@@ -212,7 +212,7 @@ def try_grasp(
     T_lift[:3, 3] += [0, 0, cfg.lift_height]
     lift = valid_prefix(
         ck,
-        cartesian_path(robot, q_g, T_lift, step / 2, valid=ck.state_valid, partial=True),
+        cartesian_path(robot, q_g, T_lift, step / 2, valid=ck, partial=True),
         res,
     )
     lifted = float(robot.tcp_pose(lift[-1])[2, 3] - g.pose[2, 3])
@@ -246,7 +246,7 @@ def try_grasp(
     T_ret[:3, 3] -= exit_d * a
     retreat = valid_prefix(
         ck,
-        cartesian_path(robot, lift[-1], T_ret, step, valid=ck.state_valid, partial=True),
+        cartesian_path(robot, lift[-1], T_ret, step, valid=ck, partial=True),
         res,
     )
     # OMPL transfer (attached) and transit (free)

@@ -445,3 +445,47 @@ def test_solve_ik_batched_keeps_the_choice_among_seeds(robot):
             )
             if i == 3:
                 assert not a.success and a.pos_err > 0.1
+
+
+class _Wall:
+    """A validity check ``q -> bool`` (the tool's x below ``x_max``) with ``first_invalid``
+    over many states, as a ``CollisionChecker`` has; counts the states it is asked about."""
+
+    def __init__(self, robot, x_max):
+        self.robot, self.x_max, self.asked = robot, x_max, 0
+
+    def __call__(self, q):
+        self.asked += 1
+        return bool(self.robot.tcp_pose(q)[0, 3] < self.x_max)
+
+    def first_invalid(self, Q):
+        for i, q in enumerate(Q):
+            if not self(q):
+                return i
+        return -1
+
+
+@pytest.mark.parametrize("x_max", [9.0, 0.0, 0.03, 0.1, 0.2])
+def test_cartesian_path_checks_waypoints_in_chunks_with_the_same_answer(robot, x_max):
+    """``cartesian_path`` with a validity object that has ``first_invalid`` (waypoints checked
+    a chunk at a time) returns the path that the waypoint-by-waypoint check returns, a wall in
+    the first chunk, in a later one or nowhere; ``partial`` False gives None at the wall, and
+    no state is asked about twice."""
+    from planners.cartesian import cartesian_path
+
+    q0 = robot.home
+    x0 = robot.tcp_pose(q0)[0, 3]
+    G = robot.tcp_pose(q0)
+    G[0, 3] += 0.25  # 50 waypoints of 5 mm along +x
+    one = _Wall(robot, x0 + x_max)
+    ref = cartesian_path(robot, q0, G, step=0.005, valid=lambda q: one(q), partial=True)
+    wall = _Wall(robot, x0 + x_max)
+    got = cartesian_path(robot, q0, G, step=0.005, valid=wall, partial=True)
+    assert got.tobytes() == ref.tobytes()
+    assert wall.asked == one.asked == min(len(ref), 50)  # up to the first invalid one
+    whole = cartesian_path(robot, q0, G, step=0.005, valid=_Wall(robot, x0 + x_max))
+    assert (whole is None) == (len(ref) < 51)
+    if x_max > 1:
+        assert len(ref) == 51
+    elif x_max > 0.05:
+        assert 1 < len(ref) < 51
