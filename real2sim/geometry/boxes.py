@@ -41,7 +41,7 @@ def grid_boxes(grid: np.ndarray) -> np.ndarray:
 
 
 def mesh_boxes(
-    mesh: trimesh.Trimesh, pitch: float = 0.005, max_boxes: int = 400, max_cells: int = 400_000
+    mesh: trimesh.Trimesh, pitch: float = 0.005, max_boxes: int = 1500, max_cells: int = 400_000
 ) -> list[trimesh.Trimesh]:
     """Boxes covering the solid of a watertight ``mesh`` (world frame, metres), never bulging
     out of it by more than half a cell.

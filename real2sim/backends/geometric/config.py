@@ -396,7 +396,10 @@ class StructureConfig:
         sheet_span_ratio: ... and this many times its height [dimensionless].
         box_pitch: the fixed pieces' collision geometry is boxes covering their voxels at
             this pitch [m] (``real2sim.geometry.boxes.mesh_boxes``) ...
-        max_boxes: ... coarsened (1.5x pitch) until at most this many boxes remain [boxes].
+        max_boxes: ... coarsened (1.5x pitch) until at most this many boxes remain [boxes]
+            (each box stands up to half a cell proud of the part: at 400, a bin's walls went to
+            11 mm cells and the objects beside them started 5-7 mm inside; fixed set, coda
+            pose retention 0.830 -> 0.857 at 1500, geometric 0.848 -> 0.852).
     """
 
     sheet_min_points: int = 20
@@ -409,7 +412,7 @@ class StructureConfig:
     sheet_min_span: float = 0.15
     sheet_span_ratio: float = 1.5
     box_pitch: float = 0.005
-    max_boxes: int = 400
+    max_boxes: int = 1500
 
     def __post_init__(self):
         _validate(
