@@ -9,8 +9,10 @@ Poses come from ``data.geom_xpos`` / ``geom_xmat`` after ``mj_forward`` at the m
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -116,7 +118,9 @@ def scene_geoms(model, skip_prefixes: tuple[str, ...] = ("panda_", "robot_")) ->
 
 @dataclass(frozen=True)
 class SceneSample:
-    """One scene sample: its file, its collision geoms, and the names of its free objects."""
+    """One scene sample: its file, its collision geoms, the names of its free objects, and the
+    compiled model they came from (``load_scene``: ``collision_model``, whose visual-only meshes
+    are placeholders; the planners read no visual geometry from it)."""
 
     path: str
     geoms: tuple[SceneGeom, ...]
@@ -146,17 +150,100 @@ def pad_objects(sample: SceneSample, pad: float, keep: str | None = None) -> Sce
     return SceneSample(sample.path, tuple(geoms), sample.objects, sample.model)
 
 
-def load_scene(path: str | Path) -> SceneSample:
-    """Compile a scene MJCF and extract its collision world. Raises ``PlanningError`` on failure."""
+#: a 1 cm tetrahedron [m]: the mesh a visual-only mesh is replaced by in ``collision_model``
+_PLACEHOLDER_VERTS = [0.0, 0.0, 0.0, 0.01, 0.0, 0.0, 0.0, 0.01, 0.0, 0.0, 0.0, 0.01]
+
+#: (file suffix, SHA-1 of a mesh file's bytes) -> (the first path seen with those bytes, its
+#: (size, mtime_ns) then): byte-identical mesh files of several scene samples read from one path
+_SAME_FILE: dict[tuple[str, bytes], tuple[str, tuple[int, int]]] = {}
+
+
+def _stamp(path: str) -> tuple[int, int] | None:
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    return st.st_size, st.st_mtime_ns
+
+
+def _shared_mesh_path(path: str) -> str | None:
+    """The path of the first mesh file seen with the bytes of the file at ``path`` (``path``
+    itself when it is the first, or when that first file changed since); None when ``path``
+    cannot be read."""
+    try:
+        with open(path, "rb") as f:
+            data = f.read()
+    except OSError:
+        return None
+    key = (os.path.splitext(path)[1].lower(), hashlib.sha1(data).digest())
+    hit = _SAME_FILE.get(key)
+    if hit is not None and hit[0] != path and _stamp(hit[0]) == hit[1]:
+        return hit[0]
+    stamp = _stamp(path)
+    if stamp is not None:
+        _SAME_FILE[key] = (path, stamp)
+    return path
+
+
+def collision_model(path: str | Path):
+    """Compile the scene MJCF at ``path`` for its collision world: a ``mujoco.MjModel`` whose
+    collision geoms (``contype | conaffinity != 0``), bodies, joints and qpos0 are those of the
+    file compiled as is, so ``scene_geoms`` gives the same geoms, poses and vertices, bit for bit.
+
+    Two changes make it cheaper (MuJoCo's time goes into reading and processing mesh files,
+    and it keeps processed meshes in its asset cache by path):
+
+    * a mesh that only visual-only geoms use (``contype = conaffinity = 0``) is replaced by a
+      1 cm tetrahedron (``_PLACEHOLDER_VERTS``): the geoms stay, so geom ids are unchanged;
+      only those geoms' shapes and the masses they carry differ;
+    * a mesh file byte-identical to one already loaded (the K samples of a scene share most of
+      their parts, each in its own folder) is read from that first file's path, so MuJoCo
+      processes it once (same bytes, same mesh attributes: the same compiled mesh).
+
+    Raises whatever ``MjSpec`` raises; ``load_scene`` then compiles the file as is."""
+    import mujoco
+
+    path = Path(path)
+    spec = mujoco.MjSpec.from_file(str(path))
+    coll, used = set(), set()
+    for g in spec.geoms:
+        if g.type == mujoco.mjtGeom.mjGEOM_MESH:
+            used.add(g.meshname)
+            if g.contype | g.conaffinity:
+                coll.add(g.meshname)
+    strip = bool(spec.strippath)
+    mesh_dir = os.path.join(os.path.dirname(os.path.abspath(path)), spec.meshdir)
+    for m in spec.meshes:
+        if m.name in used and m.name not in coll:
+            m.file = ""
+            m.uservert = _PLACEHOLDER_VERTS
+        elif m.file and not strip and not m.content_type:
+            m.file = _shared_mesh_path(os.path.join(mesh_dir, m.file)) or m.file
+    return spec.compile()
+
+
+def load_scene(path: str | Path, visual: bool = False) -> SceneSample:
+    """Compile a scene MJCF and extract its collision world. Raises ``PlanningError`` on failure.
+
+    The sample's ``model`` is ``collision_model(path)`` (visual-only meshes replaced; falling
+    back to compiling the file as is when that fails), or with ``visual`` the file compiled as
+    is. The geoms are the same either way."""
     import mujoco
 
     path = Path(path)
     if not path.is_file():
         raise PlanningError(f"Scene file not found: {path}")
-    try:
-        model = mujoco.MjModel.from_xml_path(str(path))
-    except Exception as e:  # mujoco raises ValueError with the compiler message
-        raise PlanningError(f"MuJoCo could not compile {path}: {e}") from e
+    model = None
+    if not visual:
+        try:
+            model = collision_model(path)
+        except (ValueError, RuntimeError, OSError) as e:  # the file as is decides (and words it)
+            log.debug("collision_model(%s) failed (%s); compiling it as is", path, e)
+    if model is None:
+        try:
+            model = mujoco.MjModel.from_xml_path(str(path))
+        except Exception as e:  # mujoco raises ValueError with the compiler message
+            raise PlanningError(f"MuJoCo could not compile {path}: {e}") from e
     return scene_from_model(model, str(path))
 
 

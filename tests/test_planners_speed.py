@@ -489,3 +489,85 @@ def test_cartesian_path_checks_waypoints_in_chunks_with_the_same_answer(robot, x
         assert len(ref) == 51
     elif x_max > 0.05:
         assert 1 < len(ref) < 51
+
+
+_BOX_OBJ = "".join(f"v {x} {y} {z}\n" for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)) + (
+    "f 1 2 4 3\nf 5 7 8 6\nf 1 5 6 2\nf 3 4 8 7\nf 1 3 7 5\nf 2 6 8 4\n"
+)
+
+
+def _mesh_scene(folder: Path, sub: str, shift: float) -> Path:
+    """A scene in ``folder`` with meshes in ``assets/<sub>``: a fixed part and a free object,
+    each a collision mesh (box OBJs scaled 3 cm / 2 cm; the object's file differs with
+    ``shift`` [m]) plus a visual-only mesh, a mesh used by a collision and a visual geom, a
+    box primitive, and an unnamed collision geom."""
+    (folder / "assets" / sub).mkdir(parents=True, exist_ok=True)
+    obj = "".join(
+        f"v {0.02 * x + shift} {0.02 * y} {0.02 * z}\n"
+        for x in (-1, 1)
+        for y in (-1, 1)
+        for z in (-1, 1)
+    )
+    files = {"env_c00": _BOX_OBJ, "env_vis": _BOX_OBJ.replace("v -1", "v -2"), "obj_c00": obj}
+    for name, text in files.items():
+        (folder / "assets" / sub / f"{name}.obj").write_text(text)
+    xml = f"""<mujoco><compiler meshdir="assets/{sub}"/>
+<default><default class="vis"><geom contype="0" conaffinity="0" density="0"/></default></default>
+<asset><mesh name="env_c00" file="env_c00.obj" scale="0.03 0.03 0.03"/>
+<mesh name="env_vis" file="env_vis.obj" scale="0.05 0.05 0.05"/>
+<mesh name="obj_c00" file="obj_c00.obj"/></asset>
+<worldbody>
+<body name="env_00" pos="0.5 0 0.2" euler="0 0 0.3">
+<geom name="env_00_c00" type="mesh" mesh="env_c00"/>
+<geom name="env_00_visual" class="vis" type="mesh" mesh="env_vis"/>
+<geom type="box" size="0.01 0.02 0.03" pos="0 0.1 0"/></body>
+<body name="object_00" pos="0.5 0.2 0.3"><freejoint/>
+<geom name="object_00_c00" type="mesh" mesh="obj_c00" pos="0.01 0 0"/>
+<geom name="object_00_visual" class="vis" type="mesh" mesh="obj_c00"/></body>
+</worldbody></mujoco>"""
+    path = folder / f"scene_{sub}.xml"
+    path.write_text(xml)
+    return path
+
+
+def test_collision_model_gives_the_geoms_of_the_file_compiled_as_is(tmp_path):
+    from planners import world
+
+    paths = [_mesh_scene(tmp_path, "s00", 0.0), _mesh_scene(tmp_path, "s01", 0.001)]
+    for p in paths:
+        fast, full = load_scene(p), load_scene(p, visual=True)
+        assert fast.objects == full.objects == ("object_00",)
+        assert [g.name for g in fast.geoms] == [g.name for g in full.geoms]
+        assert len(fast.geoms) == 3  # the visual geoms are not collision geoms
+        for a, b in zip(fast.geoms, full.geoms):
+            assert (a.body, a.kind) == (b.body, b.kind)
+            assert np.array_equal(a.pose, b.pose) and np.array_equal(a.vertices, b.vertices)
+        m, mf = fast.model, full.model
+        assert m.ngeom == mf.ngeom and m.nbody == mf.nbody and m.nq == mf.nq
+        vis = m.mesh("env_vis").id
+        assert m.mesh_vertnum[vis] == 4 and mf.mesh_vertnum[vis] == 8  # a placeholder
+        shared = m.mesh("obj_c00").id  # used by a collision geom too: the real mesh
+        assert m.mesh_vertnum[shared] == mf.mesh_vertnum[shared] == 8
+    # the second sample's byte-identical file is read from the first's path, the other not
+    a, b = (str(tmp_path / "assets" / s / "env_c00.obj") for s in ("s00", "s01"))
+    assert world._shared_mesh_path(b) == a
+    c = str(tmp_path / "assets" / "s01" / "obj_c00.obj")
+    assert world._shared_mesh_path(c) == c
+    # a first file changed since: each its own path again
+    Path(a).write_text(_BOX_OBJ + "\n")
+    assert world._shared_mesh_path(b) == b
+    assert world._shared_mesh_path(str(tmp_path / "missing.obj")) is None
+
+
+def test_load_scene_falls_back_to_the_file_as_is(tmp_path, monkeypatch):
+    from planners import world
+
+    p = _mesh_scene(tmp_path, "s00", 0.0)
+
+    def broken(path):
+        raise ValueError("no spec")
+
+    monkeypatch.setattr(world, "collision_model", broken)
+    s = load_scene(p)
+    assert s.model.mesh_vertnum[s.model.mesh("env_vis").id] == 8  # compiled as is
+    assert len(s.geoms) == 3
