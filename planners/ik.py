@@ -97,14 +97,34 @@ def _error_norms(e: np.ndarray) -> tuple[float, float]:
     return math.sqrt(x0 * x0 + x1 * x1 + x2 * x2), math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
 
 
-def _tcp_pose_jacobian(robot: Robot, qf: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _base_shift(robot: Robot) -> np.ndarray | None:
+    """The robot base's translation (3,) [m, world] when its rotation is exactly the identity
+    (the tool pose is then pinocchio's with the translation added, the Jacobian pinocchio's:
+    see ``_tcp_pose_jacobian``), else None."""
+    b = robot.base
+    return b[:3, 3].copy() if np.array_equal(b[:3, :3], np.eye(3)) else None
+
+
+def _tcp_pose_jacobian(
+    robot: Robot, qf: np.ndarray, shift: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """(4, 4) tool pose and (6, n_arm) tool Jacobian ([v; w], world-aligned axes), world frame,
     at pinocchio configuration qf (nq,) from one pinocchio pass (the values of
-    ``robot.tcp_pose`` and ``robot.tcp_jacobian``)."""
+    ``robot.tcp_pose`` and ``robot.tcp_jacobian``).
+
+    With ``shift`` = ``_base_shift(robot)`` (a base that only translates) the base is folded
+    in without the matrix products: ``base @ H`` has rotation 1 * R + 0 * ... = R and
+    translation 1 * p + 0 * ... + t * 1, whose one rounding is that of p + t, so the values
+    are those of the products exactly (at most the sign of a zero entry differs; tests check
+    bit equality); the Jacobian's rows are pinocchio's likewise."""
     pin = robot._pin
     J = pin.computeFrameJacobian(robot.model, robot.data, qf, robot.tcp_id, pin.LOCAL_WORLD_ALIGNED)
+    H = robot.data.oMf[robot.tcp_id].homogeneous  # a fresh (4, 4) array: the tool in the base
+    if shift is not None:
+        H[:3, 3] += shift
+        return H, J[:, robot.arm_vidx]
     Jw = (robot.base[:3, :3] @ J.reshape(2, 3, -1)).reshape(6, -1)  # J: (6, nv); tool placed
-    return robot.base @ robot.data.oMf[robot.tcp_id].homogeneous, Jw[:, robot.arm_vidx]
+    return robot.base @ H, Jw[:, robot.arm_vidx]
 
 
 def build_ik(
@@ -139,10 +159,11 @@ def _solve_one(
     q = np.clip(q.copy(), robot.lower, robot.upper)
     qf = robot.full_q(q)
     damp = cfg.damping**2 * np.eye(6)
+    shift = _base_shift(robot)
     it = start
     for it in range(start, cfg.max_iters):
         qf[robot.arm_idx] = q
-        T, J = _tcp_pose_jacobian(robot, qf)
+        T, J = _tcp_pose_jacobian(robot, qf, shift)
         e = pose_error(T, target)
         pe, re = _error_norms(e)
         if pe < cfg.pos_tol and re < cfg.rot_tol:
@@ -179,6 +200,7 @@ def _solve_seeds(robot: Robot, target: np.ndarray, seeds: np.ndarray, cfg: IKCon
     idx = list(range(S))  # the seeds still running, in the rows of Q
     Jall, H = np.empty((S, 6, nv)), np.empty((S, 4, 4))
     base3, tgt_p, tgt_R = robot.base[:3, :3], target[:3, 3], target[:3, :3]
+    shift = _base_shift(robot)
     damp = cfg.damping**2 * np.eye(6)
     ms, out = cfg.max_step, [None] * S
     for it in range(cfg.max_iters):
@@ -192,7 +214,11 @@ def _solve_seeds(robot: Robot, target: np.ndarray, seeds: np.ndarray, cfg: IKCon
             f[aq] = Q[j]
             Jall[j] = pin.computeFrameJacobian(model, data, f, tcp, pin.LOCAL_WORLD_ALIGNED)
             H[j] = data.oMf[tcp].homogeneous
-        T = robot.base @ H[:m]
+        if shift is None:
+            T = robot.base @ H[:m]
+        else:  # the base folded in as _tcp_pose_jacobian does (H is refilled every iteration)
+            T = H[:m]
+            T[:, :3, 3] += shift
         # pose_error, rows at once: [p_target - p; log(R_target R^T)]
         R = tgt_R @ T[:, :3, :3].swapaxes(1, 2)
         r00, r01, r02, r10, r11, r12, r20, r21, r22 = R.reshape(m, 9).T
@@ -208,7 +234,10 @@ def _solve_seeds(robot: Robot, target: np.ndarray, seeds: np.ndarray, cfg: IKCon
         x0, x1, x2, w0, w1, w2 = (e * e).T
         pe, re = np.sqrt(x0 + x1 + x2), np.sqrt(w0 + w1 + w2)
         done = (pe < cfg.pos_tol) & (re < cfg.rot_tol)
-        J = (base3 @ Jall[:m].reshape(m, 2, 3, nv)).reshape(m, 6, nv)[:, :, robot.arm_vidx]
+        if shift is None:
+            J = (base3 @ Jall[:m].reshape(m, 2, 3, nv)).reshape(m, 6, nv)[:, :, robot.arm_vidx]
+        else:
+            J = Jall[:m][:, :, robot.arm_vidx]
         if done.any():
             for j in np.flatnonzero(done).tolist():
                 out[idx[j]] = (Q[j].copy(), float(pe[j]), float(re[j]), it)

@@ -571,3 +571,46 @@ def test_load_scene_falls_back_to_the_file_as_is(tmp_path, monkeypatch):
     s = load_scene(p)
     assert s.model.mesh_vertnum[s.model.mesh("env_vis").id] == 8  # compiled as is
     assert len(s.geoms) == 3
+
+
+def test_tool_pose_with_the_base_folded_in_is_the_products_value(robot, monkeypatch):
+    """With a base that only translates, ``_tcp_pose_jacobian`` adds the translation instead
+    of multiplying by the base: the same values as ``base @ H`` (and ``tcp_pose`` /
+    ``tcp_jacobian``), and IK (one seed, and all seeds in lockstep) the same floats, bit for
+    bit; a rotated base takes the products."""
+    from planners import ik
+
+    shift = ik._base_shift(robot)
+    assert shift is not None and np.array_equal(shift, robot.base[:3, 3])
+    rng = np.random.default_rng(7)
+    for q in [robot.home, *(robot.random_q(rng) for _ in range(50))]:
+        qf = robot.full_q(q)
+        T0, J0 = ik._tcp_pose_jacobian(robot, qf, None)
+        T1, J1 = ik._tcp_pose_jacobian(robot, qf, shift)
+        assert np.array_equal(T0, T1) and np.array_equal(J0, J1)  # +0 == -0
+        assert np.allclose(T1, robot.tcp_pose(q), atol=1e-12)
+        assert np.allclose(J1, robot.tcp_jacobian(q), atol=1e-12)
+    cfg = ik.IKConfig(n_random_seeds=6)
+    problems = [
+        build_ik(robot, T, [robot.home], cfg, np.random.default_rng(i))
+        for i, T in enumerate(_ik_targets(robot))
+    ]
+
+    def solve_all():
+        return [
+            (r.q.tobytes(), r.success, r.pos_err, r.rot_err, r.iterations, r.seed_index)
+            for p in problems
+            for r in (solve_ik(robot, p, first=True), solve_ik(robot, p, first=False))
+        ]
+
+    folded = solve_all()
+    monkeypatch.setattr(ik, "_base_shift", lambda robot: None)
+    assert solve_all() == folded
+    monkeypatch.undo()
+    turned = robot.base.copy()
+    turned[:3, :3] = [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]
+    monkeypatch.setattr(robot, "base", turned)
+    assert ik._base_shift(robot) is None
+    T, J = ik._tcp_pose_jacobian(robot, robot.full_q(robot.home))
+    assert np.allclose(T, robot.tcp_pose(robot.home), atol=1e-12)
+    assert np.allclose(J, robot.tcp_jacobian(robot.home), atol=1e-12)
