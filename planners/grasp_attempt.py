@@ -72,10 +72,18 @@ def attach_target(problem: RetrievalProblem, q_g: np.ndarray, g: Grasp) -> None:
     problem.checker.attach(q_g, hidden)
 
 
-def valid_prefix(valid, path: np.ndarray, resolution: float) -> np.ndarray:
+def valid_prefix(
+    valid, path: np.ndarray, resolution: float, waypoints_valid: bool = False
+) -> np.ndarray:
     """The longest prefix of a (M, n) polyline whose states and edges are valid (>= 1 state):
-    every edge's states (ends included) checked in one query (``first_invalid_edge``)."""
-    i = first_invalid_edge(valid, path, resolution, check_ends=True)
+    every edge's states (ends included) checked in one query (``first_invalid_edge``). With
+    ``waypoints_valid`` (path[1:] known valid for ``valid`` as it is now: the waypoints of
+    ``cartesian_path(..., valid=valid)``) path[0] and the edges' interior states alone are
+    checked: the same prefix, fewer checks."""
+    if waypoints_valid:
+        i = first_invalid_edge(valid, path, resolution, check_start=True)
+    else:
+        i = first_invalid_edge(valid, path, resolution, check_ends=True)
     return path if i < 0 else path[: i + 1]
 
 
@@ -97,6 +105,7 @@ def slide_clear(problem: RetrievalProblem, lift: np.ndarray, a: np.ndarray) -> n
         ck,
         cartesian_path(robot, lift[-1], T, step, valid=ck, partial=True),
         cfg.motion.resolution,
+        waypoints_valid=True,
     )
     ck.set_mode("attached")
     clear = next((i for i in range(1, len(slide)) if ck.state_valid(slide[i])), None)
@@ -191,7 +200,7 @@ def try_grasp(
             T_pre,
             step,
         )
-    approach = valid_prefix(ck, back, res)[::-1]
+    approach = valid_prefix(ck, back, res, waypoints_valid=True)[::-1]
     if len(approach) < len(back):
         log.debug("grasp %.3f: approach in collision between waypoints", g.score)
         return diag.explain(
@@ -214,6 +223,7 @@ def try_grasp(
         ck,
         cartesian_path(robot, q_g, T_lift, step / 2, valid=ck, partial=True),
         res,
+        waypoints_valid=True,
     )
     lifted = float(robot.tcp_pose(lift[-1])[2, 3] - g.pose[2, 3])
     if lifted < cfg.min_lift:
@@ -248,6 +258,7 @@ def try_grasp(
         ck,
         cartesian_path(robot, lift[-1], T_ret, step, valid=ck, partial=True),
         res,
+        waypoints_valid=True,
     )
     # OMPL transfer (attached) and transit (free)
     budget = lambda: max(0.05, min(motion_time, deadline - time.perf_counter()))

@@ -129,18 +129,30 @@ def motion_valid(
     return first_invalid(valid, segment_states(a, b, n, (0, n) if check_ends else ())) < 0
 
 
-def first_invalid_edge(valid, path: np.ndarray, resolution: float, check_ends: bool = False) -> int:
+def first_invalid_edge(
+    valid,
+    path: np.ndarray,
+    resolution: float,
+    check_ends: bool = False,
+    check_start: bool = False,
+) -> int:
     """Index i of the first edge path[i] -> path[i + 1] of a (M, n) polyline that
     ``motion_valid`` rejects (-1 when none does): the states of every edge, each edge's in
     ``motion_valid``'s order, handed to ``first_invalid`` at once (one query for the polyline
-    instead of one per edge; the first invalid state lies on the first invalid edge)."""
+    instead of one per edge; the first invalid state lies on the first invalid edge).
+
+    ``check_start`` (without ``check_ends``): path[0] is checked as edge 0's first state and
+    the other waypoints not, for a polyline whose waypoints path[1:] are known valid (as
+    ``cartesian_path`` with ``valid`` returns them): the answer of ``check_ends`` then, since
+    a valid waypoint makes no edge invalid, with fewer states checked."""
     if len(path) < 2:
         return -1
     states, edge = [], []
     for i in range(len(path) - 1):
         a, b = path[i], path[i + 1]
         n = max(1, int(np.ceil(np.abs(b - a).max() / resolution)))
-        states.append(segment_states(a, b, n, (0, n) if check_ends else ()))
+        ends = (0, n) if check_ends else (0,) if check_start and i == 0 else ()
+        states.append(segment_states(a, b, n, ends))
         edge.append(np.full(len(states[-1]), i))
     S, edge = np.vstack(states), np.concatenate(edge)
     if len(S) == 0:

@@ -614,3 +614,33 @@ def test_tool_pose_with_the_base_folded_in_is_the_products_value(robot, monkeypa
     T, J = ik._tcp_pose_jacobian(robot, robot.full_q(robot.home))
     assert np.allclose(T, robot.tcp_pose(robot.home), atol=1e-12)
     assert np.allclose(J, robot.tcp_jacobian(robot.home), atol=1e-12)
+
+
+def test_valid_prefix_of_valid_waypoints_checks_fewer_states_with_the_same_answer():
+    """``valid_prefix(..., waypoints_valid=True)`` on polylines whose waypoints path[1:] are
+    valid (path[0] valid or not) returns the prefix of checking every edge with its ends,
+    asking about fewer states."""
+    from planners.grasp_attempt import valid_prefix
+
+    centre = np.array([0.5, -0.2, 0.1])
+    asked = [0]
+
+    def valid(q):  # a ball of invalid configurations (rad) in the first three joints
+        asked[0] += 1
+        return bool(np.linalg.norm(q[:3] - centre) > 0.6)
+
+    rng = np.random.default_rng(11)
+    seen, trials = {"full": 0, "cut": 0, "start": 0}, 0
+    while min(seen.values()) < 5:
+        trials += 1
+        assert trials < 5000, seen
+        path = np.cumsum(rng.normal(0, 0.2, (6, 7)), axis=0) + rng.normal(0, 0.6, 7)
+        if not all(valid(q) for q in path[1:]):
+            continue
+        asked[0] = 0
+        ref = valid_prefix(valid, path, 0.04)
+        n_ref, asked[0] = asked[0], 0
+        got = valid_prefix(valid, path, 0.04, waypoints_valid=True)
+        np.testing.assert_array_equal(got, ref)
+        assert asked[0] <= n_ref - (len(path) - 1) or len(ref) < len(path)
+        seen["start" if not valid(path[0]) else "full" if len(ref) == len(path) else "cut"] += 1
