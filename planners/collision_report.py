@@ -9,6 +9,23 @@ from __future__ import annotations
 
 import numpy as np
 
+#: the slack [m] of ``_maybe_near`` over the exact sphere-box test (rounding of its sums)
+_SLACK = 1e-9
+
+
+def _maybe_near(layers, geoms: list, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """(G, I) bool: whether sphere i ((I, 3) centres, (I,) radii [m], world) may reach the
+    world AABB of ``geoms[g]`` (``layers.aabb``; a plane's is infinite), in array operations:
+    every pair within the radius plus ``_SLACK``, so a superset of the pairs the exact
+    one-pair test (``near`` in ``list_collisions``) accepts; that test then decides."""
+    if not geoms:
+        return np.zeros((0, len(radii)), dtype=bool)
+    boxes = [layers.aabb(g) for g in geoms]
+    lo = np.array([b[0] for b in boxes])[:, None, :]  # (G, 1, 3)
+    hi = np.array([b[1] for b in boxes])[:, None, :]
+    d = np.clip(centres[None], lo, hi) - centres[None]  # (G, I, 3)
+    return np.einsum("gik,gik->gi", d, d) <= (np.asarray(radii) + _SLACK) ** 2
+
 
 def list_collisions(ck, q: np.ndarray) -> list[dict]:
     """What collides at ``q`` in ``ck``'s (a ``CollisionChecker``) current mode. One entry per
@@ -43,9 +60,11 @@ def list_collisions(ck, q: np.ndarray) -> list[dict]:
         return np.linalg.norm(np.clip(c, lo, hi) - c) <= r
 
     for k in range(ck.K):
-        for g in layers.obstacles(k, ck.mode):
+        geoms = layers.obstacles(k, ck.mode)
+        maybe = _maybe_near(layers, geoms, centres, radii)
+        for g, row in zip(geoms, maybe):
             o = layers.obj(g)
-            for i in range(len(body.objs)):
+            for i in np.flatnonzero(row).tolist():
                 if near(centres[i], radii[i], g) and hit(body.objs[i], o):
                     found.setdefault((links[i], g.body, g.name), []).append(k)
         if ck.mode == "free":
@@ -62,8 +81,9 @@ def list_collisions(ck, q: np.ndarray) -> list[dict]:
         for items, geoms, name in against:
             for o, _, rad in items:
                 c = np.asarray(o.getTranslation())
-                for g in geoms:
-                    if (rad == 0.0 or near(c, rad, g)) and hit(o, layers.obj(g)):
+                maybe = _maybe_near(layers, geoms, c[None], np.array([rad]))[:, 0]
+                for g, m in zip(geoms, maybe.tolist()):
+                    if (rad == 0.0 or (m and near(c, rad, g))) and hit(o, layers.obj(g)):
                         found.setdefault((name, g.body, g.name), []).append(k)
     return [
         {

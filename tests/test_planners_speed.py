@@ -644,3 +644,32 @@ def test_valid_prefix_of_valid_waypoints_checks_fewer_states_with_the_same_answe
         np.testing.assert_array_equal(got, ref)
         assert asked[0] <= n_ref - (len(path) - 1) or len(ref) < len(path)
         seen["start" if not valid(path[0]) else "full" if len(ref) == len(path) else "cut"] += 1
+
+
+def test_collision_report_prefilters_the_pairs_with_the_same_list(robot, shelf, monkeypatch):
+    """``list_collisions`` with its array prefilter (``_maybe_near``) lists what the pair by
+    pair loop lists (every pair handed to the exact test), in every mode, colliding or not;
+    the prefilter keeps every pair the exact test accepts."""
+    from planners import collision_report as cr
+
+    ck, q_grasp, rng = _two_samples_and_a_grasp(robot, shelf, 5)
+    qs = [q_grasp, robot.home] + [robot.random_q(rng) for _ in range(6)]
+    every = lambda layers, geoms, c, r: np.ones((len(geoms), len(r)), dtype=bool)
+    hits = 0
+    for mode in _each_mode(ck, q_grasp):
+        for q in qs:
+            got = cr.list_collisions(ck, q)
+            with monkeypatch.context() as m:
+                m.setattr(cr, "_maybe_near", every)
+                assert cr.list_collisions(ck, q) == got, mode
+            hits += bool(got)
+    assert hits >= 3
+    layers = ck.obstacle_layers
+    geoms = layers.obstacles(0, "free")
+    c, r = rng.uniform([0.0, -0.6, 0.0], [0.9, 0.6, 1.0], (300, 3)), rng.uniform(0, 0.1, 300)
+    maybe = cr._maybe_near(layers, geoms, c, r)
+    for gi, g in enumerate(geoms):
+        lo, hi = layers.aabb(g)
+        exact = np.linalg.norm(np.clip(c, lo, hi) - c, axis=1) <= r
+        assert not (exact & ~maybe[gi]).any()
+    assert 0 < maybe.sum() < maybe.size
