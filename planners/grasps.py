@@ -11,6 +11,7 @@ direction from the robot base to the target (side approaches into a shelf).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from itertools import zip_longest
 
 import numpy as np
@@ -77,12 +78,21 @@ class Grasp:
 
 
 def _hull(points: np.ndarray):
-    import trimesh
-
-    h = trimesh.convex.convex_hull(np.asarray(points, np.float64))
+    """The trimesh convex hull of (N, 3) points [m], cached by the points' bytes (a retrieval
+    hulls each sample's target twice: ``graspable``, then ``sample_robust_grasps``); callers
+    only read it. Raises ``PlanningError`` when it is flat or empty."""
+    v = np.ascontiguousarray(points, np.float64).reshape(-1, 3)
+    h = _cached_trimesh_hull(v.tobytes(), len(v))
     if len(h.faces) < 4:
         raise PlanningError("The target's collision geometry is degenerate (flat or empty).")
     return h
+
+
+@lru_cache(maxsize=64)
+def _cached_trimesh_hull(data: bytes, n: int):
+    import trimesh
+
+    return trimesh.convex.convex_hull(np.frombuffer(data, np.float64).reshape(n, 3).copy())
 
 
 def _sample_surface(h, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:

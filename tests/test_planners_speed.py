@@ -673,3 +673,20 @@ def test_collision_report_prefilters_the_pairs_with_the_same_list(robot, shelf, 
         exact = np.linalg.norm(np.clip(c, lo, hi) - c, axis=1) <= r
         assert not (exact & ~maybe[gi]).any()
     assert 0 < maybe.sum() < maybe.size
+
+
+def test_grasp_hulls_are_cached_by_the_points():
+    """``hull_of`` the same points twice gives one hull, equal to trimesh's hull of them;
+    other points another."""
+    import trimesh
+
+    from planners.grasps import hull_of
+
+    rng = np.random.default_rng(3)
+    pts = rng.uniform(-0.03, 0.03, (40, 3))
+    a, b = hull_of(pts), hull_of(pts.copy())
+    ref = trimesh.convex.convex_hull(pts)
+    assert a is b
+    np.testing.assert_array_equal(a.vertices, ref.vertices)
+    np.testing.assert_array_equal(a.faces, ref.faces)
+    assert hull_of(pts + 0.01) is not a
