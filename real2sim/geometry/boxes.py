@@ -84,7 +84,8 @@ def mesh_boxes(
 
 def box_bounds(mesh: trimesh.Trimesh, tol: float = 1e-9) -> np.ndarray | None:
     """The (2, 3) [min corner, max corner] of ``mesh`` [m] if it is an axis-aligned box (eight
-    vertices, each at a corner of its bounds to ``tol`` [m], the bounds' volume), else None.
+    vertices and twelve faces, one vertex at each corner of its bounds to ``tol`` [m]), else
+    None.
 
     Such a part is written as a MuJoCo box primitive instead of a mesh file
     (``real2sim.sim.convert.write_bodies``): the same solid, no file, and MuJoCo needs neither
