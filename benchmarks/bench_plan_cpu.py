@@ -6,7 +6,8 @@ side by side on the same scenes (run it from each checkout, e.g. with ``PYTHONPA
 
 Each task is ``SCENE:TARGET`` with the ground-truth target's name (mapped to the reconstructed
 object through the scene's ``geometric/reconstruction.json``). Prints, per task, whether a plan
-was found, the grasps tried and the CPU seconds, then the sum.
+was found, the grasps tried and the CPU seconds, then the sum and the median / p90 of the
+build + solve CPU (all tasks) and of the plans' own planning CPU (``planning_cpu_s``).
 """
 
 from __future__ import annotations
@@ -16,6 +17,8 @@ import json
 import sys
 import time
 from pathlib import Path
+
+import numpy as np
 
 
 def main(argv=None) -> int:
@@ -34,7 +37,7 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=1)
     args = p.parse_args(argv)
     robot = load_robot("panda")
-    total = 0.0
+    total, times, planning = 0.0, [], []
     for task in args.tasks:
         scene, target = task.split(":")
         rec = json.loads(
@@ -48,12 +51,17 @@ def main(argv=None) -> int:
         try:
             plan = solve_retrieval(build_retrieval(robot, samples, rec["name_map"][target], cfg))
             found, grasps = "plan", plan.stats["grasps_tried"]
+            planning.append(plan.stats["planning_cpu_s"])
         except PlanningError:
             found, grasps = "fail", "-"
         dt = time.process_time() - t
         total += dt
+        times.append(dt)
         print(f"{task}: {found}, grasps tried {grasps}, {dt:.2f} CPU s")
     print(f"sum {total:.2f} CPU s over {len(args.tasks)} tasks")
+    for what, v in (("build + solve", times), ("planning (planned tasks)", planning)):
+        if v:
+            print(f"{what}: median {np.median(v):.3f} s, p90 {np.percentile(v, 90):.3f} s")
     return 0
 
 

@@ -80,10 +80,9 @@ def valid_prefix(
     ``waypoints_valid`` (path[1:] known valid for ``valid`` as it is now: the waypoints of
     ``cartesian_path(..., valid=valid)``) path[0] and the edges' interior states alone are
     checked: the same prefix, fewer checks."""
-    if waypoints_valid:
-        i = first_invalid_edge(valid, path, resolution, check_start=True)
-    else:
-        i = first_invalid_edge(valid, path, resolution, check_ends=True)
+    i = first_invalid_edge(
+        valid, path, resolution, check_ends=not waypoints_valid, check_start=waypoints_valid
+    )
     return path if i < 0 else path[: i + 1]
 
 

@@ -185,6 +185,26 @@ def _solve_one(
 SERIAL_BELOW = 3
 
 
+def _pose_errors(T: np.ndarray, target: np.ndarray):
+    """``pose_error`` and ``_error_norms`` of (m, 4, 4) tool poses ``T`` (world) toward
+    ``target`` (4, 4), rows at once with the scalar code's operations in its order (the same
+    floats): (e (m, 6) [p_target - p; log(R_target R^T)], pos_err (m,) [m], rot_err (m,)
+    [rad])."""
+    R = target[:3, :3] @ T[:, :3, :3].swapaxes(1, 2)
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = R.reshape(len(T), 9).T
+    th = np.arccos(np.minimum(np.maximum((r00 + r11 + r22 - 1) / 2, -1.0), 1.0))
+    w = np.stack((r21 - r12, r02 - r20, r10 - r01), axis=1)
+    s2 = 2 * np.array([math.sin(x) for x in th.tolist()])
+    with np.errstate(divide="ignore", invalid="ignore"):  # th = 0: that row is redone
+        e = np.concatenate((target[:3, 3] - T[:, :3, 3], w * th[:, None] / s2[:, None]), axis=1)
+    odd = (th < 1e-9) | (np.pi - th < 1e-6)
+    if odd.any():  # an angle near 0 or pi: that row's log as _rot_log takes it
+        for j in np.flatnonzero(odd).tolist():
+            e[j, 3:] = _rot_log(R[j])
+    x0, x1, x2, w0, w1, w2 = (e * e).T
+    return e, np.sqrt(x0 + x1 + x2), np.sqrt(w0 + w1 + w2)
+
+
 def _solve_seeds(robot: Robot, target: np.ndarray, seeds: np.ndarray, cfg: IKConfig) -> list:
     """Damped least squares from each of ``seeds`` (S, n_arm) [rad] toward ``target`` (4, 4,
     world), all seeds in lockstep: pinocchio's Jacobian per seed, the rest of each step for all
@@ -199,7 +219,7 @@ def _solve_seeds(robot: Robot, target: np.ndarray, seeds: np.ndarray, cfg: IKCon
     qf = [robot.full_q(q) for q in Q]
     idx = list(range(S))  # the seeds still running, in the rows of Q
     Jall, H = np.empty((S, 6, nv)), np.empty((S, 4, 4))
-    base3, tgt_p, tgt_R = robot.base[:3, :3], target[:3, 3], target[:3, :3]
+    base3 = robot.base[:3, :3]
     shift = _base_shift(robot)
     damp = cfg.damping**2 * np.eye(6)
     ms, out = cfg.max_step, [None] * S
@@ -219,20 +239,7 @@ def _solve_seeds(robot: Robot, target: np.ndarray, seeds: np.ndarray, cfg: IKCon
         else:  # the base folded in as _tcp_pose_jacobian does (H is refilled every iteration)
             T = H[:m]
             T[:, :3, 3] += shift
-        # pose_error, rows at once: [p_target - p; log(R_target R^T)]
-        R = tgt_R @ T[:, :3, :3].swapaxes(1, 2)
-        r00, r01, r02, r10, r11, r12, r20, r21, r22 = R.reshape(m, 9).T
-        th = np.arccos(np.minimum(np.maximum((r00 + r11 + r22 - 1) / 2, -1.0), 1.0))
-        w = np.stack((r21 - r12, r02 - r20, r10 - r01), axis=1)
-        s2 = 2 * np.array([math.sin(x) for x in th.tolist()])
-        with np.errstate(divide="ignore", invalid="ignore"):  # th = 0: that row is redone
-            e = np.concatenate((tgt_p - T[:, :3, 3], w * th[:, None] / s2[:, None]), axis=1)
-        odd = (th < 1e-9) | (np.pi - th < 1e-6)
-        if odd.any():  # an angle near 0 or pi: that row's log as _rot_log takes it
-            for j in np.flatnonzero(odd).tolist():
-                e[j, 3:] = _rot_log(R[j])
-        x0, x1, x2, w0, w1, w2 = (e * e).T
-        pe, re = np.sqrt(x0 + x1 + x2), np.sqrt(w0 + w1 + w2)
+        e, pe, re = _pose_errors(T, target)
         done = (pe < cfg.pos_tol) & (re < cfg.rot_tol)
         if shift is None:
             J = (base3 @ Jall[:m].reshape(m, 2, 3, nv)).reshape(m, 6, nv)[:, :, robot.arm_vidx]
