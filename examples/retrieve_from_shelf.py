@@ -128,7 +128,7 @@ def main(argv=None) -> int:
     p.add_argument(
         "--demo", action="store_true", help="use planners.shelf_demo instead of a reconstruction"
     )
-    p.add_argument("--backend", default="geometric")
+    p.add_argument("--backend", default="coda", help="as real2sim scene's (default: coda)")
     p.add_argument("--samples", type=int, default=1, help="K scene samples to plan against")
     p.add_argument("--target", default=None)
     p.add_argument("--time-limit", type=float, default=10.0)

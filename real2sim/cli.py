@@ -131,7 +131,8 @@ def _add_scene(sub) -> None:
     p.add_argument(
         "--backend",
         default=SceneConfig.backend,
-        help=f"reconstruction backend (default: {SceneConfig.backend})",
+        help=f"reconstruction backend (default: {SceneConfig.backend}, needs the coda extra; "
+        "geometric: no learned weights, 3x faster)",
     )
     p.add_argument("--seed", type=int, default=SceneConfig.seed)
     p.add_argument(
@@ -254,7 +255,12 @@ def _check_extras(args) -> None:
         raise InputError(needs_extra(f"--robot {args.robot}", "plan", m))
     coda = args.backend == "coda" or args.backend.startswith("coda-")
     if coda and (m := missing_extra("coda")):
-        raise InputError(needs_extra(f"--backend {args.backend}", "coda", m))
+        alt = (
+            " Or choose --backend geometric, which needs no extra."
+            if args.backend == "coda"
+            else ""
+        )
+        raise InputError(needs_extra(f"--backend {args.backend}", "coda", m) + alt)
 
 
 def _register_eval_baselines() -> None:

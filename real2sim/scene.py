@@ -54,7 +54,8 @@ class SceneConfig:
     """What to reconstruct and how to convert it (the ``real2sim scene`` flags, validated).
 
     Attributes:
-        backend: registered backend name (``--backend``; resolved by :func:`build_scene`).
+        backend: registered backend name (``--backend``; resolved by :func:`build_scene`); the
+            default ``coda`` needs the coda extra, ``geometric`` needs none (README, backends).
         seed: backend seed (``--seed``); sample k of K uses the backend's own seed sequence.
         samples: K >= 1 scene samples of the hidden geometry (``--samples``).
         sim: conversion options (``real2sim.sim.config``).
@@ -64,7 +65,7 @@ class SceneConfig:
             (``real2sim.observed``; ``--no-keep-observed`` turns it off).
     """
 
-    backend: str = "geometric"
+    backend: str = "coda"
     seed: int = 0
     samples: int = 1
     sim: SimConfig = field(default_factory=SimConfig)
@@ -307,7 +308,7 @@ def write_bundle(
 def make_scene(
     obs: Observation,
     out_xml,
-    backend: str = "geometric",
+    backend: str = SceneConfig.backend,
     seed: int = 0,
     samples: int = 1,
     sim_config: SimConfig | None = None,

@@ -10,6 +10,9 @@ from pathlib import Path
 import pytest
 from synthetic_capture import write_capture
 
+# the fast backend for tests of the command itself; test_example.py runs the default (coda)
+GEO = ("--backend", "geometric")
+
 
 def run(*args, check=True, env=None):
     exe = shutil.which("real2sim")
@@ -33,7 +36,7 @@ def test_installed_command_exists():
 
 def test_scene_then_settle(capture, tmp_path):
     out = tmp_path / "out" / "scene.xml"
-    p = run("scene", capture, "--out", out, "--preview", tmp_path / "out" / "preview.png")
+    p = run("scene", capture, "--out", out, *GEO, "--preview", tmp_path / "out" / "preview.png")
     assert "3 objects" in p.stdout
     man = json.loads((tmp_path / "out" / "scene.json").read_text())
     assert man["format"] == "real2sim-scene" and man["input"]["T_wc_source"] == "given"
@@ -48,7 +51,7 @@ def test_scene_then_settle(capture, tmp_path):
 
 def test_samples_write_one_mjcf_each(capture, tmp_path):
     out = tmp_path / "s" / "scene.xml"
-    run("scene", capture, "--out", out, "--samples", "2")
+    run("scene", capture, "--out", out, *GEO, "--samples", "2")
     man = json.loads((tmp_path / "s" / "scene.json").read_text())
     assert [s["xml"] for s in man["samples"]] == ["scene_00.xml", "scene_01.xml"]
     for s in man["samples"]:
@@ -69,7 +72,7 @@ def test_bad_input_exits_2_and_writes_nothing(capture, tmp_path):
 
 def test_failed_run_keeps_previous_output(capture, tmp_path):
     out = tmp_path / "keep" / "scene.xml"
-    run("scene", capture, "--out", out)
+    run("scene", capture, "--out", out, *GEO)
     before = out.read_text()
     p = run("scene", capture, "--out", out, "--backend", "nope", check=False)
     assert p.returncode == 2 and "Available backends" in p.stderr
@@ -78,8 +81,8 @@ def test_failed_run_keeps_previous_output(capture, tmp_path):
 
 def test_rerun_replaces_samples_with_single_scene(capture, tmp_path):
     out = tmp_path / "re" / "scene.xml"
-    run("scene", capture, "--out", out, "--samples", "2")
-    run("scene", capture, "--out", out)
+    run("scene", capture, "--out", out, *GEO, "--samples", "2")
+    run("scene", capture, "--out", out, *GEO)
     names = sorted(os.listdir(tmp_path / "re"))
     # stale samples removed with the old output
     assert names == ["assets", "labels.png", "scene.json", "scene.xml"]
@@ -113,7 +116,7 @@ def test_user_masks_drive_the_instances(capture, tmp_path):
     inst[inst == 3] = 0  # the user masked only two of the three boxes
     cv2.imwrite(str(tmp_path / "masks.png"), inst * 7)  # arbitrary ids
     out = tmp_path / "m" / "scene.xml"
-    p = run("scene", capture, "--out", out, "--masks", tmp_path / "masks.png")
+    p = run("scene", capture, "--out", out, *GEO, "--masks", tmp_path / "masks.png")
     assert "2 objects" in p.stdout
     cv2.imwrite(str(tmp_path / "small.png"), inst[:50, :50])
     p = run(
@@ -123,6 +126,7 @@ def test_user_masks_drive_the_instances(capture, tmp_path):
         tmp_path / "m2" / "scene.xml",
         "--masks",
         tmp_path / "small.png",
+        *GEO,
         check=False,
     )
     assert p.returncode == 2 and "image's size" in p.stderr
@@ -133,7 +137,7 @@ def test_robot_composed_scene_loads_with_actuators(capture, tmp_path):
     import mujoco
 
     out = tmp_path / "r" / "scene.xml"
-    run("scene", capture, "--out", out, "--robot", "panda")
+    run("scene", capture, "--out", out, *GEO, "--robot", "panda")
     man = json.loads((tmp_path / "r" / "scene.json").read_text())
     assert "scene_panda.xml" in man["files"]
     m = mujoco.MjModel.from_xml_path(str(tmp_path / "r" / "scene_panda.xml"))
@@ -178,7 +182,9 @@ def bundle(capture):
     from real2sim.scene import SceneConfig, build_scene
     from real2sim.sim.config import SimConfig
 
-    with build_scene(load_observation(capture), SceneConfig(sim=SimConfig(workers=1))) as b:
+    with build_scene(
+        load_observation(capture), SceneConfig(backend="geometric", sim=SimConfig(workers=1))
+    ) as b:
         yield b
 
 
@@ -190,7 +196,7 @@ def test_build_scene_writes_nothing(capture, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     obs = load_observation(capture)
     before = _tree(capture)
-    b = build_scene(obs, SceneConfig(samples=2, sim=SimConfig(workers=1)))
+    b = build_scene(obs, SceneConfig(backend="geometric", samples=2, sim=SimConfig(workers=1)))
     try:
         assert list(tmp_path.iterdir()) == [] and _tree(capture) == before
         assert len(b.sims) == 2 and all(s.bundle_dir.is_dir() for s in b.sims)
@@ -468,3 +474,19 @@ def test_plan_and_train_without_their_extras(tmp_path):
     )
     assert p.returncode == 2, p.stderr
     assert '--backend coda needs the coda extra: pip install -e ".[coda]"' in p.stderr
+
+
+def test_default_backend_without_the_coda_extra_names_both_ways_out(tmp_path):
+    """The default backend is coda: without torch, ``scene`` says which extra it needs and that
+    ``--backend geometric`` needs none, before reading the input; an explicit ``--backend
+    geometric`` goes on to the input check."""
+    out = tmp_path / "o" / "scene.xml"
+    p = _without(["torch"], "scene", tmp_path / "none", "--out", out)
+    assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr
+    assert p.stderr.strip() == (
+        'error: --backend coda needs the coda extra: pip install -e ".[coda]" (torch not '
+        "installed). Or choose --backend geometric, which needs no extra."
+    )
+    p = _without(["torch"], "scene", tmp_path / "none", "--out", out, *GEO)
+    assert p.returncode == 2 and "Input not found" in p.stderr, p.stderr
+    assert not (tmp_path / "o").exists()

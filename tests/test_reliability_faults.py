@@ -88,7 +88,7 @@ def inputs(tmp_path_factory):
         out = root / f"ref_{cap.name}"
         t0 = time.perf_counter()
         subprocess.run(
-            _cli() + ["scene", str(cap), "--out", str(out / "scene.xml")],
+            _cli() + ["scene", "--backend", "geometric", str(cap), "--out", str(out / "scene.xml")],
             check=True,
             capture_output=True,
         )
@@ -117,7 +117,7 @@ def _recover_and_check(out: Path, b: Path, refs: dict, samples: int = 1) -> None
         else None
     )
     try:
-        make_scene(load_observation(b), out / "scene.xml", samples=samples)
+        make_scene(load_observation(b), out / "scene.xml", backend="geometric", samples=samples)
     except Exception as e:
         raise AssertionError(f"recovery run failed: {e}\nafter the kill: {before}") from e
     assert check_output(out, refs) == str(b)
@@ -137,6 +137,8 @@ def _kill_at_each_rename(a, b, refs, root, name, previous=True, samples=1) -> li
                 str(k),
                 "--",
                 "scene",
+                "--backend",
+                "geometric",
                 str(b),
                 "--out",
                 str(out / "scene.xml"),
@@ -172,7 +174,17 @@ def test_kill_at_every_publishing_step_with_samples(inputs):
     a, b, refs, root = inputs
     out = root / "ref_k2"
     subprocess.run(
-        _cli() + ["scene", str(b), "--out", str(out / "scene.xml"), "--samples", "2"],
+        _cli()
+        + [
+            "scene",
+            "--backend",
+            "geometric",
+            str(b),
+            "--out",
+            str(out / "scene.xml"),
+            "--samples",
+            "2",
+        ],
         check=True,
         capture_output=True,
     )
@@ -195,7 +207,7 @@ def _kill_at_random(a, b, refs, root, n_kills: int, seed: int) -> dict:
         out = _fresh_previous(root, a, "random")
         delay = rng.uniform(0.3 * duration, 1.3 * duration)  # start-up, work and publication
         proc = subprocess.Popen(
-            _cli() + ["scene", str(b), "--out", str(out / "scene.xml")],
+            _cli() + ["scene", "--backend", "geometric", str(b), "--out", str(out / "scene.xml")],
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
         )
@@ -231,7 +243,8 @@ def test_two_concurrent_runs_one_wins_cleanly(inputs):
         out = root / f"race_{rnd}"
         procs = [
             subprocess.Popen(
-                _cli() + ["scene", str(c), "--out", str(out / "scene.xml")],
+                _cli()
+                + ["scene", "--backend", "geometric", str(c), "--out", str(out / "scene.xml")],
                 stdout=subprocess.PIPE,
                 stderr=subprocess.PIPE,
                 text=True,
@@ -311,7 +324,7 @@ def test_flock_holder_is_refused(inputs, tmp_path):
     try:
         assert holder.stdout.readline().strip() == "locked"
         p = subprocess.run(
-            _cli() + ["scene", str(a), "--out", str(out / "scene.xml")],
+            _cli() + ["scene", "--backend", "geometric", str(a), "--out", str(out / "scene.xml")],
             capture_output=True,
             text=True,
         )
@@ -322,7 +335,9 @@ def test_flock_holder_is_refused(inputs, tmp_path):
         holder.kill()
         holder.wait()
     p = subprocess.run(
-        _cli() + ["scene", str(a), "--out", str(out / "scene.xml")], capture_output=True, text=True
+        _cli() + ["scene", "--backend", "geometric", str(a), "--out", str(out / "scene.xml")],
+        capture_output=True,
+        text=True,
     )
     assert p.returncode == 0, p.stderr
     assert check_output(out, refs) == str(a)

@@ -74,7 +74,15 @@ def _cam_raw(c: Path, text: str | bytes) -> None:
 
 def _scene(c: Path, d: Path, *extra) -> tuple[list, Path]:
     out = d / "out"
-    return ["scene", str(c), "--out", str(out / "scene.xml"), *map(str, extra)], out
+    return [
+        "scene",
+        "--backend",
+        "geometric",
+        str(c),
+        "--out",
+        str(out / "scene.xml"),
+        *map(str, extra),
+    ], out
 
 
 # ---- builders: each returns (argv, output folder to check, the name the message must contain)
@@ -147,7 +155,16 @@ def bop(named="scene_camera.json", **kw):
         s = _bop(d, **kw)
         out = d / "out"
         return (
-            ["scene", str(s), "--frame", "12", "--out", str(out / "scene.xml")],
+            [
+                "scene",
+                "--backend",
+                "geometric",
+                str(s),
+                "--frame",
+                "12",
+                "--out",
+                str(out / "scene.xml"),
+            ],
             out,
             str(s / named),
         )
@@ -158,7 +175,7 @@ def bop(named="scene_camera.json", **kw):
 def loose(color=True, depth=True, intr="144,144,79.5,59.5", scale=None, depth_name=None, named=""):
     def build(d, base):
         out = d / "out"
-        argv = ["scene", "--out", str(out / "scene.xml")]
+        argv = ["scene", "--backend", "geometric", "--out", str(out / "scene.xml")]
         dp = base / "depth.png"
         if depth_name:
             dp = d / depth_name
@@ -181,7 +198,11 @@ def out_case(prepare, named_fn, extra=()):
 
     def build(d, base):
         out_xml = prepare(d)
-        return (["scene", str(base), "--out", str(out_xml), *extra], out_xml.parent, named_fn(d))
+        return (
+            ["scene", "--backend", "geometric", str(base), "--out", str(out_xml), *extra],
+            out_xml.parent,
+            named_fn(d),
+        )
 
     return build
 
@@ -296,7 +317,14 @@ CASES = [
         "RGB-D folder",
         "the input path is a regular file",
         lambda d, base: (
-            ["scene", str(base / "color.png"), "--out", str(d / "out/scene.xml")],
+            [
+                "scene",
+                "--backend",
+                "geometric",
+                str(base / "color.png"),
+                "--out",
+                str(d / "out/scene.xml"),
+            ],
             d / "out",
             str(base / "color.png"),
         ),

@@ -45,7 +45,11 @@ def test_soak_simulation_measures_motion(tmp_path):
     cap = write_capture(tmp_path / "cap")
     out = tmp_path / "out" / "scene.xml"
     exe = shutil.which("real2sim") or "real2sim"
-    subprocess.run([exe, "scene", str(cap), "--out", str(out)], check=True, capture_output=True)
+    subprocess.run(
+        [exe, "scene", str(cap), "--out", str(out), "--backend", "geometric"],
+        check=True,
+        capture_output=True,
+    )
     r = simulate(out)
     assert r["compiles"] and not r["nan"] and r["objects"] == 3
     assert r["max_disp_m"] < 0.01 and not r["explode"]
