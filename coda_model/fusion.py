@@ -147,6 +147,7 @@ def lifted_identity(
         anchor = (owners > 0) | (grid > 0)  # completions' cells, objects' seen cells
         if anchor.any():
             voxel = float(obs.workspace.size.max()) / r
-            far = ndimage.distance_transform_edt(~anchor) > reach / voxel
+            # reach 0 (the coda backend's): a cell is far iff it is not an anchor, no transform
+            far = ~anchor if reach <= 0 else ndimage.distance_transform_edt(~anchor) > reach / voxel
             out[far & (out > 0)] = -1
     return drop_small_pieces(out, min_cells)

@@ -177,3 +177,44 @@ def test_completions_bound_the_objects_in_hidden_space():
     wide = lifted_identity(field, obs, labels, min_cells=10, owners=owners, reach=0.03)
     assert (wide[box & (zs > -0.06) & (zs < -0.045)] > 0).all()
     assert (wide[box & (zs < -0.085)] == -1).all()
+
+
+def test_reach_zero_skips_the_distance_transform_and_gives_its_cells():
+    """``reach`` 0 bounds the objects by the anchor cells themselves (no distance transform):
+    the same labels as a reach just above 0, which goes through the transform."""
+    import trimesh
+
+    from coda_model.fusion import lifted_identity, owner_grid
+
+    r = 64
+    ws, obs, labels, field, _, _ = _box_seen_on_top(r)
+    meshes = [
+        trimesh.creation.box(bounds=[[-0.12, -0.07, -0.04], [0.0, 0.07, 0.0]]),
+        trimesh.creation.box(bounds=[[0.03, -0.07, -0.02], [0.12, 0.07, 0.0]]),
+    ]
+    owners = owner_grid(meshes, ws, r)
+    zero = lifted_identity(field, obs, labels, min_cells=10, owners=owners, reach=0.0)
+    tiny = lifted_identity(field, obs, labels, min_cells=10, owners=owners, reach=1e-9)
+    assert (zero == -1).any() and (zero > 0).any()
+    np.testing.assert_array_equal(zero, tiny)
+
+
+def test_touching_cells_over_the_bounding_box_are_those_of_the_whole_grid():
+    """``decode._touching`` (the dilation over the object's box) gives the cells the dilation
+    of the whole grid gives, at the grid's faces and corners too."""
+    from scipy import ndimage
+
+    from coda_model.decode import _touching
+
+    rng = np.random.default_rng(0)
+    for trial in range(20):
+        lab = rng.integers(-1, 3, size=(12, 12, 12)).astype(np.int16)
+        mine = np.zeros_like(lab, bool)
+        lo = rng.integers(0, 10, 3)
+        hi = lo + rng.integers(1, 4, 3)
+        box = tuple(slice(a, b) for a, b in zip(lo, hi))
+        mine[box] = rng.random(mine[box].shape) < 0.7
+        others = (lab >= 0) & ~mine
+        full = mine & ndimage.binary_dilation(others, structure=np.ones((3, 3, 3)))
+        np.testing.assert_array_equal(_touching(mine, others), full, err_msg=str(trial))
+    assert not _touching(np.zeros((4, 4, 4), bool), np.ones((4, 4, 4), bool)).any()
