@@ -1,6 +1,6 @@
 """Time per stage of `real2sim scene` (cold and warm CoACD cache), wall and CPU seconds.
 
-    python benchmarks/bench_scene.py [--repeat 3] [--scale 2] [--backend geometric] [INPUT ...]
+    python benchmarks/bench_scene.py [--repeat 3] [--scale 2] [--backend coda|geometric] [INPUT ...]
 
 INPUT: RGB-D folders or capture folders (anything ``real2sim eval --data`` finds, e.g. the UCN
 frames in ../shared/real_rgbd/ucn_demo/data/demo); default: the shipped examples. ``--scale 2``
@@ -84,7 +84,7 @@ def main() -> int:
     )
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--scale", type=float, default=1.0, help="resize every input first")
-    ap.add_argument("--backend", default="geometric")
+    ap.add_argument("--backend", default="coda", help="default: real2sim scene's (coda)")
     ap.add_argument("--limit", type=int, default=None, help="first N captures only")
     ap.add_argument("--cold-only", action="store_true", help="skip the warm-cache rows")
     args = ap.parse_args()
