@@ -61,14 +61,33 @@ def assemble_field(coords: np.ndarray, blocks: np.ndarray, coarse: int) -> np.nd
 
 def extract_mesh(field: np.ndarray, workspace) -> trimesh.Trimesh:
     """Zero level set of a (R, R, R) field over B -> mesh, metres, world frame."""
-    r = field.shape[0]
     inside = field < 0
     if not inside.any() or inside.all():
-        return trimesh.Trimesh(np.zeros((0, 3)), np.zeros((0, 3), np.int64))
-    idx = np.argwhere(inside)
-    lo = np.maximum(idx.min(0) - 2, 0)
-    hi = np.minimum(idx.max(0) + 3, r)
-    crop = np.pad(field[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]], 1, constant_values=1.0)
+        return _empty_mesh()
+    lo, box = _bounds(inside, 2)
+    return _crop_mesh(field[box], lo, field.shape[0], workspace)
+
+
+def _empty_mesh() -> trimesh.Trimesh:
+    return trimesh.Trimesh(np.zeros((0, 3)), np.zeros((0, 3), np.int64))
+
+
+def _bounds(mask: np.ndarray, grow: int) -> tuple[np.ndarray, tuple[slice, ...]]:
+    """(lo (3,) int, slices) of the bounding box of a non-empty (R, R, R) bool ``mask``, grown
+    by ``grow`` cells on every side and clipped to the grid."""
+    lo, hi = [], []
+    for axis in range(3):
+        hit = np.flatnonzero(mask.any(axis=tuple(a for a in range(3) if a != axis)))
+        lo.append(max(int(hit[0]) - grow, 0))
+        hi.append(min(int(hit[-1]) + grow + 1, mask.shape[axis]))
+    return np.array(lo), tuple(slice(a, b) for a, b in zip(lo, hi))
+
+
+def _crop_mesh(crop: np.ndarray, lo: np.ndarray, r: int, workspace) -> trimesh.Trimesh:
+    """Zero level set of ``crop``, the part of an (r, r, r) field from cell ``lo`` on that
+    holds all of its cells < 0 and two cells around them (clipped to the grid) -> mesh,
+    metres, world frame."""
+    crop = np.pad(crop, 1, constant_values=1.0)
     verts, faces, _, _ = marching_cubes(crop, level=0.0)
     cell = verts - 1 + lo  # fine-cell index coordinates (centres at integers)
     norm = (cell + 0.5) / r - 0.5
@@ -212,44 +231,36 @@ def label_solids(
 
 def drop_small_pieces(lab: np.ndarray, min_cells: int) -> np.ndarray:
     """Object pieces (connected, 26-neighbourhood, per code) of fewer than ``min_cells`` fine
-    cells become environment (0): noise in an identity field. In place; returns ``lab``."""
+    cells become environment (0): noise in an identity field. In place; returns ``lab``.
+    Each code is labelled over its own bounding box (the same pieces, a fraction of the
+    grid)."""
     for j in np.unique(lab[lab > 0]):
-        pieces, _n = ndimage.label(lab == j, structure=np.ones((3, 3, 3)))
+        _, box = _bounds(lab == j, 1)
+        sub = lab[box]  # a view: written in place
+        pieces, _n = ndimage.label(sub == j, structure=np.ones((3, 3, 3)))
         sizes = np.bincount(pieces.ravel())
         small = np.flatnonzero(sizes[1:] < min_cells) + 1
         if len(small):
-            lab[np.isin(pieces, small)] = 0
+            sub[np.isin(pieces, small)] = 0
     return lab
 
 
-def _touching(mine: np.ndarray, others: np.ndarray) -> np.ndarray:
-    """(R, R, R) bool: the cells of ``mine`` with a cell of ``others`` among their 26
-    neighbours; ``mine & binary_dilation(others, 3x3x3)``, with the dilation done only over
-    ``mine``'s bounding box grown by one cell (an object is a small part of the grid: 7x less
-    work on a table's objects, the same cells)."""
-    out = np.zeros_like(mine)
-    idx = np.argwhere(mine)
-    if not len(idx):
-        return out
-    lo = np.maximum(idx.min(axis=0) - 1, 0)
-    hi = np.minimum(idx.max(axis=0) + 2, mine.shape)
-    box = tuple(slice(a, b) for a, b in zip(lo, hi))
-    near = ndimage.binary_dilation(others[box], structure=np.ones((3, 3, 3)))
-    out[box] = mine[box] & near
-    return out
-
-
-def _solid_mesh(field: np.ndarray, labels: np.ndarray, j: int, workspace) -> trimesh.Trimesh:
-    """Closed mesh of the cells labelled ``j``; 1/3 fine voxel clear of other identities."""
-    mine = labels == j
-    others = (labels >= 0) & ~mine
-    f = field.copy()
+def _solid_mesh(field: np.ndarray, mine: np.ndarray, known: np.ndarray, workspace):
+    """Closed mesh (metres, world frame) of the cells ``mine`` ((R, R, R) bool), 1/3 fine
+    voxel clear of the other ``known`` cells (labelled ones: other identities). Computed over
+    ``mine``'s bounding box grown by two cells, the part of the field the mesh comes from."""
+    if not mine.any() or mine.all():
+        return _empty_mesh()
+    lo, box = _bounds(mine, 2)
+    m = mine[box]
+    others = known[box] & ~m
+    f = field[box].copy()
     f[others] = 1.0
-    border = _touching(mine, others)
+    border = m & ndimage.binary_dilation(others, structure=np.ones((3, 3, 3)))
     f[border] = np.maximum(f[border], -0.5)  # the level set stops 1/3 voxel short of others
-    f[~mine & ~others] = np.maximum(f[~mine & ~others], 1e-3)
-    f[mine] = np.minimum(f[mine], -1e-3)
-    return extract_mesh(f, workspace)
+    f[~m & ~others] = np.maximum(f[~m & ~others], 1e-3)
+    f[m] = np.minimum(f[m], -1e-3)
+    return _crop_mesh(f, lo, field.shape[0], workspace)
 
 
 def split_solids(field: np.ndarray, labels: np.ndarray, workspace) -> SceneSplit:
@@ -259,17 +270,20 @@ def split_solids(field: np.ndarray, labels: np.ndarray, workspace) -> SceneSplit
     code are two bodies); ``face_codes`` is left empty (see :func:`split_by_identity`).
     """
     environment, boxes = [], None
+    known = labels >= 0
     if (labels == 0).any():
-        env = _solid_mesh(field, labels, 0, workspace)
+        env = _solid_mesh(field, labels == 0, known, workspace)
         if len(env.faces):
             environment.append(env)
             boxes = environment_boxes(labels, workspace)
     objects, obj_codes = [], []
     for j in np.unique(labels[labels > 0]).tolist():
-        pieces, n = ndimage.label(labels == j, structure=np.ones((3, 3, 3)))
+        _, box = _bounds(labels == j, 1)  # the code's pieces, labelled over its own box
+        pieces, n = ndimage.label(labels[box] == j, structure=np.ones((3, 3, 3)))
         for k in range(1, n + 1):
-            sub = np.where(pieces == k, j, np.where((labels >= 0) & (pieces != k), 0, -1))
-            m = _solid_mesh(field, sub.astype(np.int16), j, workspace)
+            piece = np.zeros(labels.shape, bool)
+            piece[box] = pieces == k
+            m = _solid_mesh(field, piece, known, workspace)
             if len(m.faces):
                 objects.append(m)
                 obj_codes.append(int(j))

@@ -80,6 +80,23 @@ def owner_grid(meshes: list, workspace, r: int) -> np.ndarray:
     return out
 
 
+def _nearest_labels(grid: np.ndarray, known: np.ndarray, used: np.ndarray) -> np.ndarray:
+    """(R, R, R) int16: every cell's label in ``grid`` where ``known``, elsewhere the label of
+    the nearest known cell (exact Euclidean distance transform), correct on the cells
+    ``used``; the others hold -1. The transform runs over the bounding box of the known and
+    the used cells (all the candidates and all the queries: the same nearest cells, a part of
+    the grid)."""
+    from scipy import ndimage
+
+    from coda_model.decode import _bounds
+
+    out = np.full(grid.shape, -1, np.int16)
+    _, box = _bounds(known | used, 0)
+    idx = ndimage.distance_transform_edt(~known[box], return_distances=False, return_indices=True)
+    out[box] = grid[box][idx[0], idx[1], idx[2]]
+    return out
+
+
 def lifted_identity(
     field: np.ndarray,
     obs,
@@ -137,8 +154,7 @@ def lifted_identity(
     known = grid >= 0
     if not inside.any() or not known.any():
         return np.where(inside, 0, -1).astype(np.int16)
-    idx = ndimage.distance_transform_edt(~known, return_distances=False, return_indices=True)
-    lab = grid[idx[0], idx[1], idx[2]]
+    lab = _nearest_labels(grid, known, inside)
     if owners is not None:
         claimed = ~known & (owners > 0)
         lab = np.where(claimed, owners, lab)

@@ -199,22 +199,86 @@ def test_reach_zero_skips_the_distance_transform_and_gives_its_cells():
     np.testing.assert_array_equal(zero, tiny)
 
 
-def test_touching_cells_over_the_bounding_box_are_those_of_the_whole_grid():
-    """``decode._touching`` (the dilation over the object's box) gives the cells the dilation
-    of the whole grid gives, at the grid's faces and corners too."""
+def _reference_split(field, labels, ws, min_cells):
+    """The split over the whole grid, as decode.py computed it before it worked on each
+    object's box: drop_small_pieces, then per code and piece the mesh of the modified field."""
     from scipy import ndimage
 
-    from coda_model.decode import _touching
+    from coda_model.decode import extract_mesh
 
-    rng = np.random.default_rng(0)
-    for trial in range(20):
-        lab = rng.integers(-1, 3, size=(12, 12, 12)).astype(np.int16)
-        mine = np.zeros_like(lab, bool)
-        lo = rng.integers(0, 10, 3)
-        hi = lo + rng.integers(1, 4, 3)
-        box = tuple(slice(a, b) for a, b in zip(lo, hi))
-        mine[box] = rng.random(mine[box].shape) < 0.7
+    st = np.ones((3, 3, 3))
+    lab = labels.copy()
+    for j in np.unique(lab[lab > 0]):
+        pieces, _ = ndimage.label(lab == j, structure=st)
+        sizes = np.bincount(pieces.ravel())
+        lab[np.isin(pieces, np.flatnonzero(sizes[1:] < min_cells) + 1)] = 0
+
+    def solid(mine):
         others = (lab >= 0) & ~mine
-        full = mine & ndimage.binary_dilation(others, structure=np.ones((3, 3, 3)))
-        np.testing.assert_array_equal(_touching(mine, others), full, err_msg=str(trial))
-    assert not _touching(np.zeros((4, 4, 4), bool), np.ones((4, 4, 4), bool)).any()
+        f = field.copy()
+        f[others] = 1.0
+        border = mine & ndimage.binary_dilation(others, structure=st)
+        f[border] = np.maximum(f[border], -0.5)
+        f[~mine & ~others] = np.maximum(f[~mine & ~others], 1e-3)
+        f[mine] = np.minimum(f[mine], -1e-3)
+        return extract_mesh(f, ws)
+
+    meshes = [solid(lab == 0)]
+    for j in np.unique(lab[lab > 0]):
+        pieces, n = ndimage.label(lab == j, structure=st)
+        meshes += [solid(pieces == k) for k in range(1, n + 1)]
+    return lab, meshes
+
+
+def test_the_split_over_each_objects_box_is_the_split_over_the_whole_grid():
+    """drop_small_pieces and split_solids, which label and mesh each code over its bounding
+    box, give the labels and the meshes (same vertices, same faces, same order) of the same
+    steps over the whole grid, with objects at the grid's faces and corners too."""
+    from scipy import ndimage
+
+    from coda_model.decode import drop_small_pieces, split_solids
+
+    ws = Workspace(np.zeros(3), np.ones(3))
+    rng = np.random.default_rng(0)
+    r = 24
+    for trial in range(6):
+        blobs = ndimage.gaussian_filter(rng.normal(size=(r, r, r)), 1.5)
+        field = (0.02 - blobs).astype(np.float32)  # < 0 inside, irregular solids
+        labels = np.where(field < 0, rng.integers(0, 4, size=(r, r, r)), -1).astype(np.int16)
+        labels = ndimage.median_filter(labels, size=3)  # pieces of a few codes
+        labels[field >= 0] = -1
+        ref_lab, ref = _reference_split(field, labels, ws, min_cells=8)
+        lab = drop_small_pieces(labels.copy(), 8)
+        np.testing.assert_array_equal(lab, ref_lab, err_msg=str(trial))
+        split = split_solids(field, lab, ws)
+        got = split.environment + split.objects
+        assert len(got) == len([m for m in ref if len(m.faces)]) and len(split.objects) >= 2
+        for a, b in zip(got, [m for m in ref if len(m.faces)]):
+            np.testing.assert_array_equal(a.vertices, b.vertices)
+            np.testing.assert_array_equal(a.faces, b.faces)
+
+
+def test_nearest_labels_over_the_box_are_those_of_the_whole_grid():
+    """fusion._nearest_labels (the transform over the box of the known and used cells) gives
+    every used cell the label the transform of the whole grid gives, ties included (sparse
+    known cells on a grid tie often)."""
+    from scipy import ndimage
+
+    from coda_model.fusion import _nearest_labels
+
+    rng = np.random.default_rng(1)
+    r = 40
+    for trial in range(10):
+        grid = np.full((r, r, r), -1, np.int16)
+        lo = rng.integers(0, 20, 3)
+        hi = lo + rng.integers(4, 20, 3)
+        pts = rng.integers(lo, hi, size=(30, 3))
+        grid[pts[:, 0], pts[:, 1], pts[:, 2]] = rng.integers(0, 5, 30)
+        known = grid >= 0
+        used = np.zeros_like(known)
+        a = rng.integers(0, 30, 3)
+        used[a[0] : a[0] + 10, a[1] : a[1] + 10, a[2] : a[2] + 10] = True
+        idx = ndimage.distance_transform_edt(~known, return_distances=False, return_indices=True)
+        ref = grid[idx[0], idx[1], idx[2]]
+        got = _nearest_labels(grid, known, used)
+        np.testing.assert_array_equal(got[used], ref[used], err_msg=str(trial))
