@@ -9,6 +9,7 @@ one batch from seeds seed, seed + 1, ...; sample k depends only on its own seed.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -63,7 +64,11 @@ class CodaSample:
         omega: (R_c, R_c, R_c) bool coarse occupancy.
         coords: (N, 3) int64 active sites; z: (N, C_z) shape latent; a: (N, C_a) identity latent
             (normalised latent space).
-        mesh: the scene mesh, metres, world frame.
+        scene_field: (R_f, R_f, R_f) float32 decoded (and, with fusion, fused) field over B,
+            < 0 inside; workspace: B.
+        mesh: the scene mesh, metres, world frame: the zero level set of ``scene_field``,
+            extracted when first read (the lifted identity meshes each solid itself and does
+            not need it: 0.1-0.5 s a sample).
         face_codes: (F,) identity code per triangle (0 = environment).
         environment: environment meshes; objects: object meshes (world frame).
         environment_boxes: (M, 2, 3) boxes filling the environment solid (collision geometry),
@@ -76,12 +81,17 @@ class CodaSample:
     coords: np.ndarray
     z: np.ndarray
     a: np.ndarray
-    mesh: trimesh.Trimesh
+    scene_field: np.ndarray
+    workspace: object
     face_codes: np.ndarray
     environment: list[trimesh.Trimesh]
     objects: list[trimesh.Trimesh]
     timings: dict = field(default_factory=dict)
     environment_boxes: np.ndarray | None = None
+
+    @functools.cached_property
+    def mesh(self) -> trimesh.Trimesh:
+        return extract_mesh(self.scene_field, self.workspace)
 
 
 class CodaPipeline:
@@ -269,7 +279,7 @@ class CodaPipeline:
                 field = self.decode_field(coords, z[k, :n])
             if self.fuse:  # the seen surface is the measured one, in every sample
                 field = fuse_observation(field, coords, obs, self.cfg)
-            mesh = extract_mesh(field, obs.workspace)
+            scene_field = field
             a_k = a[k, :n].cpu().numpy() if stage3 else np.zeros((n, 0), np.float32)
             if pixel_labels is not None:  # identity lifted from the image's instance labels
                 lab = lifted_identity(
@@ -281,6 +291,7 @@ class CodaPipeline:
                     field, lab, _ = rest_on_support(field, lab, obs, self.cfg.grid.truncation)
                 split = split_solids(field, lab, obs.workspace)
             elif stage3:
+                mesh = extract_mesh(field, obs.workspace)
                 split = self.decompose(mesh, coords, a[k, :n], obs.workspace, field)
             elif "id" in from_truth:  # true labels, codes used as codes
                 lab = np.where(field < 0, truth.labels, -1).astype(np.int16)
@@ -289,21 +300,23 @@ class CodaPipeline:
                 codes = self.codebook[blocks_of(truth.labels, coords, self.cfg.grid.block)]
                 lab = label_solids(field, coords, codes.transpose(0, 4, 1, 2, 3), self.codebook)
                 split = split_solids(field, lab, obs.workspace)
-            out.append(
-                CodaSample(
-                    s,
-                    omega[k].cpu().numpy(),
-                    coords,
-                    z[k, :n].cpu().numpy(),
-                    a_k,
-                    mesh,
-                    split.face_codes,
-                    split.environment,
-                    split.objects,
-                    timings,
-                    split.environment_boxes,
-                )
+            sample = CodaSample(
+                s,
+                omega[k].cpu().numpy(),
+                coords,
+                z[k, :n].cpu().numpy(),
+                a_k,
+                scene_field,
+                obs.workspace,
+                split.face_codes,
+                split.environment,
+                split.objects,
+                timings,
+                split.environment_boxes,
             )
+            if stage3:
+                vars(sample)["mesh"] = mesh  # extracted already: the cached property's value
+            out.append(sample)
         tick("decode")
         return out
 
