@@ -48,10 +48,7 @@ def output_lock(out_dir: Path, stem: str):
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
             os.close(fd)
-            raise OutputError(
-                f"Another real2sim process (pid {_lock_pid(lock) or '?'}) is writing "
-                f"{out_dir / stem}.*; wait for it or choose another --out."
-            ) from None
+            raise OutputError(_busy(out_dir, stem, _lock_pid(lock))) from None
         try:
             same = os.fstat(fd).st_ino == os.stat(lock).st_ino
         except FileNotFoundError:
@@ -62,10 +59,7 @@ def output_lock(out_dir: Path, stem: str):
         pid = _lock_pid(lock)
         if pid and pid != os.getpid() and pid_alive(pid):
             os.close(fd)
-            raise OutputError(
-                f"Another real2sim process (pid {pid}) is writing "
-                f"{out_dir / stem}.*; wait for it or choose another --out."
-            )
+            raise OutputError(_busy(out_dir, stem, pid))
         os.ftruncate(fd, 0)
         os.write(fd, str(os.getpid()).encode())
         break
@@ -76,6 +70,24 @@ def output_lock(out_dir: Path, stem: str):
     finally:
         lock.unlink(missing_ok=True)
         os.close(fd)
+
+
+def check_unlocked(out_dir: Path, stem: str) -> None:
+    """Refuse before any work an output another live real2sim process is writing: its lock
+    file ``.<stem>.lock`` names a live pid (:func:`output_lock` checks again when it takes the
+    lock). Only reads the file: a probe that took the ``flock`` could make that writer's own
+    non-blocking attempt fail."""
+    lock = Path(out_dir) / f".{stem}.lock"
+    pid = _lock_pid(lock) if lock.is_file() else 0
+    if pid and pid != os.getpid() and pid_alive(pid):
+        raise OutputError(_busy(Path(out_dir), stem, pid))
+
+
+def _busy(out_dir: Path, stem: str, pid: int) -> str:
+    return (
+        f"Another real2sim process (pid {pid or '?'}) is writing {out_dir / stem}.*; wait "
+        "for it or choose another --out."
+    )
 
 
 def _lock_pid(lock: Path) -> int:

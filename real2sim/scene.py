@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING
 
 from real2sim.errors import ConversionError, InputError, OutputError
 from real2sim.observed import ObservedSurfaceConfig, keep_observed_surface
-from real2sim.output import LABELS, check_output_dir, publish
+from real2sim.output import LABELS, check_output_dir, check_unlocked, publish
 from real2sim.sim.config import SimConfig
 
 if TYPE_CHECKING:  # the heavy modules load when used, so the CLI validates flags at once
@@ -189,7 +189,8 @@ def check_destination(
     ``.png`` one, and the names the output will take in ``out_xml``'s folder (``<stem>.xml``,
     ``<stem>.json``, ``assets``, ``labels.png``, the preview if it goes there, ``extra_names``)
     must be free or
-    owned by a previous real2sim output there (:func:`real2sim.output.check_output_dir`).
+    owned by a previous real2sim output there (:func:`real2sim.output.check_output_dir`), and
+    no other live real2sim process may be writing it (:func:`real2sim.output.check_unlocked`).
 
     Raises:
         InputError (the flag's message), OutputError.
@@ -207,6 +208,7 @@ def check_destination(
         + ([Path(preview).name] if _in_out_dir(preview, out_dir) else [])
         + list(extra_names),
     )
+    check_unlocked(out_dir, stem)
 
 
 def write_bundle(

@@ -490,3 +490,18 @@ def test_default_backend_without_the_coda_extra_names_both_ways_out(tmp_path):
     p = _without(["torch"], "scene", tmp_path / "none", "--out", out, *GEO)
     assert p.returncode == 2 and "Input not found" in p.stderr, p.stderr
     assert not (tmp_path / "o").exists()
+
+
+def test_a_live_writer_is_refused_before_any_work(tmp_path):
+    """check_destination (before loading and reconstructing) refuses an output whose lock file
+    names another live process, and lets a dead one's lock be taken over."""
+    from real2sim.errors import OutputError
+    from real2sim.scene import check_destination
+
+    (tmp_path / ".scene.lock").write_text(str(os.getppid()))  # alive, and not this process
+    with pytest.raises(OutputError, match=rf"Another real2sim process \(pid {os.getppid()}\)"):
+        check_destination(tmp_path / "scene.xml")
+    (tmp_path / ".scene.lock").write_text("999999999")  # no such process
+    check_destination(tmp_path / "scene.xml")
+    (tmp_path / ".scene.lock").write_text(str(os.getpid()))  # this process's own
+    check_destination(tmp_path / "scene.xml")
