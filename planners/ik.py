@@ -120,11 +120,12 @@ def _tcp_pose_jacobian(
     pin = robot._pin
     J = pin.computeFrameJacobian(robot.model, robot.data, qf, robot.tcp_id, pin.LOCAL_WORLD_ALIGNED)
     H = robot.data.oMf[robot.tcp_id].homogeneous  # a fresh (4, 4) array: the tool in the base
+    av = _columns(robot.arm_vidx)  # the arm's columns: a view (as ``_solve_one`` takes them)
     if shift is not None:
         H[:3, 3] += shift
-        return H, J[:, robot.arm_vidx]
+        return H, J[:, av]
     Jw = (robot.base[:3, :3] @ J.reshape(2, 3, -1)).reshape(6, -1)  # J: (6, nv); tool placed
-    return robot.base @ H, Jw[:, robot.arm_vidx]
+    return robot.base @ H, Jw[:, av]
 
 
 def build_ik(
@@ -151,31 +152,71 @@ def _limit_margin(robot: Robot, q: np.ndarray) -> float:
     return float(np.min(np.minimum(q - robot.lower, robot.upper - q) / (robot.upper - robot.lower)))
 
 
+def _columns(idx: np.ndarray) -> slice | np.ndarray:
+    """``idx`` (a 1-D int index array) as a slice when it is a run of consecutive integers
+    (indexing with it then takes a view of the same values, not a gather), else ``idx``."""
+    i = np.asarray(idx).tolist()
+    if i and i == list(range(i[0], i[0] + len(i))):
+        return slice(i[0], i[0] + len(i))
+    return idx
+
+
+def _dls_step(J: np.ndarray, e: np.ndarray, damp: np.ndarray, gain: float, h: np.ndarray):
+    """The damped least squares joint step (n_arm,) [rad] of one seed: J^T x with
+    (J J^T + damp) x = e solved by Cholesky (``eigenpy.LLT``, pinocchio's Eigen binding: one
+    C++ call where ``np.linalg.inv`` spends ~20 us in Python around LAPACK), plus ``gain`` (h -
+    J^T (J J^T + damp)^-1 J h): the pull toward the posture h = home - q (n_arm,) [rad] in the
+    task's null space. J: (6, n_arm) tool Jacobian, e: (6,) pose error, damp: (6, 6)
+    lambda^2 I. ``_solve_seeds`` does each operation alike, seed by seed (the same floats)."""
+    import eigenpy
+
+    llt = eigenpy.LLT(J @ J.T + damp)
+    dq = J.T @ llt.solve(e)
+    if gain > 0:
+        dq += gain * (h - J.T @ llt.solve(J @ h))
+    return dq
+
+
 def _solve_one(
     robot: Robot, target: np.ndarray, q: np.ndarray, cfg: IKConfig, start: int = 0
 ) -> tuple[np.ndarray, float, float, int]:
     """Damped least squares from ``q`` (n_arm,) [rad] toward ``target`` (4, 4, world), from
-    iteration ``start`` on: (q (n_arm,), pos_err [m], rot_err [rad], last iteration)."""
+    iteration ``start`` on: (q (n_arm,), pos_err [m], rot_err [rad], last iteration).
+
+    Each iteration is ``_tcp_pose_jacobian``, ``pose_error`` and ``_error_norms`` then
+    ``_dls_step``, with the base's translation (``_base_shift``) added to the position in
+    Python floats (the same one rounding) and pinocchio's arrays read once."""
+    pin, model, data, tcp = robot._pin, robot.model, robot.data, robot.tcp_id
     q = np.clip(q.copy(), robot.lower, robot.upper)
     qf = robot.full_q(q)
     damp = cfg.damping**2 * np.eye(6)
     shift = _base_shift(robot)
+    s0, s1, s2 = shift.tolist() if shift is not None else (0.0, 0.0, 0.0)
+    aq, av = _columns(robot.arm_idx), _columns(robot.arm_vidx)
+    Rt, (t0, t1, t2) = target[:3, :3], target[:3, 3].tolist()
+    lo, hi, home, gain, ms = robot.lower, robot.upper, robot.home, cfg.posture_gain, cfg.max_step
     it = start
     for it in range(start, cfg.max_iters):
-        qf[robot.arm_idx] = q
-        T, J = _tcp_pose_jacobian(robot, qf, shift)
-        e = pose_error(T, target)
-        pe, re = _error_norms(e)
+        qf[aq] = q
+        if shift is None:
+            T, J = _tcp_pose_jacobian(robot, qf, None)
+            p0, p1, p2 = T[:3, 3].tolist()
+        else:
+            J = pin.computeFrameJacobian(model, data, qf, tcp, pin.LOCAL_WORLD_ALIGNED)[:, av]
+            T = data.oMf[tcp].homogeneous
+            (_, _, _, p0), (_, _, _, p1), (_, _, _, p2), _ = T.tolist()
+            p0, p1, p2 = p0 + s0, p1 + s1, p2 + s2
+        x0, x1, x2 = t0 - p0, t1 - p1, t2 - p2
+        w0, w1, w2 = _rot_log(Rt @ T[:3, :3].T)
+        pe = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+        re = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
         if pe < cfg.pos_tol and re < cfg.rot_tol:
             return q, pe, re, it
-        Jp = J.T @ np.linalg.inv(J @ J.T + damp)
-        dq = Jp @ e
-        if cfg.posture_gain > 0:
-            dq += cfg.posture_gain * (robot.home - q - Jp @ (J @ (robot.home - q)))
+        dq = _dls_step(J, np.array([x0, x1, x2, w0, w1, w2]), damp, gain, home - q)
         n = max(map(abs, dq.tolist()))
-        if n > cfg.max_step:
-            dq *= cfg.max_step / n
-        q = np.minimum(np.maximum(q + dq, robot.lower), robot.upper)
+        if n > ms:
+            dq *= ms / n
+        q = np.minimum(np.maximum(q + dq, lo), hi)
     pe, re = _error_norms(pose_error(robot.tcp_pose(q), target))  # at the last step's q
     return q, pe, re, it
 
@@ -213,8 +254,11 @@ def _solve_seeds(robot: Robot, target: np.ndarray, seeds: np.ndarray, cfg: IKCon
     ``_tcp_pose_jacobian``, ``pose_error`` and ``_error_norms`` (each array operation is the
     scalar code's operation, in the same order, on every seed's slice; tests check the results
     bit for bit)."""
+    import eigenpy
+
     pin, model, data, tcp = robot._pin, robot.model, robot.data, robot.tcp_id
-    S, nv, aq = len(seeds), robot.model.nv, robot.arm_idx
+    S, nv = len(seeds), robot.model.nv
+    aq, av = _columns(robot.arm_idx), _columns(robot.arm_vidx)
     Q = np.minimum(np.maximum(np.array(seeds, np.float64), robot.lower), robot.upper)
     qf = [robot.full_q(q) for q in Q]
     idx = list(range(S))  # the seeds still running, in the rows of Q
@@ -242,9 +286,9 @@ def _solve_seeds(robot: Robot, target: np.ndarray, seeds: np.ndarray, cfg: IKCon
         e, pe, re = _pose_errors(T, target)
         done = (pe < cfg.pos_tol) & (re < cfg.rot_tol)
         if shift is None:
-            J = (base3 @ Jall[:m].reshape(m, 2, 3, nv)).reshape(m, 6, nv)[:, :, robot.arm_vidx]
+            J = (base3 @ Jall[:m].reshape(m, 2, 3, nv)).reshape(m, 6, nv)[:, :, av]
         else:
-            J = Jall[:m][:, :, robot.arm_vidx]
+            J = Jall[:m][:, :, av]
         if done.any():
             for j in np.flatnonzero(done).tolist():
                 out[idx[j]] = (Q[j].copy(), float(pe[j]), float(re[j]), it)
@@ -254,11 +298,18 @@ def _solve_seeds(robot: Robot, target: np.ndarray, seeds: np.ndarray, cfg: IKCon
             idx, qf = [idx[j] for j in keep.tolist()], [qf[j] for j in keep.tolist()]
             Q, J, e = Q[keep], J[keep], e[keep]
         Jt = J.swapaxes(1, 2)
-        Jp = Jt @ np.linalg.inv(J @ Jt + damp)
-        dq = (Jp @ e[:, :, None])[:, :, 0]
+        A = J @ Jt + damp  # _dls_step's operations, the solves seed by seed
+        X = np.empty((len(Q), 6))
+        llts = [eigenpy.LLT(a) for a in A]
+        for j, llt in enumerate(llts):
+            X[j] = llt.solve(e[j])
+        dq = (Jt @ X[:, :, None])[:, :, 0]
         if cfg.posture_gain > 0:
             h = robot.home - Q
-            dq += cfg.posture_gain * (h - (Jp @ (J @ h[:, :, None]))[:, :, 0])
+            Jh = (J @ h[:, :, None])[:, :, 0]
+            for j, llt in enumerate(llts):
+                X[j] = llt.solve(Jh[j])
+            dq += cfg.posture_gain * (h - (Jt @ X[:, :, None])[:, :, 0])
         big = np.abs(dq).max(axis=1)
         dq *= np.divide(ms, big, out=np.ones(len(big)), where=big > ms)[:, None]  # x 1: as is
         Q = np.minimum(np.maximum(Q + dq, robot.lower), robot.upper)

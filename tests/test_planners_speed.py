@@ -690,3 +690,50 @@ def test_grasp_hulls_are_cached_by_the_points():
     np.testing.assert_array_equal(a.vertices, ref.vertices)
     np.testing.assert_array_equal(a.faces, ref.faces)
     assert hull_of(pts + 0.01) is not a
+
+
+def _dls_reference(robot, target, q, cfg):
+    """Damped least squares as the module docstring states it, from ``robot.tcp_pose`` /
+    ``robot.tcp_jacobian`` and ``np.linalg.inv``: (q, pos_err, rot_err, iterations)."""
+    from planners.ik import _error_norms, pose_error
+
+    q = np.clip(q, robot.lower, robot.upper)
+    for it in range(cfg.max_iters):
+        e = pose_error(robot.tcp_pose(q), target)
+        pe, re = _error_norms(e)
+        if pe < cfg.pos_tol and re < cfg.rot_tol:
+            return q, pe, re, it
+        J = robot.tcp_jacobian(q)
+        Jp = J.T @ np.linalg.inv(J @ J.T + cfg.damping**2 * np.eye(6))
+        h = robot.home - q
+        dq = Jp @ e + cfg.posture_gain * (h - Jp @ (J @ h))
+        dq *= min(1.0, cfg.max_step / np.abs(dq).max())
+        q = np.clip(q + dq, robot.lower, robot.upper)
+    pe, re = _error_norms(pose_error(robot.tcp_pose(q), target))
+    return q, pe, re, cfg.max_iters - 1
+
+
+def test_cholesky_ik_step_follows_the_inverse_formula(robot):
+    """``_solve_one`` (a Cholesky solve per step, pinocchio's arrays read once, the arm's
+    columns as a view) follows the plain formula with ``np.linalg.inv`` to rounding: the same
+    iterations and q to 1e-9 rad, converging or not, with and without the posture term; the
+    step alone agrees to 1e-12."""
+    from planners import ik
+
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        J, e, h = rng.normal(0, 0.5, (6, 7)), rng.normal(0, 0.1, 6), rng.normal(0, 1, 7)
+        Jp = J.T @ np.linalg.inv(J @ J.T + 0.01 * np.eye(6))
+        ref = Jp @ e + 0.3 * (h - Jp @ (J @ h))
+        np.testing.assert_allclose(ik._dls_step(J, e, 0.01 * np.eye(6), 0.3, h), ref, atol=1e-12)
+    assert ik._columns(np.arange(2, 9)) == slice(2, 9)
+    assert isinstance(ik._columns(np.array([0, 1, 3])), np.ndarray)
+    for posture in (0.0, 0.2):
+        cfg = ik.IKConfig(posture_gain=posture)
+        for i, T in enumerate(_ik_targets(robot)):
+            q0 = robot.random_q(np.random.default_rng(i)) if i % 2 else robot.home
+            q, pe, re, it = ik._solve_one(robot, T, q0, cfg)
+            q1, pe1, re1, it1 = _dls_reference(robot, T, q0, cfg)
+            assert it == it1
+            np.testing.assert_allclose(q, q1, atol=1e-9)
+            np.testing.assert_allclose([pe, re], [pe1, re1], atol=1e-9)
