@@ -46,6 +46,7 @@ from planners.errors import PlanningError
 from planners.fcl_util import managers_collide
 from planners.held_target import HeldTarget
 from planners.obstacle_layers import ObstacleLayers
+from planners.prefilter import boxes_apart, world_half_extents
 from planners.robot import Robot
 from planners.robot_body import RobotBody
 from planners.world import SceneSample, pad_objects
@@ -55,6 +56,9 @@ log = logging.getLogger(__name__)
 MODES = ("free", "attached", "lift")
 #: the narrow phase's request (read only; FCL's defaults: is there a contact)
 _REQUEST = None
+#: with more candidate pairs than this (all tests of a query), ``_free_states`` also drops the
+#: pairs whose world boxes are apart (``_box_filtered``; below, that costs more than it saves)
+BOX_PAIRS = 24
 #: most states whose geometry ``_free_states`` computes at once (memory: ~N x 17 x M floats)
 BATCH = 128
 
@@ -104,6 +108,37 @@ def _placement_arrays(P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.ascontiguousarray(P[..., :3, :3].swapaxes(-1, -2)), np.ascontiguousarray(
         P[..., :3, 3]
     )
+
+
+def _box_filtered(tests: list, body, P: np.ndarray, C: np.ndarray, T, ctr, h, obs) -> list:
+    """``tests`` (``CollisionChecker._free_states``: (name, state, a, b) index arrays) less
+    the pairs whose world boxes are apart: boxes about the bounding spheres' centres (``C``
+    (N, G, 3) the robot geometries', ``ctr`` (N, S, 3) the held parts') with half extents
+    ``prefilter.world_half_extents`` at the poses ``P`` (N, G, 4, 4) and ``T`` (N, S, 4, 4),
+    padded parts against the world and the arm, exact ones against what they touched, and
+    the obstacles' AABBs. Each box holds its geometry, so FCL's narrow phase would find
+    those pairs free: the answer is the same. ``h``: ``HeldTarget.arrays`` (None in "free"
+    mode); ``obs``: the robot's obstacles."""
+    we = world_half_extents(P, body.box_h)  # (N, G, 3)
+    pe = world_half_extents(T, h["box_pad"]) if T is not None else None  # (N, S, 3)
+    out = []
+    for name, n, a, b in tests:
+        if len(n) == 0:
+            out.append((name, n, a, b))
+            continue
+        if name == "self":
+            apart = boxes_apart(C[n, a], we[n, a], C[n, b], we[n, b])
+        elif name == "world":
+            apart = obs.boxes_apart(C[n, a], we[n, a], b)
+        elif name == "held_arm":
+            apart = boxes_apart(ctr[n, a], pe[n, a], C[n, b], we[n, b])
+        elif name == "held_world":
+            apart = h["world"].boxes_apart(ctr[n, a], pe[n, a], b)
+        else:  # held_touched: the exact parts
+            apart = h["touched"].boxes_apart(ctr[n, a], world_half_extents(T, h["box"])[n, a], b)
+        keep = ~apart
+        out.append((name, n[keep], a[keep], b[keep]))
+    return out
 
 
 def _narrow_phase(k: int, poses: dict, tests: list, bounds: list, sides: list) -> bool:
@@ -410,8 +445,7 @@ class CollisionChecker:
         sn, sp = np.nonzero(np.einsum("npk,npk->np", d, d) <= body.pair_r2)
         tests.append(("self", sn, body.pairs[sp, 0], body.pairs[sp, 1]))
         obs = self.obstacle_layers.obstacle_set(self.mode, None)
-        on, og, oo = obs.near_many(C, body.sph_r)
-        tests.append(("world", on, og, oo))
+        tests.append(("world", *obs.near_many(C, body.sph_r)))
         if held:
             nh = body.nonhand
             dd = ctr[:, :, None, :] - C[:, None, nh, :]
@@ -422,6 +456,8 @@ class CollisionChecker:
             if self.mode == "attached":
                 tn, ts, to = h["touched"].near_many(ctr, h["r"], h["touched_mask"])
                 tests.append(("held_touched", tn, ts, to))
+        if sum(len(t[1]) for t in tests) > BOX_PAIRS:
+            tests = _box_filtered(tests, body, P, C, T, ctr, h, obs)
         ok = np.ones(N, dtype=bool)
         busy = np.zeros(N, dtype=bool)  # states with a pair the spheres cannot separate
         for t in tests:

@@ -35,13 +35,16 @@ class HeldTarget:
         parts: [(padded fcl.CollisionObject, T_tcp_part (4, 4), radius about the part origin
             [m], padding included), ...] of the target's parts.
         spheres: [(centre (3,) part frame, padded radius, exact radius [m]), ...] per part.
+        boxes: [(padded, exact), ...] per part: (3,) half extents [m] of boxes about the
+            sphere centre holding the padded / exact part, part frame.
         mgrs: broad-phase manager of the padded parts.
         exact: [(unpadded fcl.CollisionObject, T_tcp_part), ...]; exact_mgrs their manager.
         touch: names of the scene geoms the padded target touches at the grasp;
         touch_geoms: those geoms; touch_mgrs: their manager (None when nothing is touched).
         ghost: [(fcl.CollisionObject, T_tcp_part (4, 4), radius [m]), ...] the hidden extent
             (empty without ``hidden`` or where none fits); ghost_spheres: [(centre (3,) part
-            frame, radius [m])]; ghost_mgrs: their manager (None when empty).
+            frame, radius [m])]; ghost_boxes: [(3,) half extents of a box about its centre holding it]; ghost_mgrs: their manager
+            (None when empty).
     """
 
     def __init__(
@@ -62,16 +65,16 @@ class HeldTarget:
 
         inv = np.linalg.inv(T_w_tcp)
         self.K = len(samples)
-        self.parts, self.spheres, self.mgrs = [], [], []
+        self.parts, self.spheres, self.mgrs, self.boxes = [], [], [], []
         self.exact, self.exact_mgrs = [], []
         self.touch, self.touch_geoms, self.touch_mgrs = [], [], []
         self._arrays: dict[str, dict] = {}
         for s in samples:
-            items, exact, spheres = [], [], []
+            items, exact, spheres, boxes = [], [], [], []
             for g in s.object_geoms(target):
-                geom = g.geometry
+                geom, pad = g.geometry, 0.0
                 if padding > 0 and len(g.vertices) >= 4:
-                    geom = inflated(g.vertices, padding)
+                    geom, pad = inflated(g.vertices, padding), padding
                 o = fcl.CollisionObject(geom, transform(g.pose))
                 rad = float(np.linalg.norm(g.vertices, axis=1).max()) + padding
                 items.append((o, inv @ g.pose, rad))
@@ -80,8 +83,11 @@ class HeldTarget:
                 c = (v.min(0) + v.max(0)) / 2 if len(v) else np.zeros(3)
                 r = float(np.linalg.norm(v - c, axis=1).max()) + 1e-6 if len(v) else np.inf
                 spheres.append((c, r + padding, r))
+                half = np.abs(v - c).max(axis=0) + 1e-6 if len(v) else np.full(3, np.inf)
+                boxes.append((half + pad, half))  # inflating moves a vertex <= pad
             self.parts.append(items)
             self.spheres.append(spheres)
+            self.boxes.append(boxes)
             self.mgrs.append(manager(o for o, _, _ in items))
             self.exact.append(exact)
             self.exact_mgrs.append(manager(o for o, _ in exact))
@@ -97,17 +103,20 @@ class HeldTarget:
             self.touch.append(touch)
             self.touch_geoms.append(touched_geoms)
             self.touch_mgrs.append(manager(touched) if touched else None)
-        self.ghost, self.ghost_spheres, self.ghost_mgrs = [], [], []
+        self.ghost, self.ghost_spheres, self.ghost_mgrs, self.ghost_boxes = [], [], [], []
         for k, s in enumerate(samples):
             g = self._ghost(s, target, k, inv, layers, hidden) if hidden is not None else None
             self.ghost.append([g[:3]] if g is not None else [])
             self.ghost_spheres.append([g[3]] if g is not None else [])
+            self.ghost_boxes.append([g[4]] if g is not None else [])
             self.ghost_mgrs.append(manager([g[0]]) if g is not None else None)
 
     @staticmethod
     def _ghost(s: SceneSample, target: str, k: int, inv: np.ndarray, layers, hidden):
         """The hidden extent of sample ``s``'s target at the grasp: (fcl object, T_tcp_part,
-        radius, (centre, radius)), or None (none fits, or it collides already)."""
+        radius, (centre, radius), (3,) half extents of a box about the centre holding its hull),
+        or None (none fits, or it collides
+        already)."""
         import fcl
 
         a, max_hidden, inset = hidden
@@ -123,7 +132,7 @@ class HeldTarget:
         if any(managers_collide(manager([o]), m) for m in layers.layers("attached")[k]):
             return None
         r = float(np.linalg.norm(hv, axis=1).max()) + 1e-6
-        return o, inv @ T, r, (np.zeros(3), r)
+        return o, inv @ T, r, (np.zeros(3), r), np.abs(hv).max(axis=0) + 1e-6
 
     def arm_parts(self, mode: str) -> list[list]:
         """Per sample, the held parts checked against the arm's non-hand links in ``mode``:
@@ -174,7 +183,8 @@ class HeldTarget:
         """The parts of all samples stacked for the pairwise prefilter (cached per mode):
         T_rel (S, 4, 4) part-to-tool transforms, centre (S, 3) sphere centres in the part
         frames, r_pad / r (S,) padded / exact radii [m], ``sample`` (S,) the sample of each
-        part, the FCL objects (``objs`` padded,
+        part, ``box_pad`` / ``box`` ((S, 3) half extents [m], part frames, of boxes about the
+        sphere centres holding the padded / exact parts), the FCL objects (``objs`` padded,
         ``exact``), and per part the obstacles it is checked against as masks over the union
         sets (``world``: what it did not touch at the grasp; ``touched``: what it touched). In
         "attached" mode the hidden extents follow the parts, each as its own padded and exact
@@ -186,12 +196,14 @@ class HeldTarget:
             for k in range(self.K)
             for it, sp, ex in zip(self.parts[k], self.spheres[k], self.exact[k])
         ]
+        boxes = [b for k in range(self.K) for b in self.boxes[k]]
         if mode == "attached":  # the hidden extent: padded and exact alike, against both sets
             parts += [
                 (k, it, (c, r, r), (it[0], it[1]))
                 for k in range(self.K)
                 for it, (c, r) in zip(self.ghost[k], self.ghost_spheres[k])
             ]
+            boxes += [(b, b) for k in range(self.K) for b in self.ghost_boxes[k]]
         target_mode = "lift" if mode == "attached" else mode
         world = layers.obstacle_set(target_mode, None)
         own = [set(map(id, layers.obstacle_set(target_mode, k).objs)) for k in range(self.K)]
@@ -206,6 +218,8 @@ class HeldTarget:
             "r_pad": np.array([sp[1] for _, _, sp, _ in parts]),
             "r": np.array([sp[2] for _, _, sp, _ in parts]),
             "sample": np.array([k for k, _, _, _ in parts], dtype=int),
+            "box_pad": np.array([b[0] for b in boxes]).reshape(-1, 3),
+            "box": np.array([b[1] for b in boxes]).reshape(-1, 3),
             "objs": [it[0] for _, it, _, _ in parts],
             "exact": [ex[0] for _, _, _, ex in parts],
             "world": world,

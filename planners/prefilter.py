@@ -21,6 +21,32 @@ def bounding_sphere(kind: str, size: np.ndarray, radius: float) -> tuple[np.ndar
     return np.zeros(3), float(radius) + 1e-6
 
 
+def box_half_extents(kind: str, size: np.ndarray, radius: float) -> np.ndarray:
+    """(3,) half extents [m] of a box about the ``bounding_sphere`` centre of a robot geometry
+    that holds it, in its own frame, 1 um larger on every side (as the sphere): about a
+    mesh's vertices, a box's own extents (``size``: full extents), else the sphere's cube."""
+    c, r = bounding_sphere(kind, size, radius)
+    if kind == "mesh" and len(size):
+        v = np.asarray(size, np.float64).reshape(-1, 3)
+        return np.abs(v - c).max(axis=0) + 1e-6
+    if kind == "box":
+        return np.asarray(size, np.float64).reshape(3) / 2 + 1e-6
+    return np.full(3, r)
+
+
+def world_half_extents(P: np.ndarray, e: np.ndarray) -> np.ndarray:
+    """(..., G, 3) half extents [m] of the world axis-aligned boxes around oriented boxes of
+    half extents ``e`` (G, 3) at poses ``P`` (..., G, 4, 4): |R| e (each holds its box, about
+    the same centre)."""
+    return (np.abs(P[..., :3, :3]) @ e[:, :, None])[..., 0]
+
+
+def boxes_apart(ca: np.ndarray, ea: np.ndarray, cb: np.ndarray, eb: np.ndarray) -> np.ndarray:
+    """(P,) bool: the axis-aligned boxes a and b ((P, 3) centres and half extents [m]) of each
+    pair are apart along some axis (what they hold cannot touch)."""
+    return (np.abs(ca - cb) > ea + eb).any(axis=1)
+
+
 class Obstacles:
     """A set of scene geoms as arrays for a sphere prefilter: world AABBs ``lo``, ``hi``
     (M, 3) [m] of the bounded geoms with their FCL objects ``objs``, and the half-spaces
@@ -34,6 +60,7 @@ class Obstacles:
         self.lo = np.array([x.min(0) for x in v]).reshape(-1, 3)
         self.hi = np.array([x.max(0) for x in v]).reshape(-1, 3)
         self._loT, self._hiT = np.ascontiguousarray(self.lo.T), np.ascontiguousarray(self.hi.T)
+        self.mid, self.half = (self.lo + self.hi) / 2, (self.hi - self.lo) / 2
         self.plane_objs = [o for _, o in planes]
         self.normals = np.array([g.geometry.n for g, _ in planes], np.float64).reshape(-1, 3)
         self.offsets = np.array([g.geometry.d for g, _ in planes], np.float64).reshape(-1)
@@ -88,6 +115,16 @@ class Obstacles:
         n, s, j = (np.concatenate(x) for x in zip(*out))
         order = np.argsort(n, kind="stable")
         return n[order], s[order], j[order]
+
+    def boxes_apart(self, c: np.ndarray, e: np.ndarray, j: np.ndarray) -> np.ndarray:
+        """(P,) bool: the axis-aligned boxes ((P, 3) centres ``c``, half extents ``e`` [m])
+        are apart from obstacles ``j`` (P,) (indices of ``all_objs``: a half-space is never
+        apart)."""
+        box = j < len(self.objs)
+        jb = np.where(box, j, 0)
+        if not len(self.objs):
+            return np.zeros(len(j), dtype=bool)
+        return boxes_apart(c, e, self.mid[jb], self.half[jb]) & box
 
     def gaps(self, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
         """(N,) the smallest gap [m] (0 where they overlap) between N states' spheres ((N, S, 3)

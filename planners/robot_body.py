@@ -2,7 +2,8 @@
 
 ``RobotBody(robot)`` holds one ``fcl.CollisionObject`` per robot geometry (``objs``, in a
 broad-phase manager ``mgr``), the bounding spheres the pairwise prefilter uses (``sph_c`` (G, 3)
-centres in the geometry frames, ``sph_r`` (G,) radii [m]), and the indices of the links that are
+centres in the geometry frames, ``sph_r`` (G,) radii [m]) and boxes about the same centres
+(``box_h`` (G, 3) half extents in the geometry frames), and the indices of the links that are
 not rigid with the tool frame (``nonhand``: the ones the held target can hit). ``hand_collides_at``
 places the open hand alone at a tool pose (no IK).
 """
@@ -12,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from planners.fcl_util import manager, set_pose
-from planners.prefilter import Obstacles, bounding_sphere
+from planners.prefilter import Obstacles, bounding_sphere, box_half_extents
 from planners.robot import Robot
 
 
@@ -29,6 +30,8 @@ class RobotBody:
         sph = [bounding_sphere(g.kind, g.size, g.radius) for g in robot.geoms]
         self.sph_c = np.array([c for c, _ in sph])  # (G, 3) sphere centres, geometry frames
         self.sph_r = np.array([r for _, r in sph])  # (G,) radii [m]
+        # (G, 3) half extents [m] of boxes about the sphere centres, geometry frames
+        self.box_h = np.array([box_half_extents(g.kind, g.size, g.radius) for g in robot.geoms])
         pairs = robot.self_pairs.reshape(-1, 2)
         self.pairs = pairs  # (P, 2) SRDF-enabled self-collision pairs
         self.pair_r2 = (self.sph_r[pairs[:, 0]] + self.sph_r[pairs[:, 1]]) ** 2

@@ -737,3 +737,101 @@ def test_cholesky_ik_step_follows_the_inverse_formula(robot):
             assert it == it1
             np.testing.assert_allclose(q, q1, atol=1e-9)
             np.testing.assert_allclose([pe, re], [pe1, re1], atol=1e-9)
+
+
+def test_link_boxes_hold_the_links_and_drop_only_pairs_fcl_finds_apart(robot, shelf):
+    """The robot geometries' world boxes (about the bounding spheres' centres, half extents
+    ``prefilter.world_half_extents`` of ``RobotBody.box_h``) hold every vertex of the geometry, and every robot pair or robot-obstacle pair
+    they find apart (``boxes_apart``) is one FCL's narrow phase finds free, over states where
+    some pairs collide; they find a good share of the pairs apart."""
+    import fcl
+
+    from planners.prefilter import boxes_apart, world_half_extents
+
+    ck, q_grasp, rng = _two_samples_and_a_grasp(robot, shelf, 6)
+    body = ck.body
+    obs = ck.obstacle_layers.obstacle_set("free", None)
+    req = fcl.CollisionRequest()
+    dropped = kept = hits = 0
+    for i in range(60):
+        q = np.clip(q_grasp + rng.normal(0, 0.4, 7), robot.lower, robot.upper)
+        P = robot.geom_poses(q)
+        body.place(P)
+        wc = np.einsum("gij,gj->gi", P[:, :3, :3], body.sph_c) + P[:, :3, 3]
+        we = world_half_extents(P, body.box_h)
+        for g, geom in enumerate(robot.geoms):
+            if geom.kind == "mesh":
+                v = np.asarray(geom.size, np.float64)
+            else:  # a box: its corners
+                v = np.array(np.meshgrid(*[[-s / 2, s / 2] for s in geom.size])).reshape(3, -1).T
+            w = v @ P[g, :3, :3].T + P[g, :3, 3]
+            assert (np.abs(w - wc[g]) <= we[g]).all()
+        pairs = [(a, b, body.objs[b]) for a, b in body.pairs]
+        lo, hi = obs.lo, obs.hi
+        ca, ea = wc[body.pairs[:, 0]], we[body.pairs[:, 0]]
+        apart = boxes_apart(ca, ea, wc[body.pairs[:, 1]], we[body.pairs[:, 1]]).tolist()
+        for g in range(len(robot.geoms)):
+            gap = boxes_apart(
+                wc[[g]].repeat(len(lo), 0), we[[g]].repeat(len(lo), 0), (lo + hi) / 2, (hi - lo) / 2
+            )
+            pairs += [(g, m, o) for m, o in enumerate(obs.objs)]
+            apart += gap.tolist()
+        for (a, _, o), sep in zip(pairs, apart):
+            if sep:
+                assert fcl.collide(body.objs[a], o, req, fcl.CollisionResult()) == 0
+                dropped += 1
+            else:
+                kept += 1
+                hits += fcl.collide(body.objs[a], o, req, fcl.CollisionResult()) > 0
+    assert dropped > 0.3 * (dropped + kept) and hits > 0
+
+
+def test_held_part_boxes_drop_only_pairs_fcl_finds_apart(robot, shelf):
+    """The held parts' world boxes (about their spheres' centres, half extents from
+    ``HeldTarget.arrays``' ``box_pad`` / ``box`` at the tool pose) found apart from an obstacle's AABB or a link's box leave pairs FCL's narrow phase
+    finds free (padded parts against the world and the arm, exact parts against what they
+    touched), carrying the target near the grasp; many pairs are dropped, some collide."""
+    import fcl
+
+    from planners.prefilter import boxes_apart, world_half_extents
+
+    ck, q_grasp, rng = _two_samples_and_a_grasp(robot, shelf, 7)
+    ck.attach(q_grasp)
+    h = ck.held.arrays("attached", ck.obstacle_layers)
+    req = fcl.CollisionRequest()
+    counts = {"dropped": 0, "kept": 0, "hits": 0}
+    for _ in range(40):
+        q = np.clip(q_grasp + rng.normal(0, 0.15, 7), robot.lower, robot.upper)
+        P = robot.geom_poses(q)
+        ck.body.place(P)
+        T = robot.tcp_pose(q) @ h["T_rel"]
+        wc = np.einsum("gij,gj->gi", P[:, :3, :3], ck.body.sph_c) + P[:, :3, 3]
+        we = world_half_extents(P, ck.body.box_h)
+        pc = np.einsum("sij,sj->si", T[:, :3, :3], h["centre"]) + T[:, :3, 3]
+        sides = [
+            (h["objs"], (pc, world_half_extents(T, h["box_pad"])), h["world"].objs, h["world"]),
+            (h["exact"], (pc, world_half_extents(T, h["box"])), h["touched"].objs, h["touched"]),
+        ]
+        for objs, (pc, pe), others, obs in sides:
+            for s, o in enumerate(objs):
+                o.setRotation(T[s, :3, :3])
+                o.setTranslation(T[s, :3, 3])
+                m, near = len(others), list(others)
+                apart = boxes_apart(
+                    pc[[s]].repeat(m, 0),
+                    pe[[s]].repeat(m, 0),
+                    (obs.lo + obs.hi) / 2,
+                    (obs.hi - obs.lo) / 2,
+                ).tolist()
+                if objs is h["objs"]:
+                    nh = ck.body.nonhand
+                    near += [ck.body.objs[g] for g in nh]
+                    apart += boxes_apart(
+                        pc[[s]].repeat(len(nh), 0), pe[[s]].repeat(len(nh), 0), wc[nh], we[nh]
+                    ).tolist()
+                for b, sep in zip(near, apart):
+                    hit = fcl.collide(o, b, req, fcl.CollisionResult()) > 0
+                    assert not (sep and hit)
+                    counts["dropped" if sep else "kept"] += 1
+                    counts["hits"] += hit
+    assert counts["dropped"] > counts["kept"] > 0 and counts["hits"] > 0, counts
