@@ -44,7 +44,7 @@ PLUGINS = {
 }
 # optional extras (pyproject.toml): name -> (modules, distributions without a module) they install
 EXTRAS = {
-    "plan": (("pinocchio", "fcl", "ompl"), ("example-robot-data",)),
+    "plan": (("pinocchio", "eigenpy", "fcl", "ompl"), ("example-robot-data",)),
     "coda": (("torch", "safetensors"), ()),
 }
 PLUGIN_EXTRAS = {
