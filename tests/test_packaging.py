@@ -48,10 +48,10 @@ def test_heavy_dependencies_are_extras():
     they are the ``coda`` and ``plan`` extras, and ``test`` pulls in both (CI installs ``.[test]``)."""
     project = _deps()
     core, extras = _names(project["dependencies"]), project["optional-dependencies"]
-    heavy = {"torch", "safetensors", "pin", "example-robot-data", "python-fcl", "ompl"}
+    heavy = {"torch", "safetensors", "pin", "eigenpy", "example-robot-data", "python-fcl", "ompl"}
     assert not core & heavy, core & heavy
     assert _names(extras["coda"]) == {"torch", "safetensors"}
-    assert _names(extras["plan"]) == {"pin", "example-robot-data", "python-fcl", "ompl"}
+    assert _names(extras["plan"]) == {"pin", "eigenpy", "example-robot-data", "python-fcl", "ompl"}
     assert "real2sim[coda,plan]" in extras["test"]
     assert {"pytest", "hypothesis", "ruff"} <= _names(extras["test"])
 
