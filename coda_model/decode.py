@@ -64,7 +64,7 @@ def extract_mesh(field: np.ndarray, workspace) -> trimesh.Trimesh:
     inside = field < 0
     if not inside.any() or inside.all():
         return _empty_mesh()
-    lo, box = _bounds(inside, 2)
+    lo, box = bounding_box(inside, 2)
     return _crop_mesh(field[box], lo, field.shape[0], workspace)
 
 
@@ -72,7 +72,7 @@ def _empty_mesh() -> trimesh.Trimesh:
     return trimesh.Trimesh(np.zeros((0, 3)), np.zeros((0, 3), np.int64))
 
 
-def _bounds(mask: np.ndarray, grow: int) -> tuple[np.ndarray, tuple[slice, ...]]:
+def bounding_box(mask: np.ndarray, grow: int) -> tuple[np.ndarray, tuple[slice, ...]]:
     """(lo (3,) int, slices) of the bounding box of a non-empty (R, R, R) bool ``mask``, grown
     by ``grow`` cells on every side and clipped to the grid."""
     lo, hi = [], []
@@ -235,7 +235,7 @@ def drop_small_pieces(lab: np.ndarray, min_cells: int) -> np.ndarray:
     Each code is labelled over its own bounding box (the same pieces, a fraction of the
     grid)."""
     for j in np.unique(lab[lab > 0]):
-        _, box = _bounds(lab == j, 1)
+        _, box = bounding_box(lab == j, 1)
         sub = lab[box]  # a view: written in place
         pieces, _n = ndimage.label(sub == j, structure=np.ones((3, 3, 3)))
         sizes = np.bincount(pieces.ravel())
@@ -251,7 +251,7 @@ def _solid_mesh(field: np.ndarray, mine: np.ndarray, known: np.ndarray, workspac
     ``mine``'s bounding box grown by two cells, the part of the field the mesh comes from."""
     if not mine.any() or mine.all():
         return _empty_mesh()
-    lo, box = _bounds(mine, 2)
+    lo, box = bounding_box(mine, 2)
     m = mine[box]
     others = known[box] & ~m
     f = field[box].copy()
@@ -278,7 +278,7 @@ def split_solids(field: np.ndarray, labels: np.ndarray, workspace) -> SceneSplit
             boxes = environment_boxes(labels, workspace)
     objects, obj_codes = [], []
     for j in np.unique(labels[labels > 0]).tolist():
-        _, box = _bounds(labels == j, 1)  # the code's pieces, labelled over its own box
+        _, box = bounding_box(labels == j, 1)  # the code's pieces, labelled over its own box
         pieces, n = ndimage.label(labels[box] == j, structure=np.ones((3, 3, 3)))
         for k in range(1, n + 1):
             piece = np.zeros(labels.shape, bool)

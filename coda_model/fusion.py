@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from coda_model.decode import drop_small_pieces
+from coda_model.decode import bounding_box, drop_small_pieces
 from coda_model.representation import (
     fine_cell_centers,
     fine_cell_indices,
@@ -88,10 +88,8 @@ def _nearest_labels(grid: np.ndarray, known: np.ndarray, used: np.ndarray) -> np
     the grid)."""
     from scipy import ndimage
 
-    from coda_model.decode import _bounds
-
     out = np.full(grid.shape, -1, np.int16)
-    _, box = _bounds(known | used, 0)
+    _, box = bounding_box(known | used, 0)
     idx = ndimage.distance_transform_edt(~known[box], return_distances=False, return_indices=True)
     out[box] = grid[box][idx[0], idx[1], idx[2]]
     return out

@@ -91,6 +91,7 @@ class CodaSample:
 
     @functools.cached_property
     def mesh(self) -> trimesh.Trimesh:
+        """The scene mesh (metres, world frame), extracted from ``scene_field`` once."""
         return extract_mesh(self.scene_field, self.workspace)
 
 

@@ -35,6 +35,20 @@ def _cli():
     return [exe] if exe else [sys.executable, "-m", "real2sim.cli"]
 
 
+def _scene(capture: Path, out: Path, *extra: str) -> list[str]:
+    """``real2sim scene`` arguments writing ``out/scene.xml`` from ``capture``, with the fast
+    geometric backend (these tests are about the output transaction, not the backend)."""
+    return [
+        "scene",
+        "--backend",
+        "geometric",
+        str(capture),
+        "--out",
+        str(out / "scene.xml"),
+        *extra,
+    ]
+
+
 def visible(d: Path) -> list[str]:
     return sorted(e for e in os.listdir(d) if not e.startswith(".")) if d.exists() else []
 
@@ -88,7 +102,7 @@ def inputs(tmp_path_factory):
         out = root / f"ref_{cap.name}"
         t0 = time.perf_counter()
         subprocess.run(
-            _cli() + ["scene", "--backend", "geometric", str(cap), "--out", str(out / "scene.xml")],
+            _cli() + _scene(cap, out),
             check=True,
             capture_output=True,
         )
@@ -131,20 +145,7 @@ def _kill_at_each_rename(a, b, refs, root, name, previous=True, samples=1) -> li
     for k in range(60):
         out = _fresh_previous(root, a, name) if previous else root / f"{name}_{k}"
         p = subprocess.run(
-            CHILD
-            + [
-                "--kill-at-rename",
-                str(k),
-                "--",
-                "scene",
-                "--backend",
-                "geometric",
-                str(b),
-                "--out",
-                str(out / "scene.xml"),
-                "--samples",
-                str(samples),
-            ],
+            CHILD + ["--kill-at-rename", str(k), "--"] + _scene(b, out, "--samples", str(samples)),
             capture_output=True,
             text=True,
         )
@@ -174,17 +175,7 @@ def test_kill_at_every_publishing_step_with_samples(inputs):
     a, b, refs, root = inputs
     out = root / "ref_k2"
     subprocess.run(
-        _cli()
-        + [
-            "scene",
-            "--backend",
-            "geometric",
-            str(b),
-            "--out",
-            str(out / "scene.xml"),
-            "--samples",
-            "2",
-        ],
+        _cli() + _scene(b, out, "--samples", "2"),
         check=True,
         capture_output=True,
     )
@@ -207,7 +198,7 @@ def _kill_at_random(a, b, refs, root, n_kills: int, seed: int) -> dict:
         out = _fresh_previous(root, a, "random")
         delay = rng.uniform(0.3 * duration, 1.3 * duration)  # start-up, work and publication
         proc = subprocess.Popen(
-            _cli() + ["scene", "--backend", "geometric", str(b), "--out", str(out / "scene.xml")],
+            _cli() + _scene(b, out),
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
         )
@@ -243,8 +234,7 @@ def test_two_concurrent_runs_one_wins_cleanly(inputs):
         out = root / f"race_{rnd}"
         procs = [
             subprocess.Popen(
-                _cli()
-                + ["scene", "--backend", "geometric", str(c), "--out", str(out / "scene.xml")],
+                _cli() + _scene(c, out),
                 stdout=subprocess.PIPE,
                 stderr=subprocess.PIPE,
                 text=True,
@@ -324,7 +314,7 @@ def test_flock_holder_is_refused(inputs, tmp_path):
     try:
         assert holder.stdout.readline().strip() == "locked"
         p = subprocess.run(
-            _cli() + ["scene", "--backend", "geometric", str(a), "--out", str(out / "scene.xml")],
+            _cli() + _scene(a, out),
             capture_output=True,
             text=True,
         )
@@ -335,7 +325,7 @@ def test_flock_holder_is_refused(inputs, tmp_path):
         holder.kill()
         holder.wait()
     p = subprocess.run(
-        _cli() + ["scene", "--backend", "geometric", str(a), "--out", str(out / "scene.xml")],
+        _cli() + _scene(a, out),
         capture_output=True,
         text=True,
     )
