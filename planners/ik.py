@@ -185,7 +185,9 @@ def _solve_one(
 
     Each iteration is ``_tcp_pose_jacobian``, ``pose_error`` and ``_error_norms`` then
     ``_dls_step``, with the base's translation (``_base_shift``) added to the position in
-    Python floats (the same one rounding) and pinocchio's arrays read once."""
+    Python floats (the same one rounding) and pinocchio's arrays read once: written out
+    here, not called, because this is the planners' hottest loop (77 against 89 us an
+    iteration calling them, the same floats)."""
     pin, model, data, tcp = robot._pin, robot.model, robot.data, robot.tcp_id
     q = np.clip(q.copy(), robot.lower, robot.upper)
     qf = robot.full_q(q)

@@ -120,10 +120,10 @@ class Obstacles:
         """(P,) bool: the axis-aligned boxes ((P, 3) centres ``c``, half extents ``e`` [m])
         are apart from obstacles ``j`` (P,) (indices of ``all_objs``: a half-space is never
         apart)."""
-        box = j < len(self.objs)
-        jb = np.where(box, j, 0)
         if not len(self.objs):
             return np.zeros(len(j), dtype=bool)
+        box = j < len(self.objs)
+        jb = np.where(box, j, 0)
         return boxes_apart(c, e, self.mid[jb], self.half[jb]) & box
 
     def gaps(self, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
