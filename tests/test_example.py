@@ -14,8 +14,8 @@ EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "data"
 @pytest.mark.parametrize(
     "name,min_objects,min_retention",
     [
-        ("table_example", 5, 0.8),  # measured 5/6: a cylinder lying across a bowl's rim tips over
-        ("shelf_example", 5, 0.7),  # measured 8/10
+        ("table_example", 5, 0.8),  # measured 6/6 (coda, the default)
+        ("shelf_example", 5, 0.7),  # measured 9/9 (coda, the default)
     ],
 )
 def test_example_scene_compiles_and_settles(tmp_path, name, min_objects, min_retention):

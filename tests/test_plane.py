@@ -82,6 +82,27 @@ def test_horizontal_cut_through_a_vertical_panel_is_no_board():
     assert not [p for p in planes if p.edge_only and 0.05 < p.height < 0.55]
 
 
+def test_a_small_band_of_a_back_wall_joins_its_patch():
+    """A back panel seen as a large band (0.6 x 0.5 m) and, above a board, a small piece between
+    the objects (0.2 x 0.12 m, 8 % of the band's raster cells): the piece is the same wall, and
+    the patch the environment explains reaches up to it (a piece left out became, with the side
+    panel it touches, one free body in the shipped shelf example)."""
+    from real2sim.backends.geometric.config import EnvironmentConfig
+    from real2sim.backends.geometric.planes import detect_planes
+
+    band = [[0.3, v, z] for v in _grid(-0.3, 0.3) for z in _grid(0.0, 0.5)]
+    piece = [[0.3, v, z] for v in _grid(-0.3, -0.1) for z in _grid(0.56, 0.68)]
+    pts, cam = np.array(band + piece), np.array([-1.0, 0.0, 0.3])
+
+    def wall_top(share):
+        cfg = EnvironmentConfig(min_plane_points=300, piece_share_wall=share)
+        (wall,) = [p for p in detect_planes(pts, cam, cfg) if p.kind == "wall"]
+        return wall.corners[:, 2].max()
+
+    assert wall_top(EnvironmentConfig().piece_share_wall) > 0.66
+    assert wall_top(0.1) < 0.51  # the tenth that surfaces keep leaves it out
+
+
 def _bin_scene(floor_z: float, walls: bool = True):
     """A table at z = 0 (1.0 x 0.8 m), on it a bin's floor at ``floor_z`` (0.30 x 0.40 m) seen
     only between six 8 cm objects standing on it, and three of the bin's walls, 15 cm tall

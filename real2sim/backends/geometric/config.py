@@ -49,6 +49,12 @@ class EnvironmentConfig:
         min_fill: ... and cover at least this share of its bounding rectangle (a real surface is
             seen nearly everywhere around the clutter; object tops at a common height are not).
         min_fill_wall: the same for walls, which clutter in front of them hides far more.
+        piece_share: the pieces of a surface seen between occluders join its patch when they
+            hold at least this share of its largest piece's raster cells (and 10 cells) ...
+        piece_share_wall: ... or this share for walls: the boards in front of a shelf's back
+            panel cut it into one band per compartment, and the top compartment's band, seen
+            between its objects, is a small one (a piece left out became a free body with the
+            side panel it touches).
         horizontal_cos: |n_z| above this counts as horizontal (the world frame is gravity-aligned).
         vertical_sin: |n_z| below this counts as vertical (walls).
         min_separation: a new plane parallel to an accepted one (|n1 . n2| above
@@ -100,6 +106,8 @@ class EnvironmentConfig:
     min_length_wall: float = 0.4
     min_fill: float = 0.4
     min_fill_wall: float = 0.12
+    piece_share: float = 0.1
+    piece_share_wall: float = 0.05
     horizontal_cos: float = 0.998
     min_separation: float = 0.1
     max_seen_through: float = 0.15
@@ -136,6 +144,8 @@ class EnvironmentConfig:
                 "min_plane_fraction",
                 "min_fill",
                 "min_fill_wall",
+                "piece_share",
+                "piece_share_wall",
                 "horizontal_cos",
                 "max_seen_through",
                 "trim_seen_through",

@@ -83,16 +83,21 @@ def _height_peaks(points: np.ndarray, min_count: int, bin_size: float = 0.005) -
 
 
 def _surface_patch(
-    p2: np.ndarray, cfg: EnvironmentConfig, seen_fraction, fill_needed: float, min_length: float
+    p2: np.ndarray,
+    cfg: EnvironmentConfig,
+    seen_fraction,
+    fill_needed: float,
+    min_length: float,
+    piece_share: float,
 ):
     """The environment surface among a plane's inlier points, or (None, None).
 
     Patches are found on an occupancy raster after a morphological opening that removes strips
     thinner than ~10 cm (edges of boards and panels, which are not surfaces to stand on). The
     patch must span ``min_extent`` x ``min_length`` and be free of observed free space; the
-    pieces of the same surface seen between occluders (a tenth of its size or more) join it when
-    the joined rectangle is free of observed free space too. The result must cover
-    ``fill_needed`` of its rectangle.
+    pieces of the same surface seen between occluders (``piece_share`` of the largest piece's
+    cells or more) join it when the joined rectangle is free of observed free space too. The
+    result must cover ``fill_needed`` of its rectangle.
 
     Returns:
         (N,) bool points of the surface, and its cv2 rotated rectangle (in-plane coordinates).
@@ -116,7 +121,7 @@ def _surface_patch(
         return m, cv2.minAreaRect(p2[m].astype(np.float32))
 
     main = int(cells.argmax())
-    pieces = np.nonzero(cells >= max(0.1 * cells[main], 10))[0]
+    pieces = np.nonzero(cells >= max(piece_share * cells[main], 10))[0]
     choice = None
     for used in ([*pieces], [main]) if len(pieces) > 1 else ([main],):
         patch, rect = rect_of(used)
@@ -295,6 +300,7 @@ def detect_planes(
                 lambda r: seen_through_fraction(to_world(r), seen_through),
                 fill_needed,
                 cfg.min_length if tag == "h" else cfg.min_length_wall,
+                cfg.piece_share if tag == "h" else cfg.piece_share_wall,
             )
             parallel_near = any(
                 abs(q.plane.normal @ pl.normal) > cfg.parallel_cos
