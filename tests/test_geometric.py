@@ -552,6 +552,41 @@ def test_the_slab_continues_under_an_object_at_the_workspace_edge():
     assert slab_mesh(board, None, cfg).bounds[1, 0] == pytest.approx(0.51)
 
 
+def test_a_piece_of_a_wall_outside_its_rectangle_is_a_fixed_slab_not_dropped():
+    """A side panel's front edge seen between the boards lies on the plane of a wall found
+    lower down (a cabinet's front), outside that wall's rectangle. It is not an object (it
+    would stand on edge and fall) and not nothing (the planners would reach through it): the
+    segment goes to the sheets, and its slab is the wall's thickness behind the rectangle that
+    holds its points."""
+    from real2sim.backends.geometric.backend import _visible_segments
+    from real2sim.backends.geometric.config import GeometricConfig
+    from real2sim.backends.geometric.environment import EnvironmentModel
+    from real2sim.backends.geometric.planes import EnvPlane
+    from real2sim.backends.geometric.slabs import sheet_slab
+    from real2sim.geometry.plane import Plane
+
+    cfg = GeometricConfig()
+    front = np.array([[0.3, -0.3, 0.0], [0.3, 0.1, 0.0], [0.3, 0.1, 0.1], [0.3, -0.3, 0.1]])
+    wall = EnvPlane(Plane(np.array([-1.0, 0, 0]), -0.3, None), "wall", front, np.zeros(0, int))
+    h, w = 40, 20
+    v, u = np.meshgrid(np.linspace(0.6, 0.1, h), np.linspace(0.28, 0.3, w), indexing="ij")
+    rng = np.random.default_rng(0)
+    pw = np.stack([0.3 + rng.normal(0, 0.002, (h, w)), u, v], axis=-1)  # the edge, x = 0.3
+    pw[:, :4, 0] += 0.05  # ... and a column of the box beside it, 5 cm in front
+    env = EnvironmentModel([wall], [], pw, np.ones((h, w), bool), np.zeros((h, w), bool))
+    edge, box = np.zeros((h, w), bool), np.zeros((h, w), bool)
+    edge[:, 4:], box[:, :4] = True, True
+    segments, sheets = _visible_segments(env, [box, edge], cfg)
+    assert [s.mask.sum() for s in segments] == [box.sum()]  # the box is completed
+    ((mask, points, plane),) = sheets
+    assert plane is wall and (mask == edge).all() and len(points) == edge.sum()
+    slab = sheet_slab(points, wall, None, cfg.environment)
+    m = cfg.environment.slab_margin
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    np.testing.assert_allclose(slab.bounds[:, 0], [0.3, 0.3 + cfg.environment.wall_thickness])
+    np.testing.assert_allclose(slab.bounds[:, 1:], [lo[1:] - m, hi[1:] + m], atol=1e-6)
+
+
 def test_classify_segment_applies_the_rules_in_order():
     """Structure first ("wall", even when thinner than min_thickness), then container, then
     size (fixed "mesh" only when not resting on its support like an object, or larger than

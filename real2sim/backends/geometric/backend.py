@@ -21,13 +21,14 @@ from real2sim.backends.geometric.config import GeometricConfig
 from real2sim.backends.geometric.environment import EnvironmentModel, environment_model
 from real2sim.backends.geometric.fragments import join_fragments
 from real2sim.backends.geometric.masks import read_instance_masks
+from real2sim.backends.geometric.planes import EnvPlane
 from real2sim.backends.geometric.posterior import faceon_scales, hidden_scales, sample_levels
 from real2sim.backends.geometric.segmentation import segment_instances
-from real2sim.backends.geometric.slabs import build_slabs
+from real2sim.backends.geometric.slabs import build_slabs, sheet_slab
 from real2sim.backends.geometric.structure import (
     classify_segment,
     is_surface_remnant,
-    is_wall_sheet,
+    wall_of_sheet,
 )
 from real2sim.backends.geometric.support import add_inferred_supports
 from real2sim.backends.registry import register_backend
@@ -151,11 +152,15 @@ def objects_from_masks(
     Returns:
         Objects named ``object_00``... in the order of ``masks``; empty masks are skipped.
     """
-    segments = _visible_segments(env, masks, cfg)
+    segments, sheets = _visible_segments(env, masks, cfg)
     meshes = complete_objects(
         [s.evidence for s in segments], obs.depth, obs.K, obs.T_wc, cfg.completion
     )  # 3. completion
     out, fixed = [], []  # 4. structure
+    for mask, points, wall in sheets:  # pieces of a wall outside its rectangle: fixed slabs
+        mesh = sheet_slab(points, wall, obs.workspace, cfg.environment)
+        if mesh is not None and len(mesh.faces):
+            fixed.append((mesh, median_rgba(obs.rgb, mask), "wall"))
     unsupported: set[str] = set()
     resting: dict[int, list[np.ndarray]] = {}
     support_z: dict[str, float] = {}
@@ -197,11 +202,12 @@ def objects_from_masks(
 
 def _visible_segments(
     env: EnvironmentModel, masks: list[np.ndarray], cfg: GeometricConfig
-) -> list[_Segment]:
+) -> tuple[list[_Segment], list[tuple[np.ndarray, np.ndarray, EnvPlane]]]:
     """The masks worth completing, in their order: their usable, non-environment pixels (at
     least ``cfg.filters.min_pixels``), neither a remnant of their support's surface nor a
-    piece of a wall (``structure.py``)."""
-    out = []
+    piece of a wall (``structure.py``); and the pieces of walls, as ((H, W) bool pixels,
+    (M, 3) float64 points [m, world frame], the wall whose plane holds them)."""
+    out, sheets = [], []
     walls = [p for p in env.planes if p.kind == "wall"]
     for m in masks:
         m = m & env.usable & ~env.env_pixels
@@ -209,10 +215,14 @@ def _visible_segments(
             continue
         pts = env.points_world[m]
         z, idx = env.support_below(pts, cfg.environment.surface_clearance, cfg.support)
-        if is_surface_remnant(pts, z, idx is not None, cfg) or is_wall_sheet(pts, walls, cfg):
+        if is_surface_remnant(pts, z, idx is not None, cfg):
+            continue
+        wall = wall_of_sheet(pts, walls, cfg)
+        if wall is not None:
+            sheets.append((m, pts, wall))
             continue
         out.append(_Segment(m, ObjectEvidence(pts, z), idx))
-    return out
+    return out, sheets
 
 
 def resample_objects(

@@ -22,7 +22,7 @@ from real2sim.reconstruction import EnvironmentPart, env_name, median_rgba
 if TYPE_CHECKING:
     from real2sim.backends.geometric.environment import EnvironmentModel
 
-__all__ = ["build_slabs", "clip_to_workspace", "grow_under", "slab_mesh"]
+__all__ = ["build_slabs", "clip_to_workspace", "grow_under", "sheet_slab", "slab_mesh"]
 
 
 def build_slabs(
@@ -71,6 +71,22 @@ def grow_under(env: EnvPlane, points: np.ndarray) -> EnvPlane:
     corners2 = cv2.boxPoints(cv2.minAreaRect(p2)).astype(np.float64)
     corners = corners2 @ R[:, :2].T + env.plane.normal * env.plane.offset
     return EnvPlane(env.plane, env.kind, corners, env.point_idx)
+
+
+def sheet_slab(
+    points: np.ndarray, wall: EnvPlane, workspace: Workspace | None, cfg: EnvironmentConfig
+) -> trimesh.Trimesh | None:
+    """The slab of a piece of ``wall`` seen outside its rectangle (``structure.is_wall_sheet``:
+    a side panel's front edge between the boards, a band of a back panel): a box of the wall's
+    thickness behind the smallest rectangle on the wall's plane that holds the piece's (M, 3)
+    points [m, world frame], extended by ``cfg.slab_margin``, clipped to B (None if nothing of
+    it lies inside B). Fixed structure, not an object: as a free body it stands on edge and
+    falls; dropped, it is an obstacle the planners do not see."""
+    R = plane_basis(wall.plane.normal)
+    rect = cv2.minAreaRect((points @ R[:, :2]).astype(np.float32))
+    corners = cv2.boxPoints(rect).astype(np.float64) @ R[:, :2].T
+    corners = corners + wall.plane.normal * wall.plane.offset
+    return slab_mesh(EnvPlane(wall.plane, "wall", corners, np.zeros(0, np.int64)), workspace, cfg)
 
 
 def slab_mesh(

@@ -1,7 +1,8 @@
 """Structure rules of step 4: which segment is an object, fixed structure, or nothing.
 
 Before completion a segment is dropped when it is a remnant of its support's surface
-(``is_surface_remnant``) or a piece of a wall seen outside its rectangle (``is_wall_sheet``).
+(``is_surface_remnant``); a piece of a wall seen outside its rectangle (``is_wall_sheet``) is
+not completed either, and becomes a fixed slab on that wall's plane (``slabs.sheet_slab``).
 After completion ``classify_segment`` applies, in this order: a piece of structure
 (``is_structure_piece``) -> fixed "wall"; a bin seen whole (``is_container``) -> fixed
 "container"; larger than ``max_object_size`` and not resting on its support
@@ -30,6 +31,7 @@ __all__ = [
     "panel_position",
     "plan_width",
     "rests_on_support",
+    "wall_of_sheet",
 ]
 
 
@@ -77,10 +79,18 @@ def is_wall_sheet(points: np.ndarray, walls: list[EnvPlane], cfg: GeometricConfi
     """Whether 90 % of a segment's (M, 3) points [m] lie within ``cfg.filters.wall_sheet`` of
     one of the ``walls``' planes: a part of that wall seen outside its rectangle (a side panel
     between boards)."""
-    return any(
-        np.percentile(np.abs(w.plane.signed_distance(points)), 90) < cfg.filters.wall_sheet
-        for w in walls
-    )
+    return wall_of_sheet(points, walls, cfg) is not None
+
+
+def wall_of_sheet(
+    points: np.ndarray, walls: list[EnvPlane], cfg: GeometricConfig
+) -> EnvPlane | None:
+    """The first of the ``walls`` whose plane holds 90 % of (M, 3) points [m] within
+    ``cfg.filters.wall_sheet`` (``is_wall_sheet``), or None."""
+    for w in walls:
+        if np.percentile(np.abs(w.plane.signed_distance(points)), 90) < cfg.filters.wall_sheet:
+            return w
+    return None
 
 
 def rests_on_support(
