@@ -103,6 +103,29 @@ def test_a_small_band_of_a_back_wall_joins_its_patch():
     assert wall_top(0.1) < 0.51  # the tenth that surfaces keep leaves it out
 
 
+def test_a_wall_rectangle_stands_upright():
+    """A long, low band of points on a wall, 3 cm tall and sloping 2.4 cm over its 0.4 m (a
+    cabinet's front seen with the foot of a side panel, sensor noise) gets a rectangle with
+    level top and bottom sides, its bounds along the vertical and the horizontal; the
+    smallest-area rectangle of the same points tilts with the slope (its slab's top rose
+    centimetres above the board in front of it at one end)."""
+    import cv2
+
+    from real2sim.backends.geometric.planes import upright_rect
+
+    rng = np.random.default_rng(0)
+    u = rng.uniform(0.0, 0.4, 4000)  # horizontal, in-plane
+    v = rng.uniform(0.0, 0.03, 4000) + 0.06 * u  # vertical
+    up = np.array([np.cos(0.3), np.sin(0.3)])  # the plane's coordinates are rotated by 0.3 rad
+    side = np.array([-up[1], up[0]])
+    p2 = v[:, None] * up + u[:, None] * side
+    corners = cv2.boxPoints(upright_rect(p2, up)).astype(np.float64)
+    np.testing.assert_allclose(sorted(corners @ up), [v.min()] * 2 + [v.max()] * 2, atol=1e-5)
+    np.testing.assert_allclose(sorted(corners @ side), [u.min()] * 2 + [u.max()] * 2, atol=1e-5)
+    tilted = cv2.boxPoints(cv2.minAreaRect(p2.astype(np.float32))) @ up
+    assert np.ptp(np.sort(tilted)[:2]) > 0.01  # its bottom side is not level
+
+
 def _bin_scene(floor_z: float, walls: bool = True):
     """A table at z = 0 (1.0 x 0.8 m), on it a bin's floor at ``floor_z`` (0.30 x 0.40 m) seen
     only between six 8 cm objects standing on it, and three of the bin's walls, 15 cm tall

@@ -82,6 +82,24 @@ def _height_peaks(points: np.ndarray, min_count: int, bin_size: float = 0.005) -
     return out
 
 
+def upright_rect(p2: np.ndarray, up: np.ndarray):
+    """The smallest rectangle holding (N, 2) in-plane points [m] with one pair of sides along
+    ``up`` ((2,): the world's +z projected into the plane's coordinates) and the other
+    horizontal, as a cv2 rotated rectangle ((cx, cy), (w, h), angle [deg]; w along ``up``).
+
+    A wall's patch: the world frame is gravity-aligned, so panels stand upright and their top
+    and bottom edges are level (``cv2.minAreaRect`` tilts the rectangle of a long, low band
+    of points by a few degrees: its slab then rose centimetres above the board in front of it
+    at one end, a lip that is not there)."""
+    e_up = np.asarray(up, np.float64) / max(float(np.linalg.norm(up)), 1e-12)
+    e_side = np.array([-e_up[1], e_up[0]])
+    s, t = p2 @ e_up, p2 @ e_side
+    (s0, s1), (t0, t1) = (s.min(), s.max()), (t.min(), t.max())
+    c = e_up * (s0 + s1) / 2 + e_side * (t0 + t1) / 2
+    angle = float(np.degrees(np.arctan2(e_up[1], e_up[0])))
+    return (float(c[0]), float(c[1])), (float(s1 - s0), float(t1 - t0)), angle
+
+
 def _surface_patch(
     p2: np.ndarray,
     cfg: EnvironmentConfig,
@@ -89,6 +107,7 @@ def _surface_patch(
     fill_needed: float,
     min_length: float,
     piece_share: float,
+    up: np.ndarray | None = None,
 ):
     """The environment surface among a plane's inlier points, or (None, None).
 
@@ -98,6 +117,10 @@ def _surface_patch(
     pieces of the same surface seen between occluders (``piece_share`` of the largest piece's
     cells or more) join it when the joined rectangle is free of observed free space too. The
     result must cover ``fill_needed`` of its rectangle.
+
+    Args:
+        up: (2,) the world's +z in the in-plane coordinates (a wall's): the rectangle stands
+            upright (``upright_rect``); None (a horizontal surface): ``cv2.minAreaRect``.
 
     Returns:
         (N,) bool points of the surface, and its cv2 rotated rectangle (in-plane coordinates).
@@ -118,6 +141,8 @@ def _surface_patch(
 
     def rect_of(labels):
         m = np.isin(point_lab, labels)
+        if up is not None:
+            return m, upright_rect(p2[m], up)
         return m, cv2.minAreaRect(p2[m].astype(np.float32))
 
     main = int(cells.argmax())
@@ -301,6 +326,7 @@ def detect_planes(
                 fill_needed,
                 cfg.min_length if tag == "h" else cfg.min_length_wall,
                 cfg.piece_share if tag == "h" else cfg.piece_share_wall,
+                None if tag == "h" else R[2, :2],
             )
             parallel_near = any(
                 abs(q.plane.normal @ pl.normal) > cfg.parallel_cos

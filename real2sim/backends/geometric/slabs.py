@@ -13,7 +13,7 @@ import numpy as np
 import trimesh
 
 from real2sim.backends.geometric.config import EnvironmentConfig, GeometricConfig
-from real2sim.backends.geometric.planes import EnvPlane
+from real2sim.backends.geometric.planes import EnvPlane, upright_rect
 from real2sim.backends.geometric.visibility import pixel_mask
 from real2sim.geometry.plane import plane_basis
 from real2sim.observation import Observation, Workspace
@@ -78,12 +78,12 @@ def sheet_slab(
 ) -> trimesh.Trimesh | None:
     """The slab of a piece of ``wall`` seen outside its rectangle (``structure.is_wall_sheet``:
     a side panel's front edge between the boards, a band of a back panel): a box of the wall's
-    thickness behind the smallest rectangle on the wall's plane that holds the piece's (M, 3)
-    points [m, world frame], extended by ``cfg.slab_margin``, clipped to B (None if nothing of
+    thickness behind the smallest upright rectangle on the wall's plane that holds the piece's
+    (M, 3) points [m, world frame] (``planes.upright_rect``), extended by ``cfg.slab_margin``, clipped to B (None if nothing of
     it lies inside B). Fixed structure, not an object: as a free body it stands on edge and
     falls; dropped, it is an obstacle the planners do not see."""
     R = plane_basis(wall.plane.normal)
-    rect = cv2.minAreaRect((points @ R[:, :2]).astype(np.float32))
+    rect = upright_rect(points @ R[:, :2], R[2, :2])
     corners = cv2.boxPoints(rect).astype(np.float64) @ R[:, :2].T
     corners = corners + wall.plane.normal * wall.plane.offset
     return slab_mesh(EnvPlane(wall.plane, "wall", corners, np.zeros(0, np.int64)), workspace, cfg)
