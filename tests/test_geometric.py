@@ -580,11 +580,21 @@ def test_a_piece_of_a_wall_outside_its_rectangle_is_a_fixed_slab_not_dropped():
     assert [s.mask.sum() for s in segments] == [box.sum()]  # the box is completed
     ((mask, points, plane),) = sheets
     assert plane is wall and (mask == edge).all() and len(points) == edge.sum()
-    slab = sheet_slab(points, wall, None, cfg.environment)
-    m = cfg.environment.slab_margin
+    e = cfg.environment
+    slab = sheet_slab(points, wall, None, e)
     lo, hi = points.min(axis=0), points.max(axis=0)
-    np.testing.assert_allclose(slab.bounds[:, 0], [0.3, 0.3 + cfg.environment.wall_thickness])
-    np.testing.assert_allclose(slab.bounds[:, 1:], [lo[1:] - m, hi[1:] + m], atol=1e-6)
+    assert slab.is_watertight
+    np.testing.assert_allclose(slab.bounds[:, 0], [0.3, 0.3 + e.wall_thickness], atol=1e-6)
+    np.testing.assert_allclose(slab.bounds[0, 1:], lo[1:], atol=1e-6)  # the cells holding them
+    top = slab.bounds[1, 1:]
+    assert (top >= hi[1:] - 1e-6).all() and (top <= hi[1:] + e.cell + 1e-6).all()
+    # the front edges of two side panels and the board between them, seen as one segment (a
+    # U): the slab covers the three, not the opening between them
+    y, z = np.meshgrid(np.arange(-0.3, 0.3, 0.004), np.arange(0.1, 0.6, 0.004), indexing="ij")
+    u = (np.abs(y) > 0.27) | (z < 0.13)
+    slab = sheet_slab(np.c_[np.full(u.sum(), 0.3), y[u], z[u]], wall, None, e)
+    probe = np.array([[0.31, 0.0, 0.4], [0.31, -0.29, 0.4], [0.31, 0.0, 0.11]])
+    assert slab.contains(probe).tolist() == [False, True, True]
 
 
 def test_classify_segment_applies_the_rules_in_order():

@@ -11,9 +11,10 @@ from typing import TYPE_CHECKING
 import cv2
 import numpy as np
 import trimesh
+from scipy import ndimage
 
 from real2sim.backends.geometric.config import EnvironmentConfig, GeometricConfig
-from real2sim.backends.geometric.planes import EnvPlane, upright_rect
+from real2sim.backends.geometric.planes import EnvPlane
 from real2sim.backends.geometric.visibility import pixel_mask
 from real2sim.geometry.plane import plane_basis
 from real2sim.observation import Observation, Workspace
@@ -77,16 +78,44 @@ def sheet_slab(
     points: np.ndarray, wall: EnvPlane, workspace: Workspace | None, cfg: EnvironmentConfig
 ) -> trimesh.Trimesh | None:
     """The slab of a piece of ``wall`` seen outside its rectangle (``structure.is_wall_sheet``:
-    a side panel's front edge between the boards, a band of a back panel): a box of the wall's
-    thickness behind the smallest upright rectangle on the wall's plane that holds the piece's
-    (M, 3) points [m, world frame] (``planes.upright_rect``), extended by ``cfg.slab_margin``, clipped to B (None if nothing of
-    it lies inside B). Fixed structure, not an object: as a free body it stands on edge and
-    falls; dropped, it is an obstacle the planners do not see."""
-    R = plane_basis(wall.plane.normal)
-    rect = upright_rect(points @ R[:, :2], R[2, :2])
-    corners = cv2.boxPoints(rect).astype(np.float64) @ R[:, :2].T
-    corners = corners + wall.plane.normal * wall.plane.offset
-    return slab_mesh(EnvPlane(wall.plane, "wall", corners, np.zeros(0, np.int64)), workspace, cfg)
+    a side panel's front edge between the boards, a band of a back panel): the ``cfg.cell``
+    squares of the wall's plane that hold its (M, 3) points [m, world frame] (a raster upright
+    on the plane, ``planes.upright_rect``'s axes, one-cell gaps closed), each row's runs as
+    boxes of the wall's thickness behind the plane, united and clipped to B (None if nothing
+    of it lies inside B). The squares, not the rectangle around them: the front edges of two
+    side panels and a board seen as one segment are a U, and its rectangle would close the
+    shelf. Fixed structure, not an object: as a free body it stands on edge and falls;
+    dropped, it is an obstacle the planners do not see."""
+    from real2sim.geometry.manifold import from_manifold, to_manifold
+
+    n = wall.plane.normal / np.linalg.norm(wall.plane.normal)
+    R = plane_basis(n)
+    up2 = R[2, :2] / max(float(np.linalg.norm(R[2, :2])), 1e-12)
+    up, side = R[:, :2] @ up2, R[:, :2] @ np.array([-up2[1], up2[0]])  # (3,) in-plane axes
+    st = np.c_[points @ up, points @ side]
+    lo = st.min(axis=0)
+    ij = np.floor((st - lo) / cfg.cell).astype(np.int64)
+    grid = np.zeros(ij.max(axis=0) + 1, bool)
+    grid[ij[:, 0], ij[:, 1]] = True
+    grid |= ndimage.binary_closing(np.pad(grid, 1))[1:-1, 1:-1]
+    origin = n * wall.plane.offset - n * cfg.wall_thickness / 2  # the slab's mid-plane
+    axes = np.stack([up, side, np.cross(up, side)], axis=1)  # a rotation; third axis = +-n
+    solid = None
+    for i, row in enumerate(grid):
+        edges = np.flatnonzero(np.diff(np.r_[0, row.astype(np.int8), 0]))
+        for j0, j1 in zip(edges[::2], edges[1::2]):  # the row's runs of cells [j0, j1)
+            c = lo + cfg.cell * np.array([i + 0.5, (j0 + j1) / 2])
+            T = np.eye(4)
+            T[:3, :3] = axes
+            T[:3, 3] = origin + c[0] * up + c[1] * side
+            box = trimesh.creation.box(
+                extents=[cfg.cell, cfg.cell * (j1 - j0), cfg.wall_thickness], transform=T
+            )
+            solid = to_manifold(box) if solid is None else solid + to_manifold(box)
+    if solid is None:
+        return None
+    mesh = from_manifold(solid)
+    return mesh if workspace is None else clip_to_workspace(mesh, workspace)
 
 
 def slab_mesh(
