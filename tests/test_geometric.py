@@ -556,8 +556,8 @@ def test_a_piece_of_a_wall_outside_its_rectangle_is_a_fixed_slab_not_dropped():
     """A side panel's front edge seen between the boards lies on the plane of a wall found
     lower down (a cabinet's front), outside that wall's rectangle. It is not an object (it
     would stand on edge and fall) and not nothing (the planners would reach through it): the
-    segment goes to the sheets, and its slab is the wall's thickness behind the rectangle that
-    holds its points."""
+    segment goes to the sheets, and its slab is the wall's thickness behind the 2 cm cells of
+    the plane that hold its points."""
     from real2sim.backends.geometric.backend import _visible_segments
     from real2sim.backends.geometric.config import GeometricConfig
     from real2sim.backends.geometric.environment import EnvironmentModel
