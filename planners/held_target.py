@@ -43,8 +43,8 @@ class HeldTarget:
         touch_geoms: those geoms; touch_mgrs: their manager (None when nothing is touched).
         ghost: [(fcl.CollisionObject, T_tcp_part (4, 4), radius [m]), ...] the hidden extent
             (empty without ``hidden`` or where none fits); ghost_spheres: [(centre (3,) part
-            frame, radius [m])]; ghost_boxes: [(3,) half extents of a box about its centre holding it]; ghost_mgrs: their manager
-            (None when empty).
+            frame, radius [m])]; ghost_boxes: [(3,) half extents [m] of a box about that
+            centre holding it]; ghost_mgrs: their manager (None when empty).
     """
 
     def __init__(
@@ -115,8 +115,7 @@ class HeldTarget:
     def _ghost(s: SceneSample, target: str, k: int, inv: np.ndarray, layers, hidden):
         """The hidden extent of sample ``s``'s target at the grasp: (fcl object, T_tcp_part,
         radius, (centre, radius), (3,) half extents of a box about the centre holding its hull),
-        or None (none fits, or it collides
-        already)."""
+        or None (none fits, or it collides already)."""
         import fcl
 
         a, max_hidden, inset = hidden

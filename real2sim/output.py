@@ -56,8 +56,8 @@ def output_lock(out_dir: Path, stem: str):
         if not same:  # the previous holder removed the file while we waited on it: retry
             os.close(fd)
             continue
-        pid = _lock_pid(lock)
-        if pid and pid != os.getpid() and pid_alive(pid):
+        pid = _live_writer(lock)
+        if pid:
             os.close(fd)
             raise OutputError(_busy(out_dir, stem, pid))
         os.ftruncate(fd, 0)
@@ -77,9 +77,8 @@ def check_unlocked(out_dir: Path, stem: str) -> None:
     file ``.<stem>.lock`` names a live pid (:func:`output_lock` checks again when it takes the
     lock). Only reads the file: a probe that took the ``flock`` could make that writer's own
     non-blocking attempt fail."""
-    lock = Path(out_dir) / f".{stem}.lock"
-    pid = _lock_pid(lock) if lock.is_file() else 0
-    if pid and pid != os.getpid() and pid_alive(pid):
+    pid = _live_writer(Path(out_dir) / f".{stem}.lock")
+    if pid:
         raise OutputError(_busy(Path(out_dir), stem, pid))
 
 
@@ -88,6 +87,12 @@ def _busy(out_dir: Path, stem: str, pid: int) -> str:
         f"Another real2sim process (pid {pid or '?'}) is writing {out_dir / stem}.*; wait "
         "for it or choose another --out."
     )
+
+
+def _live_writer(lock: Path) -> int:
+    """The pid a lock file names when it is another live process's, else 0."""
+    pid = _lock_pid(lock)
+    return pid if pid and pid != os.getpid() and pid_alive(pid) else 0
 
 
 def _lock_pid(lock: Path) -> int:

@@ -77,7 +77,7 @@ def grow_under(env: EnvPlane, points: np.ndarray) -> EnvPlane:
 def sheet_slab(
     points: np.ndarray, wall: EnvPlane, workspace: Workspace | None, cfg: EnvironmentConfig
 ) -> trimesh.Trimesh | None:
-    """The slab of a piece of ``wall`` seen outside its rectangle (``structure.is_wall_sheet``:
+    """The slab of a piece of ``wall`` seen outside its rectangle (``structure.wall_of_sheet``:
     a side panel's front edge between the boards, a band of a back panel): the ``cfg.cell``
     squares of the wall's plane that hold its (M, 3) points [m, world frame] (a raster upright
     on the plane, ``planes.upright_rect``'s axes, one-cell gaps closed), each row's runs as

@@ -1,7 +1,7 @@
 """Structure rules of step 4: which segment is an object, fixed structure, or nothing.
 
 Before completion a segment is dropped when it is a remnant of its support's surface
-(``is_surface_remnant``); a piece of a wall seen outside its rectangle (``is_wall_sheet``) is
+(``is_surface_remnant``); a piece of a wall seen outside its rectangle (``wall_of_sheet``) is
 not completed either, and becomes a fixed slab on that wall's plane (``slabs.sheet_slab``).
 After completion ``classify_segment`` applies, in this order: a piece of structure
 (``is_structure_piece``) -> fixed "wall"; a bin seen whole (``is_container``) -> fixed
@@ -27,7 +27,6 @@ __all__ = [
     "is_structure_piece",
     "is_surface_remnant",
     "is_too_thin",
-    "is_wall_sheet",
     "panel_position",
     "plan_width",
     "rests_on_support",
@@ -75,18 +74,12 @@ def is_too_thin(extents: np.ndarray, cfg: GeometricConfig) -> bool:
     return not (flat and extents[2] >= f.min_flat_thickness)
 
 
-def is_wall_sheet(points: np.ndarray, walls: list[EnvPlane], cfg: GeometricConfig) -> bool:
-    """Whether 90 % of a segment's (M, 3) points [m] lie within ``cfg.filters.wall_sheet`` of
-    one of the ``walls``' planes: a part of that wall seen outside its rectangle (a side panel
-    between boards)."""
-    return wall_of_sheet(points, walls, cfg) is not None
-
-
 def wall_of_sheet(
     points: np.ndarray, walls: list[EnvPlane], cfg: GeometricConfig
 ) -> EnvPlane | None:
-    """The first of the ``walls`` whose plane holds 90 % of (M, 3) points [m] within
-    ``cfg.filters.wall_sheet`` (``is_wall_sheet``), or None."""
+    """The first of the ``walls`` whose plane holds 90 % of a segment's (M, 3) points [m]
+    within ``cfg.filters.wall_sheet``: the segment is a part of that wall seen outside its
+    rectangle (a side panel's front edge between boards); None if no wall's does."""
     for w in walls:
         if np.percentile(np.abs(w.plane.signed_distance(points)), 90) < cfg.filters.wall_sheet:
             return w
