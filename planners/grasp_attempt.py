@@ -61,12 +61,35 @@ def sample_retreat_distance(problem: RetrievalProblem, a_h: np.ndarray) -> float
     return best
 
 
-def attach_target(problem: RetrievalProblem, q_g: np.ndarray, g: Grasp) -> None:
-    """Attach the target at the grasp configuration ``q_g`` of grasp ``g``: with
-    ``config.carry_hidden`` > 0, each sample's target with its hidden extent along the pull
-    axis (``planners.pull_out.hidden_extent``, ``carry_hidden`` deep at most)."""
+def pulled_out(robot, path: np.ndarray, a: np.ndarray) -> float:
+    """How far the tool moves against the pull axis ``a`` (3,) from path[0] to path[-1] [m]."""
+    return float((robot.tcp_pose(path[0])[:3, 3] - robot.tcp_pose(path[-1])[:3, 3]) @ a)
+
+
+def carry_depth(problem: RetrievalProblem, g: Grasp, pulled: float) -> float:
+    """Depth of the hidden extent the held target carries after a straight pull-out of
+    ``pulled`` [m] with grasp ``g``: ``config.carry_hidden``, or ``config.carry_short_pull``
+    when the pull-out stopped short of the distance that brings the target's hedged back out
+    (``sample_retreat_distance``): that back may then still be inside the shelf, and the
+    transfer has to pull it out before it swings; at most ``config.hidden_depth``."""
     cfg = problem.config
-    hidden, depth = None, min(cfg.carry_hidden, cfg.hidden_depth)
+    depth = cfg.carry_hidden
+    short = pulled < sample_retreat_distance(problem, pull_axis(g.pose[:3, 2])) - 1e-3
+    if cfg.carry_short_pull > depth and short:
+        depth = cfg.carry_short_pull
+    return min(depth, cfg.hidden_depth)
+
+
+def attach_target(
+    problem: RetrievalProblem, q_g: np.ndarray, g: Grasp, depth: float | None = None
+) -> None:
+    """Attach the target at the grasp configuration ``q_g`` of grasp ``g``: with a hidden
+    depth > 0 (``depth`` [m], default ``config.carry_hidden``; at most ``config.hidden_depth``),
+    each sample's target with its hidden extent along the pull axis
+    (``planners.pull_out.hidden_extent``, that deep at most)."""
+    cfg = problem.config
+    depth = min(cfg.carry_hidden if depth is None else depth, cfg.hidden_depth)
+    hidden = None
     if depth > 0:
         hidden = (pull_axis(g.pose[:3, 2]), depth, cfg.hidden_inset)
     problem.checker.attach(q_g, hidden)
@@ -259,6 +282,24 @@ def try_grasp(
         res,
         waypoints_valid=True,
     )
+    depth = carry_depth(problem, g, pulled_out(robot, retreat, a))
+    if depth > min(cfg.carry_hidden, cfg.hidden_depth):  # the pull-out stopped short
+        attach_target(problem, q_g, g, depth)
+        ck.set_mode("attached")
+        bad = first_invalid_edge(ck, retreat, res, check_ends=True)
+        if bad >= 0:
+            pulled = pulled_out(robot, retreat, a)
+            text, d = with_collisions(
+                diag.run("lift", "hidden_back_collides", ck.collisions, retreat[bad + 1])
+            )
+            return StageFailure(
+                "lift",
+                "hidden_back_collides",
+                f"the straight pull-out stops after {mm(pulled)}, short of the {mm(exit_d)} "
+                f"that bring a back up to {mm(depth)} deeper than seen out of the shelf, and "
+                f"the target with that back collides{text}",
+                {"pull_out_m": round(pulled, 4), "exit_m": round(exit_d, 4), **d},
+            )
     # OMPL transfer (attached) and transit (free)
     budget = lambda: max(0.05, min(motion_time, deadline - time.perf_counter()))
     mc = lambda: MotionConfig(**{**cfg.motion.__dict__, "time_limit": budget()})

@@ -48,6 +48,9 @@ CODES = {
     "approach_blocked": "the straight approach to the grasp is blocked or not reachable",
     "lift_collides": "the target cannot be lifted off its support",
     "still_touching": "the lifted target still touches what it stood on",
+    "hidden_back_collides": (
+        "the straight pull-out stops short, and the target's unseen back, allowed for, collides"
+    ),
     "place_in_collision": "no place configuration is free with the target in hand",
     "planner_timeout": "the motion planner found no path within its time",
     "motion_in_collision": "a motion's start or goal is in collision",

@@ -34,7 +34,8 @@ import numpy as np
 from planners.collision import CollisionChecker
 from planners.diagnose import Diagnostics, no_grasp
 from planners.errors import NoPlanError, PlanningError, UnreachableError
-from planners.grasp_attempt import attach_target, try_grasp
+from planners.grasp_attempt import attach_target, carry_depth, pulled_out, try_grasp
+from planners.pull_out import pull_axis
 from planners.reasons import StageFailure, Unreachable, describe_collisions
 from planners.retrieval_types import Phase, RetrievalConfig, RetrievalPlan, RetrievalProblem
 from planners.robot import Robot
@@ -186,7 +187,9 @@ def solve_retrieval(problem: RetrievalProblem) -> RetrievalPlan:
         with clock("timing"):
             times, Q, grip, modes, spans = timed_phases(problem, phases)
         with clock("dense_check"):
-            attach_target(problem, phases[2].path[0], g)
+            a = pull_axis(g.pose[:3, 2])
+            depth = carry_depth(problem, g, pulled_out(problem.robot, phases[4].path, a))
+            attach_target(problem, phases[2].path[0], g, depth)
             hit, clear = dense_check(problem, Q, modes)
             ck.detach()
         if hit.sum() > ck.allowed:
@@ -218,6 +221,7 @@ def solve_retrieval(problem: RetrievalProblem) -> RetrievalPlan:
                 problem.grasp_support[gi] if len(problem.grasp_support) > gi else None
             ),
             "motion_time_s": motion_time,
+            "carried_hidden_m": depth,
             "grasp_candidates": len(problem.grasps),
             "K": ck.K,
             "samples_dropped": list(problem.dropped_samples),

@@ -50,6 +50,15 @@ class RetrievalConfig:
             pull-out cut short; with 4 cm they fell from 8 to 3 in 85 tasks, success the same
             (54). Carrying the full ``hidden_depth`` (10 cm) made transfers so long that 4 of
             41 tasks ran out of time (seed 0: 66 % -> 56 %).
+        carry_short_pull: depth of the hidden extent carried instead of ``carry_hidden`` when
+            the straight pull-out stops short of the distance that brings the target's back,
+            with ``hidden_depth`` of unseen depth allowed, out of the shelf [m] (at most
+            ``hidden_depth``; ``grasp_attempt.carry_depth``): the back may then still be inside
+            the shelf, and the transfer must pull it out before it swings. Most straight
+            pull-outs stop short (14-28 cm of the 24-32 cm asked for: the arm folds), and
+            coda's samples put every hidden back 1-12 cm short of the truth, alike in all
+            K = 8 (median spread 4 mm), so ``carry_hidden`` alone let the held target's true
+            back swing into a neighbour or a side wall. 0 = ``carry_hidden`` always.
         hidden_inset: the hidden extent is shrunk by this much across the pull axis and kept
             this far from what stands behind [m], so that at the grasp it touches nothing.
         min_retreat: smallest pull-out distance [m].
@@ -89,6 +98,7 @@ class RetrievalConfig:
     retreat_margin: float = 0.03
     hidden_depth: float = 0.10
     carry_hidden: float = 0.04
+    carry_short_pull: float = 0.10
     hidden_inset: float = 0.005
     min_retreat: float = 0.10
     cartesian_step: float = 0.005
