@@ -82,14 +82,17 @@ def test_plan_is_complete_and_dense_recheck_is_free(setup):
 def test_robust_planner_refuses_path_colliding_in_one_sample(setup):
     _d, scene, robot, sample, plan = setup
     transit = plan.phases[0].path
-    # an obstacle on the wrist of the single-sample plan's transit motion, half way along
-    mid = (
-        transit[0] + 0.5 * (transit[-1] - transit[0])
-        if len(transit) == 2
-        else transit[len(transit) // 2]
-    )
-    other = _with_box(scene, robot.frame_pose(mid, "panda_link5")[:3, 3])
-    ck_b = CollisionChecker(robot, [other], TARGET)
+    # an obstacle on the wrist of the single-sample plan's transit motion, as near half way
+    # along as it can be while the start and the transit's end stay free of it
+    s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(transit, axis=0), axis=1))]
+    for f in (0.5, 0.4, 0.6, 0.3, 0.7, 0.2, 0.8):
+        mid = np.array([np.interp(f * s[-1], s, transit[:, j]) for j in range(transit.shape[1])])
+        other = _with_box(scene, robot.frame_pose(mid, "panda_link5")[:3, 3])
+        ck_b = CollisionChecker(robot, [other], TARGET)
+        if ck_b.state_valid(transit[0]) and ck_b.state_valid(transit[-1]):
+            break
+    else:
+        pytest.fail("no place on the transit for the test obstacle clear of its ends")
     assert not path_valid(ck_b.state_valid, transit, 0.01), (
         "the test obstacle must block the first plan"
     )
