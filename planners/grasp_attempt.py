@@ -34,7 +34,7 @@ from planners.ompl_plan import (
     first_invalid_edge,
     solve_motion,
 )
-from planners.pull_out import pull_axis, retreat_distance
+from planners.pull_out import hedged_depths, pull_axis, retreat_distance
 from planners.reasons import StageFailure
 from planners.retrieval_types import Phase, RetrievalProblem
 from planners.smoothing import shortcut
@@ -45,19 +45,17 @@ log = logging.getLogger("planners.retrieval")
 
 def sample_retreat_distance(problem: RetrievalProblem, a_h: np.ndarray) -> float:
     """Pull-out distance along -a_h [m] so the target clears what is in front of it in every
-    sample (``planners.pull_out.retreat_distance``, its unseen depth hedged by
-    ``config.hidden_depth``)."""
+    sample (``planners.pull_out.retreat_distance``, its unseen depth hedged up to one far
+    plane, ``config.hidden_depth`` behind sample 0's back: ``pull_out.hedged_depths``)."""
     cfg = problem.config
     best = cfg.min_retreat
-    for s in problem.samples:
-        tv = np.vstack([g.world_vertices() for g in s.object_geoms(problem.target)])
+    tvs = [
+        np.vstack([g.world_vertices() for g in s.object_geoms(problem.target)])
+        for s in problem.samples
+    ]
+    for s, tv, h in zip(problem.samples, tvs, hedged_depths(tvs, a_h, cfg.hidden_depth)):
         others = [g.world_vertices() for g in s.other_geoms(problem.target)]
-        best = max(
-            best,
-            retreat_distance(
-                tv, others, a_h, cfg.retreat_margin, cfg.min_retreat, cfg.hidden_depth
-            ),
-        )
+        best = max(best, retreat_distance(tv, others, a_h, cfg.retreat_margin, cfg.min_retreat, h))
     return best
 
 

@@ -9,8 +9,9 @@ grasp cannot give the target a margin it does not have, so they are checked with
 part (in "attached" mode; in "lift" mode not at all).
 
 With ``hidden=(a, max_hidden, inset)`` each sample's target also carries its hidden extent
-(``ghost``: ``planners.pull_out.hidden_extent``, itself swept from its believed back by up to
-``max_hidden`` along the pull axis ``a``), checked in "attached" mode only, against
+(``ghost``: ``planners.pull_out.hidden_extent``, itself swept from its believed back along the
+pull axis ``a`` towards one far plane for all samples, ``max_hidden`` behind sample 0's back:
+``planners.pull_out.hedged_depths``), checked in "attached" mode only, against
 everything but the target, touched geoms included (it is built clear of them). A sample whose
 extent already collides at the grasp (a ragged neighbour, a sample whose back wall leans in)
 carries none.
@@ -24,7 +25,7 @@ from planners.fcl_util import inflated, manager, managers_collide, set_pose, tra
 from planners.geometry import convex_from_vertices
 from planners.obstacle_layers import ObstacleLayers
 from planners.prefilter import Obstacles
-from planners.pull_out import hidden_extent
+from planners.pull_out import hedged_depths, hidden_extent
 from planners.world import SceneSample
 
 
@@ -104,8 +105,14 @@ class HeldTarget:
             self.touch_geoms.append(touched_geoms)
             self.touch_mgrs.append(manager(touched) if touched else None)
         self.ghost, self.ghost_spheres, self.ghost_mgrs, self.ghost_boxes = [], [], [], []
+        if hidden is not None:  # every sample's extent reaches one far plane
+            a, max_hidden, inset = hidden
+            tvs = [np.vstack([g.world_vertices() for g in s.object_geoms(target)]) for s in samples]
+            depths = hedged_depths(tvs, np.asarray(a, np.float64), max_hidden)
         for k, s in enumerate(samples):
-            g = self._ghost(s, target, k, inv, layers, hidden) if hidden is not None else None
+            g = None
+            if hidden is not None:
+                g = self._ghost(s, target, k, inv, layers, (a, depths[k], inset))
             self.ghost.append([g[:3]] if g is not None else [])
             self.ghost_spheres.append([g[3]] if g is not None else [])
             self.ghost_boxes.append([g[4]] if g is not None else [])

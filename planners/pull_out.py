@@ -43,6 +43,22 @@ def _overlaps(v: np.ndarray, lo: np.ndarray, hi: np.ndarray, across: np.ndarray)
     return bool(np.all((glo[across] <= hi[across]) & (ghi[across] >= lo[across])))
 
 
+def hedged_depths(targets: list[np.ndarray], a: np.ndarray, depth: float) -> np.ndarray:
+    """(K,) unseen depth [m] allowed behind each sample's target so that all of them reach
+    one far plane: sample 0's believed back plus ``depth`` along ``a`` (a sample already
+    deeper gets 0). ``targets``: one (M, 3) world vertex array per sample.
+
+    With one sample this is ``depth``. With K, the samples already spread the hidden back
+    (the geometric posterior's deepest sample reaches the truth's back at the median, 3 mm
+    past it): hedging ``depth`` behind every sample put the far plane behind the deepest one
+    and made the carried target so long that its transfers timed out (hidden family, seed 1:
+    K = 8 planned 59 % -> 50 % while K = 1 went 37 % -> 73 %)."""
+    backs = np.array([float((np.asarray(t) @ a).max()) for t in targets])
+    if not len(backs):
+        return backs
+    return np.maximum(0.0, backs[0] + max(0.0, depth) - backs)
+
+
 def hidden_back(
     target: np.ndarray, others: list[np.ndarray], a: np.ndarray, max_hidden: float
 ) -> float:
