@@ -14,7 +14,7 @@ import pytest
 
 from planners.grasp_attempt import carry_depth, sample_retreat_distance
 from planners.held_target import HeldTarget
-from planners.pull_out import pull_axis
+from planners.pull_out import hedged_depths, pull_axis
 from planners.retrieval import RetrievalConfig, build_retrieval
 from planners.robot import load_robot
 from planners.shelf_demo import shelf_scene_xml
@@ -84,3 +84,50 @@ def test_the_deeper_carry_makes_the_held_targets_hidden_extent_longer(shelf):
     short, deep = length(0.04), length(0.10)
     np.testing.assert_allclose(short, depth_of_target + 0.04 - 0.005, atol=2e-3)
     np.testing.assert_allclose(deep, depth_of_target + min(0.10, room) - 0.005, atol=2e-3)
+
+
+def test_hedged_depths_reach_one_far_plane():
+    a = np.array([1.0, 0.0, 0.0])
+    box = np.array([[0.0, 0, 0], [0.06, 0.02, 0.1]])
+    deeper, shallower = box + [0.03, 0, 0], box - [0.02, 0, 0]
+    np.testing.assert_allclose(hedged_depths([box], a, 0.10), [0.10])
+    np.testing.assert_allclose(
+        hedged_depths([box, deeper, shallower, box + [0.2, 0, 0]], a, 0.10),
+        [0.10, 0.07, 0.12, 0.0],
+    )
+
+
+def test_a_deeper_sample_carries_its_extent_to_sample_0s_far_plane(shelf):
+    """Sample 1 says object_00 reaches 3 cm deeper along the pull axis: its hidden extent ends
+    where sample 0's does (one far plane, ``pull_out.hedged_depths``), not 3 cm further."""
+    robot, sample = shelf
+    g = _problem(shelf)[1]
+    a = pull_axis(g.pose[:3, 2])
+    assert a[0] > 0.99  # the pull axis is +x, into the shelf: the +x faces are the back
+    xml = shelf_scene_xml()
+    i = xml.index('<mesh name="object_00_c00" vertex="')
+    j = xml.index('"/>', i)
+    head, verts = xml[:i], xml[i:j].split('vertex="')[1].split()
+    v = np.array(verts, float).reshape(-1, 3)
+    v[v[:, 0] > 0, 0] += 0.03
+    deep_xml = (
+        head + '<mesh name="object_00_c00" vertex="' + " ".join(map(str, v.ravel())) + xml[j:]
+    )
+    deep = scene_from_model(mujoco.MjModel.from_xml_string(deep_xml), "deep")
+    layers = build_retrieval(
+        robot, [sample, deep], TARGET, RetrievalConfig()
+    ).checker.obstacle_layers
+    held = HeldTarget([sample, deep], TARGET, g.pose, 0.0, 0.002, layers, (a, 0.05, 0.005))
+
+    def far_end(k):
+        (_o, T_tcp_part, _r), (half,) = held.ghost[k][0], held.ghost_boxes[k]
+        c = (g.pose @ T_tcp_part)[:3, 3]
+        return float(c @ a + np.abs(half) @ np.abs(a))
+
+    backs = [
+        float((np.vstack([x.world_vertices() for x in s.object_geoms(TARGET)]) @ a).max())
+        for s in (sample, deep)
+    ]
+    assert backs[1] - backs[0] == pytest.approx(0.03, abs=1e-3)
+    np.testing.assert_allclose(far_end(0), backs[0] + 0.05 - 0.005, atol=2e-3)
+    np.testing.assert_allclose(far_end(1), far_end(0), atol=2e-3)
