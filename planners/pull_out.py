@@ -49,10 +49,11 @@ def hedged_depths(targets: list[np.ndarray], a: np.ndarray, depth: float) -> np.
     deeper gets 0). ``targets``: one (M, 3) world vertex array per sample.
 
     With one sample this is ``depth``. With K, the samples already spread the hidden back
-    (the geometric posterior's deepest sample reaches the truth's back at the median, 3 mm
-    past it): hedging ``depth`` behind every sample put the far plane behind the deepest one
-    and made the carried target so long that its transfers timed out (hidden family, seed 1:
-    K = 8 planned 59 % -> 50 % while K = 1 went 37 % -> 73 %)."""
+    (the geometric posterior's deepest sample reaches 3 mm past the truth's back at the
+    median): hedging ``depth`` behind every sample put the far plane behind the deepest one
+    and made the carried target so long that its transfers failed (hidden family, 44 tasks
+    per seed, seeds 0 / 1, geometric K = 8: 73 % / 59 % before ``carry_short_pull``, 55 % /
+    50 % with it and a hedge behind every sample, 73 % / 73 % with one far plane)."""
     backs = np.array([float((np.asarray(t) @ a).max()) for t in targets])
     if not len(backs):
         return backs

@@ -58,7 +58,10 @@ class RetrievalConfig:
             pull-outs stop short (14-28 cm of the 24-32 cm asked for: the arm folds), and
             coda's samples put every hidden back 1-12 cm short of the truth, alike in all
             K = 8 (median spread 4 mm), so ``carry_hidden`` alone let the held target's true
-            back swing into a neighbour or a side wall. 0 = ``carry_hidden`` always.
+            back swing into a neighbour or a side wall. On the hidden family (44 tasks per
+            seed, seeds 0 / 1) one geometric sample went 57 % / 34 % -> 84 % / 70 % (ground
+            truth collisions 14 / 20 -> 2 / 4), coda's 67 % / 29 % -> 100 % / 57 % (6-7
+            tasks). 0 = ``carry_hidden`` always.
         hidden_inset: the hidden extent is shrunk by this much across the pull axis and kept
             this far from what stands behind [m], so that at the grasp it touches nothing.
         min_retreat: smallest pull-out distance [m].
