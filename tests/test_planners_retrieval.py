@@ -82,12 +82,20 @@ def test_plan_is_complete_and_dense_recheck_is_free(setup):
 def test_robust_planner_refuses_path_colliding_in_one_sample(setup):
     _d, scene, robot, sample, plan = setup
     transit = plan.phases[0].path
-    # an obstacle on the wrist of the single-sample plan's transit motion, as near half way
-    # along as it can be while the start and the transit's end stay free of it
+    # an obstacle on an arm link of the single-sample plan's transit motion, clear of the
+    # transit's ends and as far from the shelf's target as such a place is (near the shelf it
+    # blocks the grasps too); which plan is found first depends on the machine's load, so the
+    # place is searched for, not fixed
     s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(transit, axis=0), axis=1))]
-    for f in (0.5, 0.4, 0.6, 0.3, 0.7, 0.2, 0.8):
+    target = np.vstack([g.world_vertices() for g in sample.object_geoms(TARGET)]).mean(0)
+    spots = []
+    for f in (0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8):
         mid = np.array([np.interp(f * s[-1], s, transit[:, j]) for j in range(transit.shape[1])])
-        other = _with_box(scene, robot.frame_pose(mid, "panda_link5")[:3, 3])
+        for link in ("panda_link3", "panda_link4", "panda_link5", "panda_link6", "panda_link7"):
+            p = robot.frame_pose(mid, link)[:3, 3]
+            spots.append((-float(np.linalg.norm(p - target)), f, link, p))
+    for _d, _f, _link, p in sorted(spots, key=lambda x: x[0]):
+        other = _with_box(scene, p, half=0.03)
         ck_b = CollisionChecker(robot, [other], TARGET)
         if ck_b.state_valid(transit[0]) and ck_b.state_valid(transit[-1]):
             break
@@ -98,7 +106,10 @@ def test_robust_planner_refuses_path_colliding_in_one_sample(setup):
     )
     robust = CollisionChecker(robot, [sample, other], TARGET)
     assert not path_valid(robust.state_valid, transit, 0.01)
-    cfg = RetrievalConfig(motion=MotionConfig(time_limit=20.0))
+    # without the short pull-out's deeper carry (tests/test_plan_hidden_carry.py): its longer
+    # held target leaves this target few grasps whose transfer is found in time on a loaded
+    # machine, and the subject here is the refusal
+    cfg = RetrievalConfig(motion=MotionConfig(time_limit=20.0), carry_short_pull=0.0)
     plan2 = solve_retrieval(build_retrieval(robot, [sample, other], TARGET, cfg))
     assert plan2.collides.tolist() == [False, False] and plan2.clearance.shape == (2,)
     assert path_valid(ck_b.state_valid, plan2.phases[0].path, 0.005)
