@@ -43,7 +43,13 @@ def shortcut(
             continue
         pa = P[ia] + (P[ia + 1] - P[ia]) * ((a - cum[ia]) / max(seg[ia], 1e-12))
         pb = P[ib] + (P[ib + 1] - P[ib]) * ((b - cum[ib]) / max(seg[ib], 1e-12))
-        if motion_valid(valid, pa, pb, resolution, check_ends=True):
+        # the pieces of the two cut edges are checked too: checked as parts of longer edges,
+        # their states fell elsewhere, and a corner of an obstacle between them was missed
+        if (
+            motion_valid(valid, pa, pb, resolution, check_ends=True)
+            and motion_valid(valid, P[ia], pa, resolution)
+            and motion_valid(valid, pb, P[ib + 1], resolution)
+        ):
             P = np.vstack([P[: ia + 1], pa, pb, P[ib + 1 :]])
     return _dedup(_greedy(P, valid, resolution))
 
