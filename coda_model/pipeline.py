@@ -222,7 +222,8 @@ class CodaPipeline:
                 sampled (the samples' identity latents are then empty).
             owners: optional (R_f, R_f, R_f) int, with ``pixel_labels``: instance k's hidden
                 cells where k >= 1 (``fusion.owner_grid`` of per-instance completions); a
-                hidden cell it leaves at 0 goes to the nearest seen instance.
+                hidden cell it leaves at 0 goes to the nearest seen instance. (K, R_f, R_f,
+                R_f): one grid per sample (the completions of a posterior sample each).
             truth, from_truth: the oracle ladder (``real2sim.eval.baselines.coda_ladder``): the
                 stages named in ``from_truth`` take the ground truth ``truth`` instead of being
                 sampled. ``"occ"``: Omega = truth.omega. ``"shape"``: the field is the true
@@ -283,9 +284,8 @@ class CodaPipeline:
             scene_field = field
             a_k = a[k, :n].cpu().numpy() if stage3 else np.zeros((n, 0), np.float32)
             if pixel_labels is not None:  # identity lifted from the image's instance labels
-                lab = lifted_identity(
-                    field, obs, pixel_labels, owners=owners, reach=self.hidden_reach
-                )
+                own = owners[k] if owners is not None and owners.ndim == 4 else owners
+                lab = lifted_identity(field, obs, pixel_labels, owners=own, reach=self.hidden_reach)
                 if self.solid:
                     field, lab, _ = fill_behind_surface(field, lab, obs, self.cfg.grid.truncation)
                 if self.rest:

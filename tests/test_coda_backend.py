@@ -80,7 +80,7 @@ def test_an_instance_the_decomposition_lost_comes_back_under_one_name_in_every_s
             [], [ReconstructedObject("object_03", box, pixel_mask=mask(9, 20))], "coda", 1
         ),
     ]
-    keep_lost_instances(recs, [pen, mug])
+    keep_lost_instances(recs, [[pen, mug], [pen, mug]])
     assert [o.name for o in recs[0].objects] == ["object_00"]
     # the pen's pixels are unexplained in sample 1: it comes back, named past every sample's
     assert [o.name for o in recs[1].objects] == ["object_03", "object_04"]
@@ -144,6 +144,37 @@ def test_coda_lifts_the_image_segmentation_into_every_sample(tiny_run, tmp_path)
         assert len(seen) >= 2  # touching or not, the instances stay apart
     with pytest.raises(InputError, match="identity"):
         get_backend("coda", run_dir=run, identity="codes")
+
+
+def test_each_sample_is_bounded_by_its_own_geometric_posterior_sample(tiny_run, tmp_path):
+    """With ``hidden="completion"`` sample k's hidden cells are owned (and bounded) by the
+    geometric backend's posterior sample k, its hidden extents drawn from the call's seed:
+    sample 0's bound is the point estimate whatever the seed, the others differ, so K samples
+    do not all share one hidden back."""
+    from synthetic_capture import write_capture
+
+    from coda_model.fusion import owner_grid
+    from real2sim.backends.geometric import GeometricBackend
+    from real2sim.io import load_observation
+
+    run, _ = tiny_run
+    obs = load_observation(write_capture(tmp_path / "rgbd"))
+    coda = get_backend("coda", run_dir=run)
+    seen = []
+    run_pipeline = coda.pipeline.run
+    coda.pipeline.run = lambda *a, **k: seen.append(k["owners"]) or run_pipeline(*a, **k)
+    coda.reconstruct(obs, seed=0, samples=3)
+    coda.reconstruct(obs, seed=5, samples=3)
+    r = coda.pipeline.cfg.grid.fine
+    for seed, owners in zip((0, 5), seen, strict=True):
+        geo = GeometricBackend().reconstruct(obs, samples=3, hidden_seed=seed)
+        assert owners.shape == (3, r, r, r)
+        for k in range(3):
+            want = owner_grid([o.mesh for o in geo[k].objects], obs.workspace, r)
+            np.testing.assert_array_equal(owners[k], want)
+        assert (owners[1:] != owners[0]).any()  # not one bound for all samples
+    np.testing.assert_array_equal(seen[0][0], seen[1][0])
+    assert (seen[0][1:] != seen[1][1:]).any()  # the seed draws the hidden extents
 
 
 def test_export_ships_ema_weights_that_the_backend_loads_and_checks(tiny_run, tmp_path):

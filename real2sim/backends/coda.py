@@ -135,16 +135,18 @@ def keep_lost_instances(
 
     The lift drops object pieces under ``min_cells`` fine cells (pens lying flat, thin lids:
     thinner than the grid's cells), and a small instance can end up inside a neighbour's
-    solid. An instance of the segmentation whose pixels the sample's objects explain less
-    than ``min_share`` of is added to that sample as its own completion (``instances[k].mesh``,
-    the geometric backend's), named ``object_<n + k>`` in every sample, n past the largest
-    name any sample uses, so that names still match across samples."""
+    solid. ``instances[j]`` are sample j's segmented instances (the same instances in every
+    sample, each with the completion that bounds that sample: ``CodaBackend.completions``).
+    An instance whose pixels sample j's objects explain less than ``min_share`` of is added
+    to that sample as its own completion (``instances[j][k].mesh``, the geometric backend's),
+    named ``object_<n + k>`` in every sample, n past the largest name any sample uses, so
+    that names still match across samples."""
     used = [int(o.name.split("_")[-1]) for r in recs for o in r.objects]
     base = max(used, default=-1) + 1
-    for r in recs:
+    for r, inst_j in zip(recs, instances, strict=True):
         masks = [o.pixel_mask for o in r.objects if o.pixel_mask is not None]
         claimed = np.logical_or.reduce(masks) if masks else False
-        for k, inst in enumerate(instances):
+        for k, inst in enumerate(inst_j):
             if inst.pixel_mask is None or not inst.pixels or inst.mesh is None:
                 continue
             if (inst.pixel_mask & claimed).sum() >= min_share * inst.pixels:
@@ -262,8 +264,13 @@ class CodaBackend:
             footprint's centre, Voronoi-split between neighbours) contains the cell, else the
             nearest seen instance (``fusion.owner_grid``), and a cell no completion claims and
             no seen cell of an object touches belongs to no object (the completions bound the
-            objects: ``fusion.lifted_identity``'s ``reach`` 0); ``"unbounded"``: the same
-            without the bound (the ``coda-unbounded`` evaluation variant); ``"nearest"``:
+            objects: ``fusion.lifted_identity``'s ``reach`` 0). Sample k is bounded by the
+            geometric backend's posterior sample k (its hidden extents redrawn from this
+            call's seed, ``real2sim.backends.geometric.posterior``; sample 0 the point
+            estimate): the samples' solids differ little behind the seen surface (an object's
+            back 4 mm apart over 8 samples, median, on the planning benchmark's shelves), and
+            one bound for all made every sample's hidden back the same. ``"unbounded"``: the
+            same without the bound (the ``coda-unbounded`` evaluation variant); ``"nearest"``:
             always the nearest seen instance (the ``coda-nearest`` evaluation variant).
         rest: fill the hidden gap under each object down to what it rests on
             (``coda_model/support.py``); False: the ``coda-no-rest`` evaluation variant.
@@ -297,7 +304,7 @@ class CodaBackend:
         self.pipeline.rest, self.pipeline.solid = rest, solid
         self.pipeline.hidden_reach = 0.0 if hidden == "completion" else None
         self.identity, self.environment, self.hidden = identity, environment, hidden
-        self._segmented: tuple | None = None  # (observation, its segmentation): one per call
+        self._segmented: tuple | None = None  # (observation, seed, its completions): per call
         self.masks_path = masks_path
         if ablation:
             self.name = f"coda-{ablation}"
@@ -312,11 +319,13 @@ class CodaBackend:
             masks = [labels == i for i in range(1, int(labels.max()) + 1)]
             return self.reconstruct_object_first(obs, masks, seed, samples)
         try:
-            out = self.pipeline.run(obs, samples=samples, seed=seed, **self.run_options(obs))
+            self.completions(obs, samples, seed)  # the segmentation and the K bounds, once
+            options = self.run_options(obs, samples=samples, seed=seed)
+            out = self.pipeline.run(obs, samples=samples, seed=seed, **options)
             planes = self.environment == "planes"
             recs = _named_reconstructions(obs, out, self.name, self.run_dir, not planes)
             if self.identity == "lifted":
-                keep_lost_instances(recs, self.segmentation(obs).objects)
+                keep_lost_instances(recs, [c.objects for c in self.completions(obs, samples)])
             if planes:
                 from real2sim.backends.geometric import clear_of_environment
 
@@ -328,16 +337,23 @@ class CodaBackend:
             self._segmented = None
         return recs
 
-    def run_options(self, obs: Observation) -> dict:
+    def run_options(self, obs: Observation, samples: int = 1, seed: int = 0) -> dict:
         """Keyword arguments of :meth:`CodaPipeline.run` for ``obs`` beyond samples and seed
-        (evaluation variants add theirs: an image labelling, the ladder's ground truth)."""
+        (evaluation variants add theirs: an image labelling, the ladder's ground truth):
+        the image's labels and, with ``hidden="completion"`` or ``"unbounded"``, one owner grid
+        per sample ((K, R_f, R_f, R_f), from :meth:`completions`)."""
         labels = self.pixel_labels(obs)
         if labels is None or self.hidden == "nearest":
             return {"pixel_labels": labels}
         from coda_model.fusion import owner_grid
 
-        meshes = [o.mesh for o in self.segmentation(obs).objects]
-        owners = owner_grid(meshes, obs.workspace, self.pipeline.cfg.grid.fine)
+        r = self.pipeline.cfg.grid.fine
+        owners = np.stack(
+            [
+                owner_grid([o.mesh for o in c.objects], obs.workspace, r)
+                for c in self.completions(obs, samples, seed)
+            ]
+        )
         return {"pixel_labels": labels, "owners": owners}
 
     def pixel_labels(self, obs: Observation) -> np.ndarray | None:
@@ -353,11 +369,21 @@ class CodaBackend:
         """The mask-free instance segmentation the lift uses and the environment the planes
         come from: the geometric backend's point estimate of ``obs`` (seed 0), computed once
         per :meth:`reconstruct` call."""
+        return self.completions(obs)[0]
+
+    def completions(self, obs: Observation, samples: int = 1, seed: int = 0) -> list:
+        """The geometric backend's ``samples`` Reconstructions of ``obs`` that bound coda's
+        samples' objects: segmentation and environment of seed 0, hidden extents redrawn
+        from ``seed`` for samples 1.. (sample 0 is the point estimate whatever the seed);
+        computed once per :meth:`reconstruct` call (a later call with no more samples and
+        any seed returns them)."""
         from real2sim.backends.geometric import GeometricBackend
 
-        if self._segmented is None or self._segmented[0] is not obs:
-            self._segmented = (obs, GeometricBackend().reconstruct(obs, seed=0)[0])
-        return self._segmented[1]
+        got = self._segmented
+        if got is None or got[0] is not obs or len(got[2]) < samples:
+            recs = GeometricBackend().reconstruct(obs, seed=0, samples=samples, hidden_seed=seed)
+            self._segmented = got = (obs, seed, recs)
+        return got[2][:samples]
 
     def reconstruct_object_first(
         self,

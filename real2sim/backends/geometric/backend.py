@@ -66,10 +66,13 @@ class GeometricBackend:
         self.masks_path = masks_path
 
     def reconstruct(
-        self, obs: Observation, seed: int = 0, samples: int = 1
+        self, obs: Observation, seed: int = 0, samples: int = 1, hidden_seed: int | None = None
     ) -> list[Reconstruction]:
         """``samples`` reconstructions of ``obs``: sample 0 the point estimate (``seed`` only
-        drives RANSAC), samples 1.. with redrawn hidden extents, the same names and environment."""
+        drives RANSAC), samples 1.. with redrawn hidden extents, the same names and environment.
+        ``hidden_seed`` (default ``seed``) draws the hidden extents alone: the coda backend
+        takes the segmentation of seed 0 and the extents of its own seed."""
+        hidden_seed = seed if hidden_seed is None else hidden_seed
         cfg = replace(self.config, environment=replace(self.config.environment, seed=seed))
         env = environment_model(obs, cfg)  # 1. environment
         candidate = env.usable & ~env.env_pixels  # 2. instances
@@ -108,14 +111,14 @@ class GeometricBackend:
             )
         ]
         for k in range(1, samples):  # 5. posterior samples of the hidden geometry
-            scales = hidden_scales(sample_levels(seed, k, len(objects)))
-            faceon = faceon_scales(sample_levels(seed, k, len(objects), stream=1))
+            scales = hidden_scales(sample_levels(hidden_seed, k, len(objects)))
+            faceon = faceon_scales(sample_levels(hidden_seed, k, len(objects), stream=1))
             out.append(
                 Reconstruction(
                     env.parts,
                     resample_objects(obs, env, objects, scales, cfg, faceon),
                     self.name,
-                    seed + k,
+                    hidden_seed + k,
                     {
                         **info,
                         "hidden_scales": np.round(scales, 3).tolist(),

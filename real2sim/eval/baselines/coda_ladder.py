@@ -64,7 +64,7 @@ class CodaRungBackend(CodaBackend):
         self.name = f"coda-rung-{self.rung}"
         self.from_truth = from_truth
 
-    def run_options(self, obs: Observation) -> dict:
+    def run_options(self, obs: Observation, samples: int = 1, seed: int = 0) -> dict:
         from coda_model.data import truth_grids
         from coda_model.representation import object_order
 
