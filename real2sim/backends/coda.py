@@ -268,7 +268,7 @@ class CodaBackend:
             geometric backend's posterior sample k (its hidden extents redrawn from this
             call's seed, ``real2sim.backends.geometric.posterior``; sample 0 the point
             estimate): the samples' solids differ little behind the seen surface (an object's
-            back 4 mm apart over 8 samples, median, on the planning benchmark's shelves), and
+            back 5 mm apart over 8 samples, median, on the planning benchmark's shelves), and
             one bound for all made every sample's hidden back the same. ``"unbounded"``: the
             same without the bound (the ``coda-unbounded`` evaluation variant); ``"nearest"``:
             always the nearest seen instance (the ``coda-nearest`` evaluation variant).
@@ -304,7 +304,7 @@ class CodaBackend:
         self.pipeline.rest, self.pipeline.solid = rest, solid
         self.pipeline.hidden_reach = 0.0 if hidden == "completion" else None
         self.identity, self.environment, self.hidden = identity, environment, hidden
-        self._segmented: tuple | None = None  # (observation, seed, its completions): per call
+        self._segmented: tuple | None = None  # (observation, its completions): one per call
         self.masks_path = masks_path
         if ablation:
             self.name = f"coda-{ablation}"
@@ -380,10 +380,10 @@ class CodaBackend:
         from real2sim.backends.geometric import GeometricBackend
 
         got = self._segmented
-        if got is None or got[0] is not obs or len(got[2]) < samples:
+        if got is None or got[0] is not obs or len(got[1]) < samples:
             recs = GeometricBackend().reconstruct(obs, seed=0, samples=samples, hidden_seed=seed)
-            self._segmented = got = (obs, seed, recs)
-        return got[2][:samples]
+            self._segmented = got = (obs, recs)
+        return got[1][:samples]
 
     def reconstruct_object_first(
         self,
