@@ -64,15 +64,20 @@ def pulled_out(robot, path: np.ndarray, a: np.ndarray) -> float:
     return float((robot.tcp_pose(path[0])[:3, 3] - robot.tcp_pose(path[-1])[:3, 3]) @ a)
 
 
-def carry_depth(problem: RetrievalProblem, g: Grasp, pulled: float) -> float:
+def carry_depth(
+    problem: RetrievalProblem, g: Grasp, pulled: float, exit_d: float | None = None
+) -> float:
     """Depth of the hidden extent the held target carries after a straight pull-out of
     ``pulled`` [m] with grasp ``g``: ``config.carry_hidden``, or ``config.carry_short_pull``
-    when the pull-out stopped short of the distance that brings the target's hedged back out
-    (``sample_retreat_distance``): that back may then still be inside the shelf, and the
-    transfer has to pull it out before it swings; at most ``config.hidden_depth``."""
+    when the pull-out stopped short of ``exit_d``, the distance that brings the target's hedged
+    back out (default ``sample_retreat_distance``, which the caller may have at hand): that back
+    may then still be inside the shelf, and the transfer has to pull it out before it swings;
+    at most ``config.hidden_depth``."""
     cfg = problem.config
     depth = cfg.carry_hidden
-    short = pulled < sample_retreat_distance(problem, pull_axis(g.pose[:3, 2])) - 1e-3
+    if exit_d is None:
+        exit_d = sample_retreat_distance(problem, pull_axis(g.pose[:3, 2]))
+    short = pulled < exit_d - 1e-3
     if cfg.carry_short_pull > depth and short:
         depth = cfg.carry_short_pull
     return min(depth, cfg.hidden_depth)
@@ -280,13 +285,13 @@ def try_grasp(
         res,
         waypoints_valid=True,
     )
-    depth = carry_depth(problem, g, pulled_out(robot, retreat, a))
+    pulled = pulled_out(robot, retreat, a)
+    depth = carry_depth(problem, g, pulled, exit_d)
     if depth > min(cfg.carry_hidden, cfg.hidden_depth):  # the pull-out stopped short
         attach_target(problem, q_g, g, depth)
         ck.set_mode("attached")
         bad = first_invalid_edge(ck, retreat, res, check_ends=True)
         if bad >= 0:
-            pulled = pulled_out(robot, retreat, a)
             text, d = with_collisions(
                 diag.run("lift", "hidden_back_collides", ck.collisions, retreat[bad + 1])
             )

@@ -112,21 +112,22 @@ class HeldTarget:
         for k, s in enumerate(samples):
             g = None
             if hidden is not None:
-                g = self._ghost(s, target, k, inv, layers, (a, depths[k], inset))
+                g = self._ghost(s, target, tvs[k], k, inv, layers, (a, depths[k], inset))
             self.ghost.append([g[:3]] if g is not None else [])
             self.ghost_spheres.append([g[3]] if g is not None else [])
             self.ghost_boxes.append([g[4]] if g is not None else [])
             self.ghost_mgrs.append(manager([g[0]]) if g is not None else None)
 
     @staticmethod
-    def _ghost(s: SceneSample, target: str, k: int, inv: np.ndarray, layers, hidden):
-        """The hidden extent of sample ``s``'s target at the grasp: (fcl object, T_tcp_part,
-        radius, (centre, radius), (3,) half extents of a box about the centre holding its hull),
-        or None (none fits, or it collides already)."""
+    def _ghost(
+        s: SceneSample, target: str, tv: np.ndarray, k: int, inv: np.ndarray, layers, hidden
+    ):
+        """The hidden extent of sample ``s``'s target (world vertices ``tv`` (M, 3)) at the
+        grasp: (fcl object, T_tcp_part, radius, (centre, radius), (3,) half extents of a box
+        about the centre holding its hull), or None (none fits, or it collides already)."""
         import fcl
 
         a, max_hidden, inset = hidden
-        tv = np.vstack([g.world_vertices() for g in s.object_geoms(target)])
         others = [g.world_vertices() for g in s.other_geoms(target)]
         pts = hidden_extent(tv, others, np.asarray(a, np.float64), max_hidden, inset)
         if pts is None:

@@ -319,13 +319,13 @@ class CodaBackend:
             masks = [labels == i for i in range(1, int(labels.max()) + 1)]
             return self.reconstruct_object_first(obs, masks, seed, samples)
         try:
-            self.completions(obs, samples, seed)  # the segmentation and the K bounds, once
+            bounds = self.completions(obs, samples, seed)  # segmentation and the K bounds, once
             options = self.run_options(obs, samples=samples, seed=seed)
             out = self.pipeline.run(obs, samples=samples, seed=seed, **options)
             planes = self.environment == "planes"
             recs = _named_reconstructions(obs, out, self.name, self.run_dir, not planes)
             if self.identity == "lifted":
-                keep_lost_instances(recs, [c.objects for c in self.completions(obs, samples)])
+                keep_lost_instances(recs, [c.objects for c in bounds])
             if planes:
                 from real2sim.backends.geometric import clear_of_environment
 
