@@ -17,6 +17,7 @@ plan has ``"status": "planned"``. plan.json is written to a temporary file and r
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import logging
 import os
@@ -59,6 +60,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         type=float,
         default=0.0,
         help="chance constraint: allowed fraction of samples in collision (0 = all must be free)",
+    )
+    p.add_argument(
+        "--outlier-samples",
+        type=int,
+        default=None,
+        metavar="N",
+        help="with 4 or more samples, when no plan fits all of them: plan again without the "
+        "sample that blocked most grasps, up to N samples (default: "
+        "RetrievalConfig.outlier_samples; 0 = every sample always)",
     )
     p.add_argument(
         "--robot", default="panda", help="robot name (registered in planners.robot.ROBOTS)"
@@ -123,11 +133,14 @@ def plan_from_files(
     base_pose=None,
     resolution=0.02,
     seed=0,
+    outlier_samples=None,
 ):
-    """Load the scene samples and plan; returns the ``RetrievalPlan`` (raises ``PlanningError``)."""
+    """Load the scene samples and plan (``planners.retrieval.plan_retrieval``); returns the
+    ``RetrievalPlan`` (raises ``PlanningError``). ``outlier_samples`` None: the
+    ``RetrievalConfig`` default."""
     from planners.collision import CheckerConfig
     from planners.ompl_plan import MotionConfig
-    from planners.retrieval import RetrievalConfig, build_retrieval, solve_retrieval
+    from planners.retrieval import RetrievalConfig, plan_retrieval
     from planners.robot import load_robot
     from planners.world import load_scene, resolve_scene_files
 
@@ -141,7 +154,9 @@ def plan_from_files(
         checker=CheckerConfig(delta=delta),
         seed=seed,
     )
-    return solve_retrieval(build_retrieval(rb, scenes, target, cfg)), files
+    if outlier_samples is not None:
+        cfg = dataclasses.replace(cfg, outlier_samples=outlier_samples)
+    return plan_retrieval(rb, scenes, target, cfg), files
 
 
 def _check_out(path: Path) -> None:
@@ -210,6 +225,7 @@ def run(args: argparse.Namespace) -> int:
             base,
             args.resolution,
             args.seed,
+            args.outlier_samples,
         )
         d = plan.to_dict()
         write_json_atomic(Path(args.out), d)
@@ -219,6 +235,11 @@ def run(args: argparse.Namespace) -> int:
             f"({s['validity_checks']} checks), {s['duration_s']:.1f} s of motion, min clearance per sample "
             f"{np.round(plan.clearance * 1000, 1).tolist()} mm -> {args.out}"
         )
+        if s.get("outlier_samples"):
+            print(
+                f"no plan fitted all {len(files)} samples; left out sample(s) "
+                f"{s['outlier_samples']}, which blocked most grasps ({s['robust_failure']})"
+            )
         if args.preview:
             from planners.preview import render_plan
 

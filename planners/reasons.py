@@ -21,6 +21,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
+import numpy as np
+
 #: the stages in the order the task runs them (a later stage is closer to a plan)
 STAGES = (
     "grasp",  # grasp candidates on the target's geometry
@@ -116,6 +118,25 @@ def _join_with(a: list[dict], b: list[dict]) -> list[dict]:
     return a + [c for c in b if (c["robot"], c["obstacle"], c.get("geom")) not in seen]
 
 
+def sample_blame(failures: list[StageFailure], k: int) -> tuple[int, ...]:
+    """(k,) per sample, how many of ``failures`` (one per grasp) collided in that sample while
+    not in all ``k``: the ``with`` lists of the diagnosed failures (entries with
+    ``partial_samples``) and the dense re-check's ``samples``. A sample that blocks many grasps
+    the others let through is an outlier hypothesis."""
+    out = np.zeros(k, int)
+    for f in failures:
+        ks = set()
+        for c in f.details.get("with", []):
+            if c.get("partial_samples"):
+                ks.update(c.get("samples", []))
+        if f.code == "recheck_collides" and len(f.details.get("samples", [])) < k:
+            ks.update(f.details["samples"])
+        for i in ks:
+            if 0 <= i < k:
+                out[i] += 1
+    return tuple(int(x) for x in out)
+
+
 def merge(failures: list[StageFailure]) -> tuple[StageFailure, ...]:
     """One failure per (stage, code), in stage order: the first one's message and details, the
     number of grasps that failed there, and the union of what they collided with."""
@@ -137,7 +158,9 @@ def merge(failures: list[StageFailure]) -> tuple[StageFailure, ...]:
 class Unreachable:
     """Why ``target`` has no plan: ``primary`` (the stage closest to a plan that failed, or the
     time limit when time ran out), every failed stage (``stages``, merged over the grasps), how
-    many grasp candidates there were and were tried, the time limit and the time used [s]."""
+    many grasp candidates there were and were tried, the time limit and the time used [s], and
+    per sample, how many failed grasps found a collision in it that not every sample had
+    (``sample_blame``, (K,), from the diagnosed failures: :func:`sample_blame`)."""
 
     target: str
     primary: StageFailure
@@ -146,6 +169,7 @@ class Unreachable:
     grasp_candidates: int = 0
     time_limit_s: float = 0.0
     elapsed_s: float = 0.0
+    sample_blame: tuple[int, ...] = ()
 
     @classmethod
     def of(cls, target: str, failures: list[StageFailure], **kw) -> Unreachable:
@@ -193,4 +217,5 @@ class Unreachable:
             "time_limit_s": self.time_limit_s,
             "elapsed_s": round(self.elapsed_s, 3),
             "stages": [f.to_dict() for f in self.stages],
+            "sample_blame": list(self.sample_blame),
         }

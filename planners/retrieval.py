@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import logging
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -36,7 +37,7 @@ from planners.diagnose import Diagnostics, no_grasp
 from planners.errors import NoPlanError, PlanningError, UnreachableError
 from planners.grasp_attempt import attach_target, carry_depth, pulled_out, try_grasp
 from planners.pull_out import pull_axis
-from planners.reasons import StageFailure, Unreachable, describe_collisions
+from planners.reasons import StageFailure, Unreachable, describe_collisions, sample_blame
 from planners.retrieval_types import Phase, RetrievalConfig, RetrievalPlan, RetrievalProblem
 from planners.robot import Robot
 from planners.robust_grasps import graspable, sample_robust_grasps
@@ -50,6 +51,7 @@ __all__ = [
     "RetrievalPlan",
     "RetrievalProblem",
     "build_retrieval",
+    "plan_retrieval",
     "solve_retrieval",
 ]
 
@@ -272,5 +274,67 @@ def solve_retrieval(problem: RetrievalProblem) -> RetrievalPlan:
         grasp_candidates=len(problem.grasps),
         time_limit_s=cfg.motion.time_limit,
         elapsed_s=elapsed,
+        sample_blame=sample_blame(failures, ck.K),
     )
     raise (NoPlanError if reason.timed_out else UnreachableError)(reason.message(), reason)
+
+
+def plan_retrieval(
+    robot: Robot,
+    samples: list[SceneSample],
+    target: str,
+    config: RetrievalConfig = DEFAULT_CONFIG,
+    start: np.ndarray | None = None,
+) -> RetrievalPlan:
+    """:func:`build_retrieval` and :func:`solve_retrieval`, and, with
+    ``config.outlier_samples`` > 0 and at least ``config.outlier_min_k`` samples, when no plan
+    fits all of them because grasps collided in some samples but not in all (not for lack of
+    time): the same without the sample those collisions named most often
+    (``Unreachable.sample_blame``), in the time left, up to ``outlier_samples`` samples in all.
+
+    The plan's stats name the left-out samples (``outlier_samples``, indices into ``samples``;
+    ``samples_dropped`` holds them with those dropped as ungraspable) and the first attempt's
+    reason (``robust_failure``). When no plan is found without them either, the first attempt's
+    error is raised, its message saying what the retry found.
+    """
+    t0 = time.perf_counter()
+    idx = list(range(len(samples)))  # the given sample each of the current samples is
+    left_out: list[int] = []
+    first: PlanningError | None = None
+    while True:
+        kept = idx
+        try:
+            problem = build_retrieval(robot, [samples[i] for i in idx], target, config, start)
+            kept = [i for j, i in enumerate(idx) if j not in problem.dropped_samples]
+            plan = solve_retrieval(problem)
+        except (UnreachableError, NoPlanError) as e:
+            blame = np.asarray(getattr(e.reason, "sample_blame", ()), int)
+            left = config.motion.time_limit - (time.perf_counter() - t0)
+            if (
+                len(left_out) >= config.outlier_samples
+                or len(kept) < config.outlier_min_k
+                or len(blame) != len(kept)
+                or e.reason.timed_out
+                or blame.max(initial=0) == 0
+                or left < 1.0
+            ):
+                if first is None:
+                    raise
+                raise type(first)(
+                    f"{first}\n  without sample(s) {left_out}: {e.reason.summary()}",
+                    first.reason,
+                ) from e
+            first = first or e
+            # ties: the later sample (sample 0 is a posterior's point estimate)
+            worst = kept[len(blame) - 1 - int(np.argmax(blame[::-1]))]
+            log.info("%s: no plan fits all samples; leaving out sample %d", target, worst)
+            left_out.append(worst)
+            idx = [i for i in kept if i != worst]
+            config = replace(config, motion=replace(config.motion, time_limit=left))
+            continue
+        if left_out:
+            plan.stats["outlier_samples"] = left_out
+            plan.stats["samples_dropped"] = sorted(set(range(len(samples))) - set(kept))
+            plan.stats["robust_failure"] = first.reason.summary()
+            plan.stats["total_time_s"] = time.perf_counter() - t0
+        return plan

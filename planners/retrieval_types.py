@@ -86,6 +86,13 @@ class RetrievalConfig:
         drop_ungraspable: with K > 1 samples, leave out the samples in which the target is wider
             than the gripper opens in every direction (no grasp can hold it there, so no plan
             can succeed if that sample is the truth) when some sample is graspable.
+        outlier_samples: with at least ``outlier_min_k`` samples, when no plan fits all of
+            them and the grasps failed on collisions found in some samples but not in all (not
+            for lack of time), plan again without the sample those collisions named most often,
+            up to this many samples in all (``retrieval.plan_retrieval``; the plan's stats list
+            them as ``outlier_samples``): the plan is then robust in K - 1 of the K hypotheses
+            instead of none; 0 = every sample always.
+        outlier_min_k: fewest samples for ``outlier_samples`` to leave any out.
         seed: seed of every numpy random step (grasp sampling, IK seeds, shortcutting).
     """
 
@@ -113,6 +120,8 @@ class RetrievalConfig:
     place: tuple[float, ...] | None = None
     grasp_dwell: float = 0.5
     drop_ungraspable: bool = True
+    outlier_samples: int = 0
+    outlier_min_k: int = 4
     seed: int = 0
 
 
