@@ -42,6 +42,7 @@ from coda_model.observe import (
     prepare_observation,
     resize_labels,
 )
+from coda_model.precision import resolve_precision
 from coda_model.representation import blocks_of, coarse_any, make_codebook, observed_occupancy
 from coda_model.solidity import fill_behind_surface
 from coda_model.support import rest_on_support
@@ -119,6 +120,8 @@ class CodaPipeline:
         hidden_reach: with a lifted identity and ``owners``, how far [m] an object may reach
             into hidden space beyond its seen cells and the completions' cells
             (``fusion.lifted_identity``'s ``reach``); None: without bound.
+        precision: the flows' number format when sampling, ``"fp32"``, ``"bf16"`` or
+            ``"auto"`` (:mod:`coda_model.precision`); on CUDA the flows always run in bf16.
     """
 
     def __init__(
@@ -133,6 +136,7 @@ class CodaPipeline:
         rest: bool = True,
         solid: bool = True,
         hidden_reach: float | None = 0.0,
+        precision: str = "fp32",
     ):
         missing = [s for s in STAGES if s not in models]
         if missing:
@@ -142,6 +146,7 @@ class CodaPipeline:
         self.observed_cells = observed_cells
         self.rest, self.solid = rest, solid
         self.hidden_reach = hidden_reach
+        self.precision = resolve_precision(precision, device)
         self.path = FlowPath()
         self.codebook = make_codebook(cfg.codebook.size, cfg.codebook.dim)
 
@@ -196,6 +201,7 @@ class CodaPipeline:
             self.rest,
             self.solid,
             self.hidden_reach,
+            self.precision,
         )
 
     # -- the method ---------------------------------------------------------------------------
@@ -354,16 +360,18 @@ class CodaPipeline:
 
     def _integrate(self, velocity, x_init, stage: str) -> torch.Tensor:
         fc = self.cfg.flow(stage)
-        cuda = str(self.device).startswith("cuda")
+        kind = str(self.device).split(":")[0]
+        bf16 = kind == "cuda" or self.precision == "bf16"
 
-        def v(x, t):  # bf16 autocast on CUDA; the ODE state stays float32
-            with torch.autocast("cuda", dtype=torch.bfloat16, enabled=cuda):
-                return velocity(x, t).float()
+        def v(x, t):  # the network in bf16 (autocast) where asked; the ODE state stays float32
+            return velocity(x, t).float()
 
         solver = ODESolver(v, self.path)
-        return solver.sample(
-            x_init, self.steps or fc.steps, self.solver or fc.solver, fc.time_shift
-        )
+        # one autocast context over all steps: the weights are cast to bf16 once, not per step
+        with torch.autocast(kind, dtype=torch.bfloat16, enabled=bf16):
+            return solver.sample(
+                x_init, self.steps or fc.steps, self.solver or fc.solver, fc.time_shift
+            )
 
     def sample_occupancy(
         self, batch: ObservationBatch, arrays: ObservationArrays, seeds: list[int]

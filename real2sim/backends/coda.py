@@ -60,6 +60,12 @@ DEFAULT_STEPS = 8
 """ODE steps per flow when sampling (the checkpoint configs say 16, what training validates
 with). On the ladder's 12 fixed-set views 8 steps scored as 16 (complete F@5 0.464 vs 0.463,
 input-view F@5 0.866 vs 0.863, 62 targets matched both) at 0.75x the CPU time per view."""
+DEFAULT_PRECISION = "auto"
+"""The flows' number format (``coda_model.precision``; ``$REAL2SIM_CODA_PRECISION``
+overrides it): bf16 where the CPU has bf16 instructions, else fp32. On the fixed set (36
+views, one sample) bf16 scored as fp32 (complete F@5 0.6087 vs 0.6084, input-view F@5 0.9239
+vs 0.9243, 224 of 229 matched both; pose retention 0.875 vs 0.844, flips at the threshold)
+with the shape flow 0.75x the time (1.45 vs 1.93 s a view, one thread; docs/RESULTS.md)."""
 
 
 def match_names(
@@ -208,7 +214,9 @@ def _named_reconstructions(
     return recs
 
 
-def _load_pipeline(run_dir, steps: int | None, ablation: str | None, fuse: bool = True):
+def _load_pipeline(
+    run_dir, steps: int | None, ablation: str | None, fuse: bool = True, precision: str = "fp32"
+):
     if find_spec("torch") is None:  # the coda extra (looked up, not imported, here)
         raise InputError(f"{CODA_EXTRA} (torch is not installed).")
     run = Path(run_dir or os.environ.get("REAL2SIM_CODA_RUN", DEFAULT_RUN))
@@ -224,7 +232,7 @@ def _load_pipeline(run_dir, steps: int | None, ablation: str | None, fuse: bool 
     from coda_model.pipeline import CodaPipeline
 
     try:
-        pipe = CodaPipeline.from_run(run, steps=steps, fuse=fuse)
+        pipe = CodaPipeline.from_run(run, steps=steps, fuse=fuse, precision=precision)
         if ablation:
             pipe = pipe.ablate(ablation)
     except CodaError as e:
@@ -276,6 +284,9 @@ class CodaBackend:
             (``coda_model/support.py``); False: the ``coda-no-rest`` evaluation variant.
         solid: fill each object's hidden interior between its seen surface and its completed
             back (``coda_model/solidity.py``); False: the ``coda-hollow`` evaluation variant.
+        precision: the flows' number format, ``"auto"`` (bf16 on a CPU with bf16 instructions
+            and on CUDA, else fp32), ``"fp32"`` or ``"bf16"``; None: ``$REAL2SIM_CODA_PRECISION``
+            or :data:`DEFAULT_PRECISION`.
     """
 
     name = "coda"
@@ -292,6 +303,7 @@ class CodaBackend:
         hidden: str = "completion",
         rest: bool = True,
         solid: bool = True,
+        precision: str | None = None,
     ):
         if identity not in ("lifted", "stage3"):
             raise InputError(f"identity={identity!r}: choose 'lifted' or 'stage3'.")
@@ -300,7 +312,16 @@ class CodaBackend:
         if hidden not in ("completion", "unbounded", "nearest"):
             raise InputError(f"hidden={hidden!r}: choose 'completion', 'unbounded' or 'nearest'.")
         steps = DEFAULT_STEPS if steps is None else steps
-        self.pipeline, self.run_dir = _load_pipeline(run_dir, steps, ablation, fuse)
+        if precision is None:
+            precision = os.environ.get("REAL2SIM_CODA_PRECISION", DEFAULT_PRECISION)
+        from coda_model.precision import PRECISIONS
+
+        if precision not in PRECISIONS:
+            raise InputError(
+                f"coda precision {precision!r} (REAL2SIM_CODA_PRECISION): choose one of "
+                f"{', '.join(PRECISIONS)}."
+            )
+        self.pipeline, self.run_dir = _load_pipeline(run_dir, steps, ablation, fuse, precision)
         self.pipeline.rest, self.pipeline.solid = rest, solid
         self.pipeline.hidden_reach = 0.0 if hidden == "completion" else None
         self.identity, self.environment, self.hidden = identity, environment, hidden
