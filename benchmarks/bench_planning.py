@@ -20,9 +20,10 @@ the ground-truth scene:
   on the task's rendered capture, with its own environment, segmentation and hidden-geometry
   posterior (the target is the reconstructed object whose box holds most of the GT target's
   observed points, as a user pointing at it would pick; ``NAME:N`` reconstructs only the first
-  N scenes with a task, per family, for a slow backend); ``NAME8o``: the same 8 samples, and
-  when no plan fits all of them, one outlier sample may be left out
-  (``RetrievalConfig.outlier_samples``, ``planners.retrieval.plan_retrieval``);
+  N scenes with a task, per family, for a slow backend); ``NAME8`` plans as ``real2sim plan``
+  does (when no plan fits all 8 samples, one outlier sample may be left out:
+  ``RetrievalConfig.outlier_samples``, ``planners.retrieval.plan_retrieval``), ``NAME8s``
+  (strict) against every sample always;
 * ``one`` / ``k8``: one / K = 8 samples of a stand-in posterior (a reference, below).
 
 The tables print success per family and condition, GT collisions, plan times (build + solve +
@@ -456,15 +457,15 @@ def _jobs(args, work: Path) -> list[tuple[str, str, callable]]:
 
 def plan_row(robot, cfg, ver, cond, name, target, composed) -> dict:
     """Plan ``name`` against the scene files of ``cond`` and judge it in ground truth (a
-    ``NAME8o`` row: ``NAME8``'s files, one outlier sample may be left out)."""
+    ``NAME8s`` row: ``NAME8``'s files, robust in every sample: no outlier left out)."""
     import dataclasses
 
     from planners.errors import PlanningError
     from planners.retrieval import plan_retrieval
     from planners.world import load_scene
 
-    if cond.endswith("8o"):
-        cond, cfg = cond[:-1], dataclasses.replace(cfg, outlier_samples=1)
+    if cond.endswith("8s"):
+        cond, cfg = cond[:-1], dataclasses.replace(cfg, outlier_samples=0)
 
     row = {}
     t0, c0 = time.perf_counter(), time.process_time()
@@ -604,7 +605,7 @@ def run(args) -> dict:
     backends = parse_backends(args.backend)
     if backends and args.synth:
         raise SystemExit("--backend needs the built-in tasks (no --synth)")
-    known = [*CONDITIONS[1:], *(f"{b}{k}" for b in backends for k in ("1", "8", "8o"))]
+    known = [*CONDITIONS[1:], *(f"{b}{k}" for b in backends for k in ("1", "8", "8s"))]
     if args.rows and set(args.rows) - set(known):
         raise SystemExit(f"--rows {sorted(set(args.rows) - set(known))}: no such row ({known})")
     done = {}  # (family, backend) -> scenes reconstructed
@@ -642,7 +643,7 @@ def run(args) -> dict:
                     done[(fam, b)] = done.get((fam, b), 0) + 1
                     recon.append({"family": fam, "scene": view, "backend": b, "s": rec["seconds"]})
                 name = ver[f"{b}_map"].get(target)
-                conds += [(f"{b}1", name), (f"{b}8", name), (f"{b}8o", name)]
+                conds += [(f"{b}1", name), (f"{b}8", name), (f"{b}8s", name)]
             if args.rows:  # only the rows asked for (gt always: it decides what is a task)
                 conds = [(c, n) for c, n in conds if c in args.rows]
             for cond, name in [(("gt", target))] + conds:
@@ -705,8 +706,8 @@ def label(c: str) -> str:
     }
     if c in fixed:
         return fixed[c]
-    if c.endswith("8o"):  # K = 8, one outlier sample may be left out (plan_retrieval)
-        return f"**whole pipeline: {c[:-2]}, K = 8 robust, one outlier may be left out**"
+    if c.endswith("8s"):  # K = 8, every sample always (no outlier left out)
+        return f"**whole pipeline: {c[:-2]}, K = 8 robust in every sample**"
     name, k = c[:-1], c[-1]  # "<backend>1" / "<backend>8"
     return f"**whole pipeline: {name}, K = {k}{' robust' if k != '1' else ''}**"
 
@@ -888,7 +889,7 @@ def main(argv=None) -> int:
         nargs="+",
         default=None,
         help="plan only these rows besides gt (which decides the tasks): visible, one, k8, "
-        "NAME1, NAME8, NAME8o (e.g. --rows geometric8 to compare planners on K = 8 alone)",
+        "NAME1, NAME8, NAME8s (e.g. --rows geometric8 to compare planners on K = 8 alone)",
     )
     p.add_argument(
         "--reuse",

@@ -91,7 +91,10 @@ class RetrievalConfig:
             for lack of time), plan again without the sample those collisions named most often,
             up to this many samples in all (``retrieval.plan_retrieval``; the plan's stats list
             them as ``outlier_samples``): the plan is then robust in K - 1 of the K hypotheses
-            instead of none; 0 = every sample always.
+            instead of none; 0 = every sample always. On the hidden-family benchmark (94
+            geometric and 14 coda K = 8 tasks, seeds 0 and 1) the retry ran for 5 tasks whose
+            every grasp collided in some sample, and all 5 then succeeded in the ground truth
+            and in MuJoCo (geometric K = 8 72 -> 75 of 94, coda 8 -> 10 of 14).
         outlier_min_k: fewest samples for ``outlier_samples`` to leave any out.
         seed: seed of every numpy random step (grasp sampling, IK seeds, shortcutting).
     """
@@ -120,7 +123,7 @@ class RetrievalConfig:
     place: tuple[float, ...] | None = None
     grasp_dwell: float = 0.5
     drop_ungraspable: bool = True
-    outlier_samples: int = 0
+    outlier_samples: int = 1
     outlier_min_k: int = 4
     seed: int = 0
 

@@ -3,6 +3,10 @@ blocks every grasp, ``plan_retrieval`` may leave that sample out (``outlier_samp
 
 from __future__ import annotations
 
+import json
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import mujoco
@@ -21,15 +25,14 @@ from planners.world import load_scene, scene_from_model
 TARGET = "object_01"
 
 
-def _with_box(scene_xml: Path, center: np.ndarray, half: np.ndarray):
-    """The scene with a fixed box (half extents ``half`` [m]) at ``center`` (world frame)."""
+def _with_box(scene_xml: Path, center: np.ndarray, half: np.ndarray) -> str:
+    """The scene's MJCF with a fixed box (half extents ``half`` [m]) at ``center`` (world)."""
     c, h = np.round(center, 4), np.round(half, 4)
     geom = (
         f'<body name="env_09"><geom name="env_09_c00" type="box" size="{h[0]} {h[1]} {h[2]}" '
         f'pos="{c[0]} {c[1]} {c[2]}"/></body></worldbody>'
     )
-    xml = Path(scene_xml).read_text().replace("</worldbody>", geom)
-    return scene_from_model(mujoco.MjModel.from_xml_string(xml), "blocked")
+    return Path(scene_xml).read_text().replace("</worldbody>", geom)
 
 
 @pytest.fixture(scope="module")
@@ -45,8 +48,10 @@ def shelf(tmp_path_factory):
     front = lo[0] - 0.03
     center = np.array([front, (lo[1] + hi[1]) / 2, (lo[2] + hi[2]) / 2 + 0.01])
     half = np.array([0.01, (hi[1] - lo[1]) / 2 + 0.06, (hi[2] - lo[2]) / 2 + 0.02])
-    blocked = _with_box(scene, center, half)
-    return robot, sample, blocked
+    xml = _with_box(scene, center, half)
+    (d / "scene_blocked.xml").write_text(xml)
+    blocked = scene_from_model(mujoco.MjModel.from_xml_string(xml), "blocked")
+    return robot, sample, blocked, d
 
 
 def test_sample_blame_counts_partial_collisions_only():
@@ -67,9 +72,9 @@ def test_sample_blame_counts_partial_collisions_only():
 
 
 def test_outlier_sample_left_out_when_it_blocks_every_grasp(shelf):
-    robot, sample, blocked = shelf
+    robot, sample, blocked, _d = shelf
     samples = [sample, sample, blocked, sample]
-    cfg = RetrievalConfig(motion=MotionConfig(time_limit=20.0))
+    cfg = RetrievalConfig(motion=MotionConfig(time_limit=20.0), outlier_samples=0)
     with pytest.raises(UnreachableError) as e:  # robust in all four: the slab blocks it
         plan_retrieval(robot, samples, TARGET, cfg)
     blame = e.value.reason.sample_blame
@@ -91,7 +96,31 @@ def test_outlier_sample_left_out_when_it_blocks_every_grasp(shelf):
 
 
 def test_outlier_needs_enough_samples(shelf):
-    robot, sample, blocked = shelf
+    robot, sample, blocked, _d = shelf
     cfg = RetrievalConfig(motion=MotionConfig(time_limit=20.0), outlier_samples=1)
     with pytest.raises(UnreachableError):  # 3 < outlier_min_k = 4: nothing is left out
         plan_retrieval(robot, [sample, blocked, sample], TARGET, cfg)
+
+
+def test_cli_plan_leaves_out_the_outlier_and_says_so(shelf, tmp_path):
+    """``real2sim plan`` over four sample files, one of them blocked: planned by default
+    (the blocked one left out, named in the message and the plan JSON), refused with
+    ``--outlier-samples 0``."""
+    _robot, _sample, _blocked, d = shelf
+    files = ["scene.xml", "scene.xml", "scene_blocked.xml", "scene.xml"]
+    env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+
+    def plan(*extra):
+        out = tmp_path / f"plan{len(extra)}.json"
+        cmd = [sys.executable, "-m", "real2sim.cli", "plan", str(d), "--target", TARGET]
+        cmd += ["--samples", *files, "--out", str(out), "--time-limit", "20", *extra]
+        r = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env)
+        return r, json.loads(out.read_text()) if out.exists() else None
+
+    r, p = plan()
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "left out sample(s) [2]" in r.stdout, r.stdout
+    assert p["status"] == "planned" and p["stats"]["outlier_samples"] == [2]
+    r, p = plan("--outlier-samples", "0")
+    assert r.returncode != 0 and p["status"] == "unreachable", r.stdout
+    assert p["reason"]["sample_blame"][2] > 0
