@@ -5,7 +5,7 @@
 3. completion    completion.complete_objects
 4. structure     structure.classify_segment; slabs.build_slabs under what rests on them;
    and support   fragments.join_fragments; support.add_inferred_supports; fixed parts;
-                 clearance.clear_of_environment
+                 unseen_top.unseen_top above the image; clearance.clear_of_environment
 5. samples       posterior.sample_levels, hidden_scales, resample_objects
 """
 
@@ -31,6 +31,7 @@ from real2sim.backends.geometric.structure import (
     wall_of_sheet,
 )
 from real2sim.backends.geometric.support import add_inferred_supports
+from real2sim.backends.geometric.unseen_top import unseen_top
 from real2sim.backends.registry import register_backend
 from real2sim.errors import ReconstructionError
 from real2sim.geometry.boxes import mesh_boxes
@@ -197,6 +198,9 @@ def objects_from_masks(
                 collision=mesh_boxes(mesh, cfg.structure.box_pitch, cfg.structure.max_boxes),
             )
         )
+    top = unseen_top(obs, env, out, cfg, env_name(len(env.parts)))  # above the image
+    if top is not None:
+        env.parts.append(top)
     clear_of_environment(out, env.parts, cfg.clearance)
     for i, o in enumerate(out):
         o.name = object_name(i)

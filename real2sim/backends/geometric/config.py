@@ -544,6 +544,28 @@ class ClearanceConfig:
 
 
 @dataclass(frozen=True)
+class UnseenTopConfig:
+    """The structure above the image's top border; see ``unseen_top.unseen_top``.
+
+    Attributes:
+        border: a wall whose seen pixels reach the top ``border`` share of the image's rows
+            is cut by the border.
+        min_up: the rule applies when the image's up direction has at least this world z
+            component (an upright camera: the top border looks up).
+        height: how far the box continues the cut walls upward [m] (0: off).
+        clearance: the box starts at least this far above every object in its footprint [m].
+    """
+
+    border: float = 0.01
+    min_up: float = 0.7
+    height: float = 0.10
+    clearance: float = 0.01
+
+    def __post_init__(self):
+        _validate(self, shares=("border", "min_up"))
+
+
+@dataclass(frozen=True)
 class GeometricConfig:
     """All settings of the geometric backend, one nested config per stage or rule.
 
@@ -558,6 +580,7 @@ class GeometricConfig:
         support: supports seen, stacked or inferred (step 4).
         fragments: small pieces that join their host (step 4).
         clearance: objects cut clear of the environment (step 4).
+        unseen_top: the structure above the image's top border (step 4).
     """
 
     environment: EnvironmentConfig = field(default_factory=EnvironmentConfig)
@@ -570,6 +593,7 @@ class GeometricConfig:
     support: SupportConfig = field(default_factory=SupportConfig)
     fragments: FragmentConfig = field(default_factory=FragmentConfig)
     clearance: ClearanceConfig = field(default_factory=ClearanceConfig)
+    unseen_top: UnseenTopConfig = field(default_factory=UnseenTopConfig)
 
     def __post_init__(self):
         for f in fields(self):
