@@ -314,15 +314,15 @@ def plan_retrieval(
                 len(left_out) >= config.outlier_samples
                 or len(kept) < config.outlier_min_k
                 or len(blame) != len(kept)
-                or e.reason.timed_out
+                or getattr(e.reason, "timed_out", True)
                 or blame.max(initial=0) == 0
                 or left < 1.0
             ):
                 if first is None:
                     raise
+                why = e.reason.summary() if hasattr(e.reason, "summary") else str(e)
                 raise type(first)(
-                    f"{first}\n  without sample(s) {left_out}: {e.reason.summary()}",
-                    first.reason,
+                    f"{first}\n  without sample(s) {left_out}: {why}", first.reason
                 ) from e
             first = first or e
             # ties: the later sample (sample 0 is a posterior's point estimate)
