@@ -69,11 +69,8 @@ def unseen_top(
     idx = cut_walls(obs, env, uc.border)
     if not idx:
         return None
-    slabs = [slab_mesh(env.planes[i], None, cfg.environment) for i in idx]
-    slabs = [s for s in slabs if s is not None and len(s.vertices)]
-    if not slabs:
-        return None
-    verts = np.vstack([np.asarray(s.vertices) for s in slabs])
+    # unclipped (workspace None), slab_mesh always gives the wall's box
+    verts = np.vstack([slab_mesh(env.planes[i], None, cfg.environment).vertices for i in idx])
     rect = cv2.minAreaRect(verts[:, :2].astype(np.float32))
     corners = cv2.boxPoints(rect).astype(np.float64)  # (4, 2) the footprint, world xy
     bottom = max(float(env.planes[i].corners[:, 2].max()) for i in idx)
