@@ -314,13 +314,12 @@ class CodaBackend:
         steps = DEFAULT_STEPS if steps is None else steps
         if precision is None:
             precision = os.environ.get("REAL2SIM_CODA_PRECISION", DEFAULT_PRECISION)
-        from coda_model.precision import PRECISIONS
+        from coda_model.precision import resolve_precision
 
-        if precision not in PRECISIONS:
-            raise InputError(
-                f"coda precision {precision!r} (REAL2SIM_CODA_PRECISION): choose one of "
-                f"{', '.join(PRECISIONS)}."
-            )
+        try:
+            resolve_precision(precision)
+        except ValueError as e:
+            raise InputError(f"coda {e} (REAL2SIM_CODA_PRECISION or precision=)") from e
         self.pipeline, self.run_dir = _load_pipeline(run_dir, steps, ablation, fuse, precision)
         self.pipeline.rest, self.pipeline.solid = rest, solid
         self.pipeline.hidden_reach = 0.0 if hidden == "completion" else None
